@@ -1,0 +1,112 @@
+"""Run configuration: frozen, typed dataclasses, stored with each run as JSON plus a hash.
+
+Presets (``mini``, ``cpu``, ``paper``) live in `salctl.presets`; a YAML file may override any field
+by name, section by section (``net:``, ``sac:``, ``train:``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetConfig:
+    """Network widths and depths (DOMAIN.md: the prototype's 400-unit layers)."""
+
+    translation_hidden: tuple[int, ...] = (400, 400)
+    """Hidden layers of each domain's translation layer, before the latent layer."""
+    latent_dim: int = 400
+    """Width of the shared latent space (translation output, trunk width)."""
+    trunk_hidden: tuple[int, ...] = (400,) * 6
+    """Shared trunk layers (pi_eta in the paper)."""
+    head_hidden: tuple[int, ...] = (400, 400)
+    """Hidden layers of each action head before the per-task output slice."""
+    critic_hidden: tuple[int, ...] = (400, 400, 400)
+    """Hidden layers of each domain's twin multi-head Q network."""
+    log_std_min: float = -20.0
+    """Lower clip of the policy's log standard deviation."""
+    log_std_max: float = 2.0
+    """Upper clip of the policy's log standard deviation."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class SACConfig:
+    """Multi-task SAC hyperparameters."""
+
+    actor_lr: float = 3e-4
+    """Adam learning rate of the policy."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the Q networks."""
+    alpha_lr: float = 3e-4
+    """Adam learning rate of the per-task log temperatures."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak rate of the target Q networks."""
+    init_alpha: float = 1.0
+    """Initial temperature of every task."""
+    target_entropy_scale: float = 1.0
+    """Target entropy of a task is ``-target_entropy_scale * action_dim`` of its domain."""
+    grad_clip: float = 1.0
+    """Max global gradient norm of each optimizer step (0 disables)."""
+    batch_size: int = 1280
+    """Transitions per gradient step, over all domains and tasks."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """The training loop's schedule."""
+
+    epochs: int = 10
+    """Epochs; each epoch is training steps followed by an evaluation."""
+    steps_per_epoch: int = 1000
+    """Env steps per task per epoch."""
+    warmup_steps: int = 1000
+    """Env steps per task with uniform random actions and no updates."""
+    updates_per_step: int = 1
+    """Gradient steps per vector env step (one step of every task)."""
+    buffer_capacity: int = 1_000_000
+    """Replay capacity per task."""
+    eval_episodes: int = 10
+    """Deterministic evaluation episodes per task at the end of each epoch."""
+    max_episode_steps: int = 500
+    """Episode length (truncation) in both domains."""
+    ratio_ramp: float = 1.0
+    """Fraction of the run over which a high-* ratio moves linearly to 50/50."""
+    vector: str = "sync"
+    """How each domain's tasks are stepped together: ``sync`` or ``async`` (subprocesses)."""
+    latent_states: int = 64
+    """States per task kept from evaluation for the t-SNE latents (first and last epoch)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig:
+    """Everything that defines a run besides the seed-independent software versions."""
+
+    arch: str = "sal"
+    """Architecture name (`salctl.networks.ARCHS`)."""
+    alignment: str = "manual"
+    """Alignment name or path (`alignments/`)."""
+    ratio: str = "50-50"
+    """Data ratio schedule (`salctl.ratio.RATIOS`)."""
+    tasks: tuple[str, ...] = ()
+    """Task keys of the run, in registry order."""
+    seed: int = 0
+    """Seed of environments, networks, buffers and exploration."""
+    preset: str = "mini"
+    """Name of the preset the values started from."""
+    net: NetConfig = field(default_factory=NetConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    def config_hash(self) -> str:
+        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]

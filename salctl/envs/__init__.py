@@ -1,0 +1,49 @@
+"""Environments of the two domains, behind one public function.
+
+>>> env = make_env("mw", "reach-v3", seed=0)
+>>> env = make_env("fk", "microwave", seed=0)
+
+Every environment has the domain's raw observation (mw 39-d, fk 62-d), a Box(-1, 1) action
+space (mw 4-d, fk 9-d), ``info["success"]`` on every step, and truncation at
+``max_episode_steps`` (500 by default). The same seed gives the same trajectory.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from salctl.envs.registry import (
+    ALL_TASK_KEYS,
+    DOMAINS,
+    Domain,
+    check_task,
+    describe_tasks,
+    get_domain,
+    parse_task_keys,
+    split_key,
+)
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+__all__ = [
+    "ALL_TASK_KEYS",
+    "DOMAINS",
+    "Domain",
+    "check_task",
+    "describe_tasks",
+    "get_domain",
+    "make_env",
+    "parse_task_keys",
+    "split_key",
+]
+
+
+def make_env(
+    domain: str, task: str, seed: int = 0, max_episode_steps: int | None = None
+) -> gym.Env:
+    """A gymnasium environment for ``domain``/``task``, seeded with ``seed``."""
+    d = check_task(domain, task)
+    return d.load().make_task_env(
+        task, seed=seed, max_episode_steps=max_episode_steps or d.max_episode_steps
+    )
