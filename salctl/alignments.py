@@ -1,0 +1,130 @@
+"""Task-ID alignments: which tasks of different domains share a task ID (paper sections 4.3-4.4).
+
+An alignment file is YAML with an ``ids`` mapping from every task key of every domain to a
+non-negative integer; tasks that share an ID are aligned and see the same one-hot. The one-hot a
+run feeds its networks has one slot per distinct ID among the run's tasks.
+
+Shipped files live in the repository's ``alignments/`` folder and are named by their stem
+(``unique``, ``manual``, ``random-0`` ... ``random-4``); any other value is read as a path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from salctl.envs.registry import ALL_TASK_KEYS, DOMAINS
+from salctl.errors import SalctlError
+
+ALIGNMENTS_DIR = Path(__file__).resolve().parent.parent / "alignments"
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """A validated alignment: task key -> integer ID for every registered task."""
+
+    name: str
+    path: str
+    ids: dict[str, int]
+    description: str = ""
+
+    def groups(self) -> dict[int, list[str]]:
+        """ID -> the task keys that share it, in registry order."""
+        out: dict[int, list[str]] = {}
+        for k in ALL_TASK_KEYS:
+            out.setdefault(self.ids[k], []).append(k)
+        return dict(sorted(out.items()))
+
+    def one_hot_index(self, tasks: Sequence[str]) -> dict[str, int]:
+        """Task -> one-hot slot for a run on ``tasks``: distinct IDs in increasing order."""
+        distinct = sorted({self.ids[t] for t in tasks})
+        slot = {v: i for i, v in enumerate(distinct)}
+        return {t: slot[self.ids[t]] for t in tasks}
+
+
+def shipped_names() -> list[str]:
+    return sorted(p.stem for p in ALIGNMENTS_DIR.glob("*.yaml"))
+
+
+def resolve_path(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.exists():
+            raise SalctlError(f"{p}: alignment file not found")
+        return p
+    shipped = ALIGNMENTS_DIR / f"{name_or_path}.yaml"
+    if shipped.exists():
+        return shipped
+    raise SalctlError(
+        f"unknown alignment {name_or_path!r}; shipped: {', '.join(shipped_names())} (or give a path)"
+    )
+
+
+def parse_alignment(text: str, source: str, name: str) -> Alignment:
+    """Validate alignment YAML ``text``; errors name ``source``, the key and the problem."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise SalctlError(f"{source}: YAML syntax error{where}: {getattr(e, 'problem', e)}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("ids"), dict):
+        raise SalctlError(f"{source}: expected a mapping with an 'ids' mapping of task key -> ID")
+    unknown_top = set(data) - {"name", "description", "ids"}
+    if unknown_top:
+        raise SalctlError(f"{source}: unknown top-level key {sorted(unknown_top)[0]!r}")
+    ids: dict[str, int] = {}
+    for key, value in data["ids"].items():
+        if key not in ALL_TASK_KEYS:
+            raise SalctlError(f"{source}: unknown task {key!r} (task keys look like mw/reach-v3)")
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SalctlError(f"{source}: {key}: ID {value!r} is not an integer")
+        if value < 0:
+            raise SalctlError(f"{source}: {key}: ID {value} is negative")
+        ids[key] = value
+    missing = [k for k in ALL_TASK_KEYS if k not in ids]
+    if missing:
+        raise SalctlError(f"{source}: missing task {missing[0]!r} ({len(missing)} missing in all)")
+    return Alignment(
+        name=str(data.get("name") or name),
+        path=source,
+        ids={k: ids[k] for k in ALL_TASK_KEYS},
+        description=str(data.get("description") or "").strip(),
+    )
+
+
+def load_alignment(name_or_path: str) -> Alignment:
+    """A shipped alignment by name, or an alignment file by path."""
+    path = resolve_path(name_or_path)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise SalctlError(f"{path}: cannot read alignment file: {e}") from None
+    return parse_alignment(text, str(path), path.stem)
+
+
+def random_alignment(seed: int, first: str = "mw", second: str = "fk") -> dict[str, int]:
+    """A seeded random one-to-one pairing of ``first``'s and ``second``'s tasks (paper 4.3).
+
+    Task ``i`` of ``first`` keeps ID ``i``; a seeded permutation of ``second``'s tasks takes the
+    same IDs, so every task of one domain is aligned with exactly one task of the other.
+    """
+    a, b = DOMAINS[first], DOMAINS[second]
+    if len(a.tasks) != len(b.tasks):
+        raise SalctlError(f"a one-to-one pairing needs equal task counts ({first}, {second})")
+    perm = np.random.default_rng(seed).permutation(len(b.tasks))
+    ids = {f"{first}/{t}": i for i, t in enumerate(a.tasks)}
+    ids.update({f"{second}/{b.tasks[j]}": i for i, j in enumerate(perm)})
+    return {k: ids[k] for k in ALL_TASK_KEYS}
+
+
+def dump_alignment(name: str, description: str, ids: dict[str, int]) -> str:
+    """The YAML text of an alignment file."""
+    body = yaml.safe_dump(
+        {"name": name, "description": description, "ids": ids}, sort_keys=False, width=100
+    )
+    return body

@@ -1,0 +1,36 @@
+"""The `salctl` command line: a thin layer over the package.
+
+Each noun is a sub-app in its own module; heavy imports (torch, MuJoCo, SQLAlchemy, pandas)
+happen inside the commands, so ``salctl --help`` starts instantly.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from salctl.cli import alignment, envs
+from salctl.errors import SalctlError
+
+app = typer.Typer(
+    name="salctl",
+    help="Train one SAC agent across Meta-World MT10 and Franka Kitchen with a Shared, "
+    "domain-Agnostic, Latent (SAL) policy, and rebuild the paper's tables and figures.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("envs")(envs.envs)
+app.add_typer(alignment.app, name="alignment")
+
+
+
+
+def main() -> None:
+    """Console entry point: user errors become one line on stderr and exit status 2."""
+    try:
+        app()
+    except SalctlError as e:
+        print(f"salctl: error: {e}", file=sys.stderr)
+        sys.exit(2)

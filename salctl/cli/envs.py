@@ -1,0 +1,30 @@
+"""`salctl envs`: the tasks of both domains."""
+
+from __future__ import annotations
+
+import typer
+
+from salctl.cli._out import console, print_json
+
+
+def envs(
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON list instead of a table."),
+) -> None:
+    """List every task of every domain: sizes, episode length, reward function and success rule."""
+    from salctl.envs import describe_tasks
+
+    rows = describe_tasks()
+    if json_out:
+        print_json(rows)
+        return
+    from rich.table import Table
+
+    table = Table(title="salctl domains and tasks")
+    for col in ("key", "obs", "act", "steps", "reward", "success"):
+        table.add_column(col, overflow="fold")
+    for r in rows:
+        table.add_row(
+            r["key"], str(r["obs_dim"]), str(r["action_dim"]), str(r["max_episode_steps"]),
+            r["reward"], r["success"],
+        )
+    console().print(table)

@@ -1,0 +1,103 @@
+"""Meta-World MT10 (metaworld 3.1.1, v3 tasks) as single-task gymnasium environments.
+
+Each environment is one MT10 task with the benchmark's 50 goal variations; every episode draws one
+of them with the environment's seeded generator, as Meta-World's MT10 task-select wrapper does.
+
+Two upstream behaviours are fixed here:
+- a directly built Meta-World env declares its observation space before ``set_task`` makes the
+  goal observable, so the goal's bounds are ``[0, 0]`` and every real goal lies outside them
+  (`gymnasium.utils.env_checker.check_env` fails). We declare the space that Meta-World itself
+  clips to after ``set_task`` (``sawyer_observation_space``);
+- ``reset(seed=...)`` is ignored by Meta-World (it must be seeded through ``env.seed``); ours
+  honours gymnasium's seeding semantics by re-seeding the simulator and the goal choice.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+# Meta-World's own success rule for each task (metaworld/envs/sawyer_*_v3.py, evaluate_state).
+TASK_TABLE: dict[str, dict[str, str]] = {
+    "reach-v3": {"reward": "reach-v3 (Meta-World v2 reward)", "success": "hand within 5 cm of the goal"},
+    "push-v3": {"reward": "push-v3 (Meta-World v2 reward)", "success": "puck within 5 cm of the goal"},
+    "pick-place-v3": {"reward": "pick-place-v3 (Meta-World v2 reward)", "success": "object within 7 cm of the goal"},
+    "door-open-v3": {"reward": "door-open-v3 (Meta-World v2 reward)", "success": "door handle within 8 cm of the goal along x"},
+    "drawer-open-v3": {"reward": "drawer-open-v3 (Meta-World v2 reward)", "success": "drawer handle within 3 cm of the open position"},
+    "drawer-close-v3": {"reward": "drawer-close-v3 (Meta-World v2 reward)", "success": "drawer within 5.5 cm of the closed position"},
+    "button-press-topdown-v3": {"reward": "button-press-topdown-v3 (Meta-World v2 reward)", "success": "button within 2.4 cm of fully pressed"},
+    "peg-insert-side-v3": {"reward": "peg-insert-side-v3 (Meta-World v2 reward)", "success": "peg within 7 cm of the goal in the hole"},
+    "window-open-v3": {"reward": "window-open-v3 (Meta-World v2 reward)", "success": "window handle within 5 cm of the open position"},
+    "window-close-v3": {"reward": "window-close-v3 (Meta-World v2 reward)", "success": "window handle within 5 cm of the closed position"},
+}
+
+
+@functools.lru_cache(maxsize=4)
+def _benchmark(seed: int):
+    """The MT10 benchmark for ``seed``: which 50 goals each task has. Cached, it is pure data."""
+    import metaworld
+
+    return metaworld.MT10(seed=seed)
+
+
+class MetaWorldTask(gym.Env):
+    """One MT10 task; each episode samples one of its 50 goal variations.
+
+    Observation: 39-d float64 (hand/object features of two frames, then the 3-d goal).
+    Action: Box(-1, 1, (4,)). ``info["success"]`` is Meta-World's own 0/1 flag on every step.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task: str, seed: int, max_episode_steps: int):
+        bench = _benchmark(seed)
+        self.task = task
+        self._goals = [t for t in bench.train_tasks if t.env_name == task]
+        self._env = bench.train_classes[task]()
+        # Meta-World raises past its own max_path_length; we truncate at ours.
+        self._env.max_path_length = max_episode_steps
+        self.max_episode_steps = max_episode_steps
+        self._env.set_task(self._goals[0])
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        space = self._env.sawyer_observation_space
+        self.observation_space = gym.spaces.Box(space.low, space.high, dtype=np.float64)
+        self._seed(seed)
+        self._steps = 0
+
+    def _seed(self, seed: int) -> None:
+        self._env.seed(seed)
+        self._np_random, _ = gym.utils.seeding.np_random(seed)
+        self.action_space.seed(seed)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._seed(seed)
+        goal = self._goals[int(self._np_random.integers(len(self._goals)))]
+        self._env.set_task(goal)
+        obs, _ = self._env.reset()
+        self._steps = 0
+        return obs, {"success": 0.0}
+
+    def step(self, action):
+        obs, reward, _, _, info = self._env.step(np.asarray(action, dtype=np.float32))
+        self._steps += 1
+        # Meta-World tasks have no terminal state: episodes end only by the time limit.
+        truncated = self._steps >= self.max_episode_steps
+        return obs, float(reward), False, truncated, {"success": float(info["success"])}
+
+    @property
+    def raw(self):
+        """The underlying metaworld SawyerXYZEnv (for scripted policies and tests)."""
+        return self._env
+
+    def close(self) -> None:
+        self._env.close()
+
+
+def make_task_env(task: str, seed: int, max_episode_steps: int) -> gym.Env:
+    """The MT10 task ``task`` seeded with ``seed`` (goal set and simulator)."""
+    return MetaWorldTask(task, seed=seed, max_episode_steps=max_episode_steps)

@@ -1,0 +1,72 @@
+"""Data-ratio schedules (paper section 4.5): each gradient step's share of every domain.
+
+``50-50`` keeps equal shares. ``high-<domain>`` starts with 90% of the batch from that domain and
+moves linearly to equal shares over the first ``ramp`` fraction of the run, then stays there.
+Shares are split into per-task sample counts by `split_batch`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from salctl.envs.registry import DOMAINS
+from salctl.errors import SalctlError
+
+HIGH_START = 0.9
+"""Share of the favoured domain at the start of a ``high-*`` schedule (paper 4.5: 90/10)."""
+
+RATIOS: tuple[str, ...] = ("50-50", *(f"high-{d}" for d in DOMAINS))
+
+
+def check_ratio(ratio: str, domains: Sequence[str]) -> None:
+    """Refuse an unknown ratio, or a ``high-*`` ratio for a domain the run does not have."""
+    if ratio not in RATIOS:
+        raise SalctlError(f"unknown ratio {ratio!r}; valid ratios: {', '.join(RATIOS)}")
+    if ratio != "50-50":
+        favoured = ratio.removeprefix("high-")
+        if len(domains) < 2 or favoured not in domains:
+            raise SalctlError(
+                f"ratio {ratio!r} needs a run with tasks of {favoured!r} and another domain; "
+                f"this run has {', '.join(domains) or 'no domains'}"
+            )
+
+
+def shares(ratio: str, domains: Sequence[str], progress: float, ramp: float = 1.0) -> dict[str, float]:
+    """Share of each domain's samples in a batch at ``progress`` in [0, 1] of the run."""
+    n = len(domains)
+    even = 1.0 / n
+    if ratio == "50-50" or n == 1:
+        return {d: even for d in domains}
+    favoured = ratio.removeprefix("high-")
+    frac = 1.0 if ramp <= 0 else min(1.0, max(0.0, progress) / ramp)
+    hi = HIGH_START + (even - HIGH_START) * frac
+    lo = (1.0 - hi) / (n - 1)
+    return {d: (hi if d == favoured else lo) for d in domains}
+
+
+def split_batch(
+    batch_size: int, share: Mapping[str, float], tasks_per_domain: Mapping[str, int], step: int = 0
+) -> dict[str, np.ndarray]:
+    """Per-task sample counts of one batch: domains by ``share``, tasks evenly within a domain.
+
+    Domain counts use largest remainders so they sum to ``batch_size``; a domain's remainder over
+    its tasks rotates with ``step`` so no task is favoured over a run.
+    """
+    names = list(tasks_per_domain)
+    raw = np.array([share[d] * batch_size for d in names])
+    counts = np.floor(raw).astype(np.int64)
+    left = batch_size - int(counts.sum())
+    if left > 0:
+        order = np.argsort(-(raw - counts), kind="stable")[:left]
+        counts[order] += 1
+    out = {}
+    for d, c in zip(names, counts, strict=True):
+        k = tasks_per_domain[d]
+        per = np.full(k, c // k, dtype=np.int64)
+        extra = int(c % k)
+        if extra:
+            per[(step + np.arange(extra)) % k] += 1
+        out[d] = per
+    return out
