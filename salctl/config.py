@@ -110,3 +110,14 @@ class RunConfig:
 
     def config_hash(self) -> str:
         return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+
+    @classmethod
+    def from_dict(cls, data: dict) -> RunConfig:
+        """Inverse of `to_dict` (JSON lists back to tuples)."""
+
+        def fields(values: dict) -> dict:
+            return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+
+        sections = {"net": NetConfig, "sac": SACConfig, "train": TrainConfig}
+        top = fields({k: v for k, v in data.items() if k not in sections})
+        return cls(**top, **{k: kind(**fields(data[k])) for k, kind in sections.items()})

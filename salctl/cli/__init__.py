@@ -10,7 +10,7 @@ import sys
 
 import typer
 
-from salctl.cli import alignment, envs
+from salctl.cli import alignment, envs, runs, train
 from salctl.errors import SalctlError
 
 app = typer.Typer(
@@ -23,8 +23,8 @@ app = typer.Typer(
 )
 app.command("envs")(envs.envs)
 app.add_typer(alignment.app, name="alignment")
-
-
+app.command("train")(train.train)
+app.add_typer(runs.app, name="runs")
 
 
 def main() -> None:

@@ -1,0 +1,46 @@
+"""The Rich progress display of a training run, always on stderr."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+
+class TrainProgress:
+    """Epoch bar plus a status line: env steps/s, updates/s and the last mean success."""
+
+    def __init__(self, run_id: str):
+        self.console = Console(stderr=True)
+        self._bar = Progress(
+            TextColumn(f"[bold]{run_id}[/] epoch"),
+            MofNCompleteColumn(),
+            BarColumn(),
+            TextColumn("{task.fields[status]}"),
+            TimeElapsedColumn(),
+            console=self.console,
+            transient=False,
+        )
+        self._task = None
+        self._rates = "warm-up"
+        self._success = "-"
+
+    def __enter__(self) -> TrainProgress:
+        self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._bar.__exit__(*exc)
+
+    def notice(self, msg: str) -> None:
+        self.console.print(msg)
+
+    def update(self, p) -> None:
+        if self._task is None:
+            self._task = self._bar.add_task("train", total=p.epochs, completed=p.epoch - 1, status="")
+        if p.phase == "train":
+            self._rates = f"{p.env_steps_per_s:,.0f} env steps/s, {p.updates_per_s:,.1f} updates/s"
+        if p.mean_success is not None:
+            self._success = f"{p.mean_success:.3f}"
+        done = p.epoch if p.phase == "done" else p.epoch - 1 + p.step / max(p.steps, 1) * 0.999
+        status = f"{p.phase}: {self._rates} | mean success {self._success}"
+        self._bar.update(self._task, completed=done, status=status)

@@ -1,0 +1,61 @@
+"""`salctl train`: one run, written epoch by epoch into the results database."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from salctl.cli._out import print_json
+
+DB_OPTION = typer.Option(
+    "results.db", "--db", envvar="SALCTL_DB",
+    help="Results database: a SQLite path or any SQLAlchemy URL (also $SALCTL_DB).",
+)
+
+
+def train(
+    alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, or a YAML path. [default: the config's, manual]"),
+    ratio: str | None = typer.Option(None, "--ratio", help="Data ratio schedule: 50-50, high-fk or high-mw (paper 4.5). [default: 50-50]"),
+    arch: str | None = typer.Option(None, "--arch", help="Architecture: sal, pad-heads, pad-max, trans-max or single. [default: sal]"),
+    config: str = typer.Option("mini", "--config", help="Preset (mini, cpu, paper) or a YAML file of overrides."),
+    tasks: str | None = typer.Option(None, "--tasks", help="Comma-separated task keys, e.g. mw/reach-v3,fk/microwave. [default: the preset's, else all twenty]"),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Number of epochs. [default: the config's]"),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random in the run. [default: 0]"),
+    db: str = DB_OPTION,
+    device: str = typer.Option("auto", "--device", help="auto (CUDA when visible), cpu or cuda."),
+    resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),
+    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories (checkpoints, latents) go. [default: runs/ beside a SQLite file]"),
+    json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout; progress goes to stderr."),
+) -> None:
+    """Train one SAL (or baseline) agent and write every epoch to the results database."""
+    from salctl.cli._progress import TrainProgress
+    from salctl.db import ResultsDB
+    from salctl.envs.registry import parse_task_keys
+    from salctl.launch import create_run, default_runs_dir, execute_run
+    from salctl.presets import load_config
+    from salctl.training import make_config
+
+    with ResultsDB(db) as store:
+        if resume is None:
+            base = load_config(config)
+            cfg = make_config(
+                base, alignment=alignment, ratio=ratio, arch=arch, seed=seed, epochs=epochs,
+                tasks=parse_task_keys(tasks) if tasks else None,
+            )
+            run_id = create_run(store, cfg, runs_dir or default_runs_dir(db), device)
+        else:
+            run_id = resume
+        with TrainProgress(run_id) as progress:
+            result = execute_run(
+                store, run_id, device=device if resume is None or device != "auto" else None,
+                force=resume is not None, on_progress=progress.update, on_notice=progress.notice,
+            )
+    if json_out:
+        print_json(result)
+    else:
+        from salctl.cli._out import console
+
+        final = result["final"]
+        mean = sum(final.values()) / len(final) if final else 0.0
+        console().print(f"run [bold]{run_id}[/] {result['status']}: mean final success {mean:.3f} over {len(final)} tasks")

@@ -1,0 +1,122 @@
+"""Creating and executing runs: the glue between a configuration, the database and the loop.
+
+`create_run` validates everything and adds a pending run row; `execute_run` claims a run,
+resumes it from its newest readable checkpoint, trains it while the database records each
+epoch (the loop's callback), and ends it completed, or failed with its error. `salctl train` and
+`salctl worker` both go through these two functions.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+from salctl.alignments import Alignment, load_alignment
+from salctl.config import RunConfig
+from salctl.db import ResultsDB
+from salctl.errors import SalctlError
+
+
+def default_runs_dir(db_url: str) -> Path:
+    """Run directories sit beside a SQLite file (``results.db`` -> ``runs/``), else in ``./runs``."""
+    path = db_url.removeprefix("sqlite:///")
+    if "://" in path or path in ("", ":memory:"):
+        return Path("runs")
+    return Path(path).resolve().parent / "runs"
+
+
+def create_run(
+    db: ResultsDB, cfg: RunConfig, runs_dir: Path, device: str
+) -> str:
+    """Validate ``cfg`` (alignment, arch, ratio, tasks, device) and add a pending run row."""
+    from salctl import training
+
+    alignment = load_alignment(cfg.alignment)
+    training.validate(cfg, alignment)
+    training.resolve_device(device)
+    import uuid
+
+    run_id = uuid.uuid4().hex[:12]
+    run_dir = Path(runs_dir).resolve() / run_id
+    db.create_run(
+        cfg,
+        alignment_ids={k: alignment.ids[k] for k in cfg.tasks},
+        run_dir=str(run_dir),
+        device=device,
+        versions=training.versions(),
+        epochs_planned=cfg.train.epochs,
+        run_id=run_id,
+    )
+    return run_id
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def execute_run(
+    db: ResultsDB,
+    run_id: str,
+    *,
+    device: str | None = None,
+    stale_after_s: float | None = None,
+    force: bool = False,
+    on_progress: Callable | None = None,
+    on_notice: Callable[[str], None] | None = None,
+) -> dict:
+    """Claim ``run_id``, train it to its planned epochs, and return ``{"run_id", "status",
+    "final"}``. A failure marks the run failed (finished epochs stay) and re-raises."""
+    from salctl.training import Trainer
+
+    notice = on_notice or (lambda _msg: None)
+    row = db.get_run(run_id)
+    if row["status"] == "completed":
+        raise SalctlError(f"run {run_id} is already completed")
+    if not db.claim_run(run_id, worker_name(), stale_after_s=stale_after_s, force=force, retry_failed=True):
+        raise SalctlError(
+            f"run {run_id} is {row['status']} by {row.get('worker') or 'another worker'}; "
+            "wait for its heartbeat to go stale or pass --force"
+        )
+    try:
+        cfg = RunConfig.from_dict(row["config"])
+        base = load_alignment(cfg.alignment)
+        alignment = Alignment(base.name, base.path, {**base.ids, **row["alignment_ids"]})
+        trainer = Trainer(cfg, alignment, device or row["device"], Path(row["run_dir"]))
+        ckpt = trainer.resume()
+        if ckpt is not None:
+            notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")
+        removed = db.delete_epochs_after(run_id, trainer.epoch)
+        if removed:
+            notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")
+        have = {(a["epoch"], a["kind"]) for a in db.artifacts(run_id)}
+
+        def on_artifact(epoch: int, kind: str, path: Path, meta: dict) -> None:
+            if (epoch, kind) not in have:
+                db.add_artifact(run_id, epoch, kind, str(path), meta)
+
+        trainer.run(
+            on_epoch=lambda rec: db.record_epoch(run_id, rec),
+            on_artifact=on_artifact,
+            on_progress=on_progress,
+        )
+    except BaseException as e:
+        msg = str(e) if isinstance(e, SalctlError) else f"{type(e).__name__}: {e}"
+        if isinstance(e, KeyboardInterrupt):
+            msg = "interrupted"
+        db.finish_run(run_id, "failed", error=msg or type(e).__name__)
+        if not isinstance(e, SalctlError | KeyboardInterrupt):
+            notice("".join(traceback.format_exception(e)).rstrip())
+        raise
+    db.finish_run(run_id, "completed")
+    return summary(db, run_id)
+
+
+def summary(db: ResultsDB, run_id: str) -> dict:
+    """``{"run_id", "status", "final": {task: success_rate of the last epoch}}``."""
+    row = db.get_run(run_id)
+    epochs = db.run_epochs(run_id)
+    final = {k: v["success_rate"] for k, v in epochs[-1]["tasks"].items()} if epochs else {}
+    return {"run_id": run_id, "status": row["status"], "final": final}

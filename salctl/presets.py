@@ -1,0 +1,150 @@
+"""Named configurations (``--config mini|cpu|paper``) and YAML configuration files.
+
+Each preset value says where it comes from: the paper (section), the prototype (DOMAIN.md "The
+method, as the only public prototype did it") or standard MT10 practice (DOMAIN.md, Meta-World+ /
+mtrl). A YAML file starts from ``preset:`` (default ``mini``) and overrides fields by name::
+
+    preset: cpu
+    arch: sal
+    train: {epochs: 5, eval_episodes: 3}
+    net: {trunk_hidden: [256, 256]}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
+from salctl.errors import SalctlError
+
+PRESETS: dict[str, RunConfig] = {
+    # Seconds on a CPU: tiny networks, two short epochs of every task. For CI and smoke tests.
+    "mini": RunConfig(
+        preset="mini",
+        net=NetConfig(
+            translation_hidden=(32,), latent_dim=32, trunk_hidden=(32, 32),
+            head_hidden=(32,), critic_hidden=(32, 32),
+        ),
+        sac=SACConfig(batch_size=64),
+        train=TrainConfig(
+            epochs=2, steps_per_epoch=20, warmup_steps=10, buffer_capacity=1000,
+            eval_episodes=1, max_episode_steps=20, latent_states=8,
+        ),
+    ),
+    # A learning check that fits about 20 minutes of a 2-core CPU (DOMAIN.md costs): SB3-sized
+    # networks (2 x 256 like stable-baselines3's default), batch 256 per gradient step, and the
+    # two tasks a CPU can learn something on in that time.
+    "cpu": RunConfig(
+        preset="cpu",
+        tasks=("mw/reach-v3", "fk/slide-cabinet"),
+        net=NetConfig(
+            translation_hidden=(256,), latent_dim=256, trunk_hidden=(256,),
+            head_hidden=(256,), critic_hidden=(256, 256),
+        ),
+        sac=SACConfig(batch_size=256, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4),
+        train=TrainConfig(
+            epochs=10, steps_per_epoch=2000, warmup_steps=1000, buffer_capacity=100_000,
+            eval_episodes=5, max_episode_steps=200, latent_states=64,
+        ),
+    ),
+    # The paper's scale. Networks: the prototype (translation 400-400-400, trunk 6 x 400, heads
+    # 400-400 + per-task slice, critic 3 x 400 like standard MT10). SAC: prototype batch 640 per
+    # domain (1280 in all), buffer 1e6 per task (prototype/MT10), gamma 0.99 and tau 0.005
+    # (prototype), Adam 3e-4 (standard MT10; the prototype's last value was 3e-5), grad clip 1,
+    # per-task temperature from 1 with target entropy -|A| (prototype, paper B.1). Schedule:
+    # 2M env steps per task (standard MT10), evaluation every 200k total steps (prototype, MT10)
+    # = 10k steps per task with 20 tasks, 50 episodes per task (prototype and Meta-World's
+    # protocol; the paper's appendix D reports 100), 1,000 warm-up steps and one update per
+    # env step (prototype), 500-step episodes (prototype).
+    "paper": RunConfig(
+        preset="paper",
+        net=NetConfig(),
+        sac=SACConfig(batch_size=1280),
+        train=TrainConfig(
+            epochs=200, steps_per_epoch=10_000, warmup_steps=1000, buffer_capacity=1_000_000,
+            eval_episodes=50, max_episode_steps=500, latent_states=256,
+        ),
+    ),
+}
+
+_SECTIONS = {"net": NetConfig, "sac": SACConfig, "train": TrainConfig}
+_TOP = {f.name for f in dataclasses.fields(RunConfig)} - set(_SECTIONS) - {"preset"}
+
+
+def _check_value(default: Any, value: Any) -> Any:
+    """``value`` converted to the type of ``default``, or None when it does not fit."""
+    if isinstance(default, tuple):
+        ok = isinstance(value, list | tuple) and all(
+            isinstance(v, int) and not isinstance(v, bool) for v in value
+        )
+        return tuple(value) if ok else None
+    if isinstance(default, bool):
+        return value if isinstance(value, bool) else None
+    if isinstance(value, bool):
+        return None
+    if isinstance(default, float):
+        return float(value) if isinstance(value, int | float) else None
+    return value if isinstance(value, type(default)) else None
+
+
+def _coerce(cls: type, section: str, values: dict, source: str) -> dict:
+    defaults = cls()
+    names = {f.name for f in dataclasses.fields(cls)}
+    out = {}
+    for key, value in values.items():
+        if key not in names:
+            raise SalctlError(
+                f"{source}: unknown key {section}.{key}; valid: {', '.join(sorted(names))}"
+            )
+        default = getattr(defaults, key)
+        checked = _check_value(default, value)
+        if checked is None:
+            kind = "list of integers" if isinstance(default, tuple) else type(default).__name__
+            raise SalctlError(f"{source}: {section}.{key} must be a {kind}, got {value!r}")
+        out[key] = checked
+    return out
+
+
+def apply_overrides(base: RunConfig, data: dict[str, Any], source: str) -> RunConfig:
+    """``base`` with the fields named in ``data`` replaced; unknown or mistyped keys refused."""
+    top: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in _SECTIONS:
+            if not isinstance(value, dict):
+                raise SalctlError(f"{source}: {key} must be a mapping")
+            cls = _SECTIONS[key]
+            top[key] = dataclasses.replace(getattr(base, key), **_coerce(cls, key, value, source))
+        elif key in _TOP:
+            if key == "tasks":
+                value = tuple(value) if isinstance(value, list | tuple) else value
+            top[key] = value
+        elif key != "preset":
+            raise SalctlError(
+                f"{source}: unknown key {key!r}; valid: preset, {', '.join(sorted(_TOP | set(_SECTIONS)))}"
+            )
+    return dataclasses.replace(base, **top)
+
+
+def load_config(name_or_path: str) -> RunConfig:
+    """A preset by name, or a YAML file that starts from ``preset:`` and overrides fields."""
+    if name_or_path in PRESETS:
+        return PRESETS[name_or_path]
+    path = Path(name_or_path)
+    if not path.exists():
+        raise SalctlError(
+            f"unknown config {name_or_path!r}; presets: {', '.join(PRESETS)} (or a YAML path)"
+        )
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise SalctlError(f"{path}: YAML syntax error: {getattr(e, 'problem', e)}") from None
+    if not isinstance(data, dict):
+        raise SalctlError(f"{path}: expected a mapping of config fields")
+    preset = data.get("preset", "mini")
+    if preset not in PRESETS:
+        raise SalctlError(f"{path}: unknown preset {preset!r}; presets: {', '.join(PRESETS)}")
+    return apply_overrides(PRESETS[preset], data, str(path))

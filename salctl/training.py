@@ -1,0 +1,431 @@
+"""The training loop: environments -> replay buffers -> the multi-task SAC learner.
+
+One epoch = ``steps_per_epoch`` vector steps of every domain (one env step of every task each),
+with ``updates_per_step`` gradient steps after each once warm-up is over, then a deterministic
+evaluation of every task. The loop reports each finished epoch through the ``on_epoch`` callback
+it is given (the results database supplies one); it never imports a sink itself.
+
+Exact resume. At the start of every epoch the training environments are reset with a seed that
+depends only on (run seed, epoch), so no simulator state has to be checkpointed: a checkpoint
+written at an epoch's end (learner, optimisers, temperatures, buffers, every generator, counters)
+is all a resumed run needs to continue bit for bit on CPU. An episode still running at an epoch's
+end is cut there; its last transition keeps ``terminated = 0``, like a time-limit truncation.
+
+Order of writes at an epoch's end: first ``on_epoch`` (the database), then the checkpoint. A
+crash between the two leaves the database one epoch ahead; the resumed run recomputes that epoch
+from the older checkpoint, identically, after the caller removed the orphan rows.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from salctl.alignments import Alignment
+from salctl.buffers import ReplayBuffer
+from salctl.config import RunConfig
+from salctl.envs.registry import DOMAINS, split_key
+from salctl.envs.vector import TaskVectorEnv
+from salctl.errors import SalctlError
+from salctl.networks import ARCHS, DomainSpec
+from salctl.ratio import check_ratio, shares, split_batch
+from salctl.records import EpochRecord, TaskEpoch
+from salctl.sac import MultiTaskSAC
+
+log = logging.getLogger(__name__)
+
+CHECKPOINT_KEEP = 2
+"""Checkpoints kept in a run directory: the newest, and one to fall back on if it is cut short."""
+
+EVAL_SEED_OFFSET = 1_000_003
+"""Evaluation environments are seeded apart from the training ones."""
+
+
+class TrainingDiverged(SalctlError):
+    """A learner statistic became NaN or infinite."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What the progress display shows, sent every few vector steps and at each epoch's end."""
+
+    epoch: int
+    epochs: int
+    step: int
+    steps: int
+    env_steps_per_s: float
+    updates_per_s: float
+    mean_success: float | None
+    phase: str
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` -> ``cuda`` when a GPU is visible, else ``cpu``."""
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
+        raise SalctlError(f"unknown device {device!r}; valid: auto, cpu, cuda")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise SalctlError(f"device {device!r} asked for, but no CUDA GPU is visible")
+    return device
+
+
+def validate(cfg: RunConfig, alignment: Alignment) -> dict[str, list[str]]:
+    """Check ``cfg`` before anything is created; return domain -> its task keys in the run."""
+    if cfg.arch not in ARCHS:
+        raise SalctlError(f"unknown arch {cfg.arch!r}; valid: {', '.join(ARCHS)}")
+    if not cfg.tasks:
+        raise SalctlError("a run needs at least one task")
+    by_domain: dict[str, list[str]] = {}
+    for key in cfg.tasks:
+        domain, _ = split_key(key)
+        by_domain.setdefault(domain, []).append(key)
+    check_ratio(cfg.ratio, list(by_domain))
+    if cfg.arch == "single" and len(by_domain) != 1:
+        raise SalctlError(
+            f"arch 'single' trains one domain; --tasks spans {', '.join(by_domain)}"
+        )
+    t = cfg.train
+    for name in ("epochs", "steps_per_epoch", "eval_episodes", "max_episode_steps", "buffer_capacity"):
+        if getattr(t, name) < 1:
+            raise SalctlError(f"train.{name} must be at least 1")
+    if cfg.sac.batch_size < 1:
+        raise SalctlError("sac.batch_size must be at least 1")
+    missing = [k for k in cfg.tasks if k not in alignment.ids]
+    if missing:
+        raise SalctlError(f"alignment {alignment.name} has no ID for {missing[0]}")
+    return by_domain
+
+
+def _seed_of(*parts: int) -> int:
+    """A 31-bit seed that depends only on ``parts``."""
+    return int(np.random.SeedSequence(list(parts)).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+class Trainer:
+    """A run in memory: environments, buffers, learner and counters.
+
+    ``run_dir`` receives checkpoints (``checkpoint-EEEE.pt``) and latent artifacts.
+    """
+
+    def __init__(self, cfg: RunConfig, alignment: Alignment, device: str, run_dir: Path):
+        self.cfg = cfg
+        self.by_domain = validate(cfg, alignment)
+        self.device = resolve_device(device)
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        slots = alignment.one_hot_index(cfg.tasks)
+        self.num_ids = len(set(slots.values()))
+        self.specs = [
+            DomainSpec(
+                name=d,
+                obs_dim=DOMAINS[d].obs_dim,
+                action_dim=DOMAINS[d].action_dim,
+                goal_dim=DOMAINS[d].goal_dim,
+                task_keys=tuple(keys),
+                task_ids=tuple(slots[k] for k in keys),
+            )
+            for d, keys in self.by_domain.items()
+        ]
+        self.task_keys = tuple(k for s in self.specs for k in s.task_keys)
+        self.learner = MultiTaskSAC(
+            self.specs, self.num_ids, cfg.arch, cfg.net, cfg.sac, self.device, cfg.seed
+        )
+        self.buffers = {
+            s.name: ReplayBuffer(
+                s.n_tasks, s.obs_dim, s.action_dim, cfg.train.buffer_capacity,
+                seed=_seed_of(cfg.seed, 1, i),
+            )
+            for i, s in enumerate(self.specs)
+        }
+        self._rng = np.random.default_rng(_seed_of(cfg.seed, 2))
+        """Warm-up (uniform random) actions."""
+        self.epoch = 0
+        """Epochs finished."""
+        self.env_steps = 0
+        """Env steps per task so far (every task steps together)."""
+        self._envs: dict[str, TaskVectorEnv] = {}
+        self._eval_envs: dict[str, TaskVectorEnv] = {}
+
+    # ---------------------------------------------------------------- environments
+
+    def _open_envs(self) -> None:
+        if self._envs:
+            return
+        t = self.cfg.train
+        for s in self.specs:
+            tasks = [split_key(k)[1] for k in s.task_keys]
+            self._envs[s.name] = TaskVectorEnv(
+                s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
+            )
+            self._eval_envs[s.name] = TaskVectorEnv(
+                s.name, tasks, self.cfg.seed + EVAL_SEED_OFFSET, t.max_episode_steps, t.vector
+            )
+
+    def close(self) -> None:
+        for env in [*self._envs.values(), *self._eval_envs.values()]:
+            env.close()
+        self._envs.clear()
+        self._eval_envs.clear()
+
+    # ---------------------------------------------------------------- checkpoints
+
+    def state_dict(self) -> dict:
+        return {
+            "format": 1,
+            "config": self.cfg.to_dict(),
+            "epoch": self.epoch,
+            "env_steps": self.env_steps,
+            "learner": self.learner.state_dict(),
+            "buffers": {d: b.state_dict() for d, b in self.buffers.items()},
+            "rng": self._rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state.get("config") != self.cfg.to_dict():
+            raise SalctlError("checkpoint was written by a run with another configuration")
+        self.learner.load_state_dict(state["learner"])
+        for d, b in self.buffers.items():
+            b.load_state_dict(state["buffers"][d])
+        self._rng.bit_generator.state = state["rng"]
+        self.epoch = int(state["epoch"])
+        self.env_steps = int(state["env_steps"])
+
+    def save_checkpoint(self) -> Path:
+        """Write ``checkpoint-EEEE.pt`` atomically (temp file, fsync, rename); prune old ones."""
+        path = self.run_dir / f"checkpoint-{self.epoch:04d}.pt"
+        tmp = path.with_suffix(".pt.tmp")
+        with open(tmp, "wb") as f:
+            torch.save(self.state_dict(), f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+        for old in checkpoints(self.run_dir)[:-CHECKPOINT_KEEP]:
+            old.unlink(missing_ok=True)
+        return path
+
+    def resume(self) -> Path | None:
+        """Load the newest readable checkpoint; fall back to an older one if it is cut short."""
+        for path in reversed(checkpoints(self.run_dir)):
+            try:
+                state = torch.load(path, map_location=self.device, weights_only=False)
+            except Exception as e:  # a truncated or corrupt file: any unpickling error
+                log.warning("checkpoint %s is unreadable (%s); falling back to the previous one", path.name, e)
+                continue
+            self.load_state_dict(state)
+            return path
+        return None
+
+    # ---------------------------------------------------------------- the loop
+
+    def run(
+        self,
+        on_epoch: Callable[[EpochRecord], None] | None = None,
+        on_artifact: Callable[[int, str, Path, dict], None] | None = None,
+        on_progress: Callable[[Progress], None] | None = None,
+    ) -> list[EpochRecord]:
+        """Train from the current epoch to ``train.epochs``; returns the records of this call."""
+        self._open_envs()
+        records = []
+        try:
+            while self.epoch < self.cfg.train.epochs:
+                rec = self._train_epoch(on_artifact, on_progress)
+                if on_epoch is not None:
+                    on_epoch(rec)
+                self.save_checkpoint()
+                records.append(rec)
+        finally:
+            self.close()
+        return records
+
+    def _train_epoch(self, on_artifact, on_progress) -> EpochRecord:
+        cfg, t = self.cfg, self.cfg.train
+        epoch = self.epoch + 1
+        start = time.perf_counter()
+        domains = [s.name for s in self.specs]
+        n_tasks = {s.name: s.n_tasks for s in self.specs}
+        total_steps = t.epochs * t.steps_per_epoch
+        obs = {
+            d: env.reset(seed=_seed_of(cfg.seed, 3, epoch, i))
+            for i, (d, env) in enumerate(self._envs.items())
+        }
+        task_idx = {s.name: np.arange(s.n_tasks) for s in self.specs}
+        stat_sums: dict[str, float] = {}
+        share_sums = dict.fromkeys(domains, 0.0)
+        n_updates = 0
+        report_every = max(1, t.steps_per_epoch // 50)
+        for step in range(t.steps_per_epoch):
+            warm = self.env_steps < t.warmup_steps
+            for s in self.specs:
+                d = s.name
+                if warm:
+                    act = self._rng.uniform(-1.0, 1.0, (s.n_tasks, s.action_dim)).astype(np.float32)
+                else:
+                    act = self.learner.act(d, obs[d], task_idx[d], deterministic=False)
+                st = self._envs[d].step(act)
+                self.buffers[d].add(obs[d], act, st.reward, st.next_obs, st.terminated)
+                obs[d] = st.obs
+            self.env_steps += 1
+            if self.env_steps >= t.warmup_steps:
+                progress = self.env_steps / total_steps
+                for _ in range(t.updates_per_step):
+                    share = shares(cfg.ratio, domains, progress, t.ratio_ramp)
+                    counts = split_batch(cfg.sac.batch_size, share, n_tasks, self.learner.updates)
+                    batches = {
+                        d: self.buffers[d].sample(c) for d, c in counts.items() if c.sum() > 0
+                    }
+                    stats = self.learner.update(batches)
+                    for k, v in stats.items():
+                        stat_sums[k] = stat_sums.get(k, 0.0) + v
+                    for d in domains:
+                        share_sums[d] += share[d]
+                    n_updates += 1
+                bad = [k for k, v in stats.items() if not math.isfinite(v)]
+                if bad:
+                    raise TrainingDiverged(
+                        f"training diverged at epoch {epoch}, gradient step "
+                        f"{self.learner.updates}: {bad[0]} is {stats[bad[0]]}"
+                    )
+            if on_progress is not None and (step + 1) % report_every == 0:
+                el = time.perf_counter() - start
+                on_progress(Progress(
+                    epoch, t.epochs, step + 1, t.steps_per_epoch,
+                    (step + 1) * len(self.task_keys) / el, n_updates / el, None, "train",
+                ))
+        if on_progress is not None:
+            on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, None, "eval"))
+        capture = epoch == 1 or epoch == t.epochs
+        evals, states = self._evaluate(epoch, capture)
+        self.epoch = epoch
+        if capture and on_artifact is not None:
+            path, meta = self._save_latents(epoch, states)
+            on_artifact(epoch, "latents", path, meta)
+        samples = dict(zip(self.learner.task_keys, self.learner.samples.tolist(), strict=True))
+        tasks = tuple(
+            TaskEpoch(
+                task=k, successes=evals[k][0], episodes=t.eval_episodes, mean_return=evals[k][1],
+                env_steps=self.env_steps, samples_updated=int(samples[k]),
+            )
+            for k in self.task_keys
+        )
+        rec = EpochRecord(
+            epoch=epoch,
+            env_steps=self.env_steps * len(self.task_keys),
+            gradient_steps=self.learner.updates,
+            wall_time_s=time.perf_counter() - start,
+            shares={d: (share_sums[d] / n_updates if n_updates else 0.0) for d in domains},
+            tasks=tasks,
+            stats={k: v / n_updates for k, v in stat_sums.items()} if n_updates else {},
+        )
+        if on_progress is not None:
+            mean = float(np.mean([x.success_rate for x in tasks]))
+            on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, mean, "done"))
+        return rec
+
+    def _evaluate(
+        self, epoch: int, capture: bool
+    ) -> tuple[dict[str, tuple[int, float]], dict[str, np.ndarray]]:
+        """Deterministic episodes of every task (Meta-World's protocol: an episode ends at its
+        first success). Returns task -> (successes, mean return), and, when ``capture``, each
+        domain's first ``latent_states`` states per task ``[n_tasks, k, obs_dim]``."""
+        t = self.cfg.train
+        out: dict[str, tuple[int, float]] = {}
+        states: dict[str, np.ndarray] = {}
+        for i, s in enumerate(self.specs):
+            env, idx = self._eval_envs[s.name], np.arange(s.n_tasks)
+            succ = np.zeros(s.n_tasks, np.int64)
+            ret = np.zeros(s.n_tasks)
+            kept: list[np.ndarray] = []
+            keep = min(t.latent_states, t.max_episode_steps) if capture else 0
+            for ep in range(t.eval_episodes):
+                obs = env.reset(seed=_seed_of(self.cfg.seed, 4, epoch, i, ep))
+                live = np.ones(s.n_tasks, bool)
+                for k in range(t.max_episode_steps):
+                    if ep == 0 and k < keep:
+                        kept.append(obs.copy())
+                    st = env.step(self.learner.act(s.name, obs, idx, deterministic=True))
+                    ret += np.where(live, st.reward, 0.0)
+                    done_now = live & (st.success > 0)
+                    succ += done_now
+                    live &= ~done_now
+                    obs = st.obs
+                    if not live.any() and (ep > 0 or k + 1 >= keep):
+                        break
+            for j, key in enumerate(s.task_keys):
+                out[key] = (int(succ[j]), float(ret[j] / t.eval_episodes))
+            if kept:
+                states[s.name] = np.stack(kept, axis=1)
+        return out, states
+
+    def _save_latents(self, epoch: int, states: dict[str, np.ndarray]) -> tuple[Path, dict]:
+        """Latents of evaluation states for t-SNE (paper 4.6): one ``.npz`` per capture."""
+        arrays: dict[str, np.ndarray] = {}
+        tasks, domains, trans, trunk = [], [], [], []
+        for s in self.specs:
+            st = states[s.name]
+            n, k = st.shape[:2]
+            idx = np.repeat(np.arange(n), k)
+            lat = self.learner.latents(s.name, st.reshape(n * k, -1), idx)
+            tasks += [s.task_keys[j] for j in idx]
+            domains += [s.name] * (n * k)
+            trans.append(lat["translation"])
+            trunk.append(lat["trunk"])
+        # Translation widths differ under pad-* archs only by domain; pad each to the widest.
+        width = max(x.shape[1] for x in trans)
+        arrays["translation"] = np.concatenate(
+            [np.pad(x, ((0, 0), (0, width - x.shape[1]))) for x in trans]
+        )
+        arrays["trunk"] = np.concatenate(trunk)
+        arrays["task"] = np.array(tasks)
+        arrays["domain"] = np.array(domains)
+        path = self.run_dir / f"latents-{epoch:04d}.npz"
+        tmp = self.run_dir / f".latents-{epoch:04d}.tmp.npz"
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+        meta = {"points": len(tasks), "arch": self.cfg.arch, "epoch": epoch}
+        return path, meta
+
+
+def checkpoints(run_dir: Path) -> list[Path]:
+    """Checkpoints of ``run_dir``, oldest first."""
+    return sorted(Path(run_dir).glob("checkpoint-*.pt"))
+
+
+def make_config(base: RunConfig, **overrides) -> RunConfig:
+    """``base`` with CLI overrides (None means keep); tasks default to the preset's or all."""
+    import dataclasses
+
+    from salctl.envs.registry import ALL_TASK_KEYS
+
+    changes = {k: v for k, v in overrides.items() if v is not None and k != "epochs"}
+    cfg = dataclasses.replace(base, **changes)
+    if overrides.get("epochs") is not None:
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=overrides["epochs"]))
+    if not cfg.tasks:
+        cfg = dataclasses.replace(cfg, tasks=ALL_TASK_KEYS)
+    return cfg
+
+
+def versions() -> dict[str, str]:
+    """Versions of the software a run's numbers depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("salctl", "torch", "numpy", "gymnasium", "metaworld", "gymnasium-robotics", "mujoco"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def domain_names(task_keys: Sequence[str]) -> list[str]:
+    return list(dict.fromkeys(split_key(k)[0] for k in task_keys))
