@@ -39,7 +39,7 @@ class Domain:
     max_episode_steps: int = 500
     """Default episode length (truncation), both domains 500 as in the prototype."""
 
-    def keys(self) -> tuple[str, ...]:
+    def task_keys(self) -> tuple[str, ...]:
         return tuple(f"{self.name}/{t}" for t in self.tasks)
 
     def load(self) -> ModuleType:
@@ -93,7 +93,7 @@ DOMAINS: dict[str, Domain] = {
     ),
 }
 
-ALL_TASK_KEYS: tuple[str, ...] = tuple(k for d in DOMAINS.values() for k in d.keys())
+ALL_TASK_KEYS: tuple[str, ...] = tuple(k for d in DOMAINS.values() for k in d.task_keys())
 
 
 def get_domain(name: str) -> Domain:

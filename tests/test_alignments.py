@@ -1,0 +1,94 @@
+from pathlib import Path
+
+import pytest
+import yaml
+
+from salctl.alignments import (
+    ALIGNMENTS_DIR,
+    dump_alignment,
+    load_alignment,
+    parse_alignment,
+    random_alignment,
+)
+from salctl.envs import ALL_TASK_KEYS
+from salctl.errors import SalctlError
+
+
+def test_unique_has_twenty_ids():
+    al = load_alignment("unique")
+    assert len(al.groups()) == 20
+    assert al.one_hot_index(["mw/reach-v3", "fk/kettle"]) == {"mw/reach-v3": 0, "fk/kettle": 1}
+
+
+def test_manual_follows_the_table3_caption():
+    al = load_alignment("manual")
+    ids = al.ids
+    assert ids["fk/slide-cabinet"] == ids["mw/drawer-close-v3"]
+    assert ids["fk/kettle"] == ids["mw/pick-place-v3"]
+    assert ids["fk/microwave"] == ids["fk/right-hinge-cabinet"] == ids["fk/left-hinge-cabinet"] == ids["mw/door-open-v3"]
+    assert ids["fk/light-switch"] == ids["mw/push-v3"]
+    burners = [ids[f"fk/{b}-burner"] for b in ("top-right", "top-left", "bottom-right", "bottom-left")]
+    assert len(set(burners)) == 4  # the caption's reading: each burner unique
+    shared = {i for i, keys in al.groups().items() if len(keys) > 1}
+    assert len(shared) == 4 and len(al.groups()) == 14
+    # One-hot slots of a run are compact, aligned tasks share one.
+    slots = al.one_hot_index(ALL_TASK_KEYS)
+    assert sorted(set(slots.values())) == list(range(14))
+    assert slots["fk/kettle"] == slots["mw/pick-place-v3"]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_shipped_random_files_are_what_the_command_makes(seed):
+    al = load_alignment(f"random-{seed}")
+    assert al.ids == random_alignment(seed)
+    groups = al.groups()
+    assert len(groups) == 10
+    assert all(sorted(k[:2] for k in keys) == ["fk", "mw"] for keys in groups.values())
+
+
+def test_random_pairings_differ_by_seed():
+    assert random_alignment(0) != random_alignment(1)
+    assert random_alignment(7) == random_alignment(7)
+
+
+def _write(tmp_path: Path, ids: dict, name="x.yaml") -> str:
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump({"ids": ids}))
+    return str(p)
+
+
+def test_errors_name_file_key_and_problem(tmp_path):
+    good = dict(load_alignment("unique").ids)
+    bad_task = {**good, "mw/fly-v3": 3}
+    with pytest.raises(SalctlError, match=r"x\.yaml: unknown task 'mw/fly-v3'"):
+        load_alignment(_write(tmp_path, bad_task))
+    missing = dict(good)
+    del missing["fk/kettle"]
+    with pytest.raises(SalctlError, match=r"x\.yaml: missing task 'fk/kettle'"):
+        load_alignment(_write(tmp_path, missing))
+    with pytest.raises(SalctlError, match=r"x\.yaml: mw/push-v3: ID 1\.5 is not an integer"):
+        load_alignment(_write(tmp_path, {**good, "mw/push-v3": 1.5}))
+    with pytest.raises(SalctlError, match=r"x\.yaml: mw/push-v3: ID -1 is negative"):
+        load_alignment(_write(tmp_path, {**good, "mw/push-v3": -1}))
+    with pytest.raises(SalctlError, match="is not an integer"):
+        load_alignment(_write(tmp_path, {**good, "mw/push-v3": True}))
+    p = tmp_path / "broken.yaml"
+    p.write_text("ids:\n  mw/reach-v3: [1\n")
+    with pytest.raises(SalctlError, match=r"broken\.yaml: YAML syntax error at line \d"):
+        load_alignment(str(p))
+    with pytest.raises(SalctlError, match="unknown alignment 'nope'; shipped: manual"):
+        load_alignment("nope")
+    with pytest.raises(SalctlError, match="alignment file not found"):
+        load_alignment(str(tmp_path / "absent.yaml"))
+
+
+def test_dump_round_trips():
+    text = dump_alignment("r", "d", random_alignment(3))
+    al = parse_alignment(text, "mem", "r")
+    assert al.ids == random_alignment(3) and al.name == "r"
+
+
+def test_shipped_files_exist():
+    assert {p.stem for p in ALIGNMENTS_DIR.glob("*.yaml")} == {
+        "unique", "manual", *(f"random-{i}" for i in range(5))
+    }

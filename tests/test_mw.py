@@ -1,0 +1,67 @@
+"""Meta-World MT10 through make_env: the real simulator, its own scripted policies."""
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from salctl.envs import DOMAINS, make_env
+
+MW_TASKS = DOMAINS["mw"].tasks
+pytestmark = pytest.mark.sim
+
+
+@pytest.mark.parametrize("task", MW_TASKS)
+def test_scripted_policy_reaches_success(task):
+    from metaworld.policies import ENV_POLICY_MAP
+
+    env = make_env("mw", task, seed=0)
+    policy = ENV_POLICY_MAP[task]()
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (39,) and env.action_space.shape == (4,)
+    assert info["success"] == 0.0
+    for _ in range(500):
+        obs, _, terminated, truncated, info = env.step(policy.get_action(obs))
+        assert not terminated
+        if info["success"] or truncated:
+            break
+    assert info["success"] == 1.0, f"{task}: scripted policy did not succeed"
+
+
+@pytest.mark.parametrize("task", MW_TASKS)
+def test_passes_gymnasium_checker(task):
+    env = make_env("mw", task, seed=1)
+    check_env(env, skip_render_check=True)
+    # The declared space holds the goal (upstream declares [0, 0] goal bounds).
+    obs, _ = env.reset(seed=1)
+    assert env.observation_space.contains(obs)
+    assert np.any(obs[36:] != 0)
+
+
+def test_same_seed_same_trajectory_and_goal_variation():
+    def rollout(seed):
+        env = make_env("mw", "push-v3", seed=seed, max_episode_steps=30)
+        rng = np.random.default_rng(0)
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for _ in range(30):
+            obs, r, _, truncated, _ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+            out.append(np.append(obs, r))
+        assert truncated
+        return np.concatenate(out)
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_episodes_draw_different_goals_and_truncate_at_the_limit():
+    env = make_env("mw", "reach-v3", seed=0, max_episode_steps=5)
+    goals = set()
+    for _ in range(6):
+        obs, _ = env.reset()
+        goals.add(tuple(np.round(obs[36:], 6)))
+        for k in range(5):
+            _, _, terminated, truncated, _ = env.step(np.zeros(4, np.float32))
+            assert not terminated
+            assert truncated == (k == 4)
+    assert len(goals) > 1

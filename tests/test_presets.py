@@ -1,0 +1,48 @@
+import dataclasses
+
+import pytest
+
+from salctl.config import RunConfig
+from salctl.errors import SalctlError
+from salctl.presets import PRESETS, load_config
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_presets_round_trip_through_json(name):
+    cfg = PRESETS[name]
+    assert RunConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.config_hash() == RunConfig.from_dict(cfg.to_dict()).config_hash()
+
+
+def test_yaml_overrides_fields(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("preset: cpu\narch: pad-max\ntrain: {epochs: 3, ratio_ramp: 1}\nnet: {trunk_hidden: [64, 64]}\n")
+    cfg = load_config(str(p))
+    assert cfg.arch == "pad-max" and cfg.preset == "cpu"
+    assert cfg.train.epochs == 3 and cfg.train.ratio_ramp == 1.0
+    assert cfg.net.trunk_hidden == (64, 64)
+    assert cfg.sac == PRESETS["cpu"].sac
+    assert dataclasses.replace(cfg, arch="sal").config_hash() != cfg.config_hash()
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("train: {epoch: 3}\n", "unknown key train.epoch"),
+        ("colour: red\n", "unknown key 'colour'"),
+        ("train: {epochs: three}\n", "train.epochs must be a int"),
+        ("net: {trunk_hidden: 5}\n", "net.trunk_hidden must be a list of integers"),
+        ("preset: huge\n", "unknown preset 'huge'"),
+        ("train: [1\n", "YAML syntax error"),
+    ],
+)
+def test_bad_config_files_are_refused(tmp_path, text, message):
+    p = tmp_path / "bad.yaml"
+    p.write_text(text)
+    with pytest.raises(SalctlError, match=message):
+        load_config(str(p))
+
+
+def test_unknown_preset_name():
+    with pytest.raises(SalctlError, match="unknown config 'tiny'; presets: mini, cpu, paper"):
+        load_config("tiny")

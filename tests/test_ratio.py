@@ -1,0 +1,51 @@
+import numpy as np
+import pytest
+
+from salctl.errors import SalctlError
+from salctl.ratio import check_ratio, shares, split_batch
+
+
+def test_fifty_fifty_is_constant():
+    for p in (0.0, 0.3, 1.0):
+        assert shares("50-50", ["mw", "fk"], p) == {"mw": 0.5, "fk": 0.5}
+
+
+@pytest.mark.parametrize(
+    "progress, ramp, fk",
+    [(0.0, 1.0, 0.9), (0.5, 1.0, 0.7), (1.0, 1.0, 0.5), (0.25, 0.5, 0.7), (0.5, 0.5, 0.5), (0.9, 0.5, 0.5)],
+)
+def test_high_fk_moves_linearly_to_even(progress, ramp, fk):
+    s = shares("high-fk", ["mw", "fk"], progress, ramp)
+    assert s["fk"] == pytest.approx(fk)
+    assert s["mw"] == pytest.approx(1 - fk)
+
+
+def test_high_mw_mirrors_high_fk():
+    a = shares("high-mw", ["mw", "fk"], 0.2)
+    b = shares("high-fk", ["mw", "fk"], 0.2)
+    assert a["mw"] == pytest.approx(b["fk"]) and a["fk"] == pytest.approx(b["mw"])
+
+
+def test_split_batch_sums_and_rotates_remainders():
+    counts = split_batch(64, {"mw": 0.9, "fk": 0.1}, {"mw": 10, "fk": 10}, step=0)
+    assert counts["mw"].sum() == 58 and counts["fk"].sum() == 6  # 57.6 / 6.4, largest remainder
+    assert counts["fk"].tolist() == [1] * 6 + [0] * 4
+    later = split_batch(64, {"mw": 0.9, "fk": 0.1}, {"mw": 10, "fk": 10}, step=3)
+    assert later["fk"].tolist() == [0, 0, 0, 1, 1, 1, 1, 1, 1, 0]
+    total = np.zeros(10, int)
+    for step in range(10):
+        total += split_batch(64, {"mw": 0.9, "fk": 0.1}, {"mw": 10, "fk": 10}, step)["fk"]
+    assert total.tolist() == [6] * 10  # evenly per task over a run
+
+
+def test_zero_share_gives_zero_counts():
+    counts = split_batch(32, {"mw": 1.0, "fk": 0.0}, {"mw": 4, "fk": 3})
+    assert counts["fk"].sum() == 0 and counts["mw"].tolist() == [8, 8, 8, 8]
+
+
+def test_bad_ratios_are_refused():
+    with pytest.raises(SalctlError, match="unknown ratio '90-10'; valid ratios: 50-50, high-mw, high-fk"):
+        check_ratio("90-10", ["mw", "fk"])
+    with pytest.raises(SalctlError, match="needs a run with tasks of 'fk' and another domain"):
+        check_ratio("high-fk", ["mw"])
+    check_ratio("high-fk", ["mw", "fk"])

@@ -1,0 +1,34 @@
+import pytest
+
+from salctl.envs import ALL_TASK_KEYS, DOMAINS, parse_task_keys, split_key
+from salctl.errors import SalctlError
+
+
+def test_two_domains_of_ten_tasks():
+    assert list(DOMAINS) == ["mw", "fk"]
+    assert all(len(d.tasks) == 10 for d in DOMAINS.values())
+    assert len(set(ALL_TASK_KEYS)) == 20
+    assert ALL_TASK_KEYS[0] == "mw/reach-v3" and ALL_TASK_KEYS[10] == "fk/microwave"
+
+
+def test_parse_task_keys_orders_and_validates():
+    assert parse_task_keys("fk/kettle, mw/push-v3") == ("mw/push-v3", "fk/kettle")
+    assert parse_task_keys(None) == ALL_TASK_KEYS
+    with pytest.raises(SalctlError, match="task keys given twice: mw/push-v3"):
+        parse_task_keys("mw/push-v3,mw/push-v3")
+
+
+@pytest.mark.parametrize(
+    "key, message",
+    [
+        ("xx/reach-v3", "unknown domain 'xx'; valid domains: mw, fk"),
+        ("mw/reach", "unknown task 'reach' in domain 'mw'; valid tasks: reach-v3, push-v3"),
+        ("fk/oven", "unknown task 'oven' in domain 'fk'; valid tasks: microwave"),
+        ("reach-v3", "must be written domain/task"),
+    ],
+)
+def test_unknown_names_list_the_valid_ones(key, message):
+    with pytest.raises(SalctlError) as e:
+        split_key(key)
+    assert message in str(e.value)
+    assert "\n" not in str(e.value)

@@ -1,0 +1,55 @@
+"""The vector form of a domain's tasks agrees with single envs and keeps final observations."""
+
+import numpy as np
+import pytest
+
+from salctl.envs import make_env
+from salctl.envs.vector import TaskVectorEnv
+from salctl.errors import SalctlError
+
+pytestmark = pytest.mark.sim
+
+
+def _compare(domain, tasks, mode, steps=7, limit=4):
+    vec = TaskVectorEnv(domain, tasks, seed=5, max_episode_steps=limit, mode=mode)
+    singles = [make_env(domain, t, seed=5, max_episode_steps=limit) for t in tasks]
+    try:
+        obs = vec.reset(seed=5)
+        ref = np.stack([s.reset(seed=5)[0] for s in singles])
+        np.testing.assert_array_equal(obs, ref)
+        rng = np.random.default_rng(1)
+        dim = vec.single_action_space.shape[0]
+        ended = 0
+        for _ in range(steps):
+            act = rng.uniform(-1, 1, (len(tasks), dim)).astype(np.float32)
+            st = vec.step(act)
+            outs = [s.step(act[i]) for i, s in enumerate(singles)]
+            np.testing.assert_array_equal(st.next_obs, np.stack([o[0] for o in outs]))
+            np.testing.assert_array_equal(st.reward, [o[1] for o in outs])
+            np.testing.assert_array_equal(st.truncated, [o[3] for o in outs])
+            np.testing.assert_array_equal(st.success, [o[4]["success"] for o in outs])
+            for i, s in enumerate(singles):
+                if outs[i][3]:
+                    ended += 1
+                    # The step's obs is the new episode's first one, not the lost final one.
+                    assert not np.array_equal(st.obs[i], st.next_obs[i])
+                    np.testing.assert_array_equal(st.obs[i], s.reset()[0])
+        assert ended == len(tasks)
+    finally:
+        vec.close()
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_mw_vector_matches_single_envs(mode):
+    _compare("mw", ["reach-v3", "push-v3"], mode)
+
+
+def test_fk_vector_matches_single_envs():
+    _compare("fk", ["microwave", "kettle"], "sync")
+
+
+def test_bad_mode_and_task_are_refused():
+    with pytest.raises(SalctlError, match="unknown vector mode 'threads'"):
+        TaskVectorEnv("mw", ["reach-v3"], mode="threads")
+    with pytest.raises(SalctlError, match="unknown task 'reach'"):
+        TaskVectorEnv("mw", ["reach"])
