@@ -20,8 +20,11 @@ def envs(
     from rich.table import Table
 
     table = Table(title="salctl domains and tasks")
-    for col in ("key", "obs", "act", "steps", "reward", "success"):
-        table.add_column(col, overflow="fold")
+    table.add_column("key", no_wrap=True)
+    for col in ("obs", "act", "steps"):
+        table.add_column(col, justify="right")
+    table.add_column("reward", overflow="fold")
+    table.add_column("success", overflow="fold")
     for r in rows:
         table.add_row(
             r["key"], str(r["obs_dim"]), str(r["action_dim"]), str(r["max_episode_steps"]),

@@ -32,12 +32,12 @@ def list_runs(
 
     table = Table(title=f"runs in {db}")
     for col in ("run_id", "status", "arch", "alignment", "ratio", "seed", "preset", "epochs", "success", "created"):
-        table.add_column(col)
+        table.add_column(col, no_wrap=col in ("run_id", "status"))
     for r in rows:
         table.add_row(
             r["run_id"], r["status"], r["arch"], r["alignment"], r["ratio"], str(r["seed"]),
             r["preset"], f"{r['epochs_done']}/{r['epochs_planned']}", _fmt(r["mean_success"]),
-            str(r["created_at"])[:19],
+            str(r["created_at"])[:16],
         )
     console().print(table)
 

@@ -1,0 +1,100 @@
+"""The command line end to end: real environments, a real SQLite file."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from salctl.db import ResultsDB
+
+
+def test_help_is_instant_and_imports_nothing_heavy():
+    code = (
+        "import sys; from salctl.cli import app; "
+        "heavy = [m for m in ('torch', 'mujoco', 'metaworld', 'sqlalchemy', 'pandas', 'gymnasium') if m in sys.modules]; "
+        "print(','.join(heavy))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""
+
+
+def test_envs_json_lists_twenty_tasks(cli):
+    res = cli("envs", "--json")
+    assert res.code == 0
+    rows = json.loads(res.out)
+    assert len(rows) == 20
+    assert set(rows[0]) == {"key", "domain", "task", "obs_dim", "action_dim", "max_episode_steps", "reward", "success"}
+    by_key = {r["key"]: r for r in rows}
+    assert by_key["mw/reach-v3"]["obs_dim"] == 39 and by_key["mw/reach-v3"]["action_dim"] == 4
+    assert by_key["fk/kettle"]["obs_dim"] == 62 and by_key["fk/kettle"]["action_dim"] == 9
+    assert "pick-place" in by_key["fk/kettle"]["reward"]
+
+
+def test_envs_table(cli):
+    res = cli("envs")
+    assert res.code == 0 and "fk/top-left-burner" in res.out
+
+
+def test_alignment_show_and_random(cli, tmp_path):
+    res = cli("alignment", "show", "manual", "--json")
+    assert res.code == 0
+    assert json.loads(res.out)["ids"]["fk/kettle"] == json.loads(res.out)["ids"]["mw/pick-place-v3"]
+    out = tmp_path / "r.yaml"
+    assert cli("alignment", "random", "--seed", "11", "--out", str(out)).code == 0
+    res = cli("alignment", "show", str(out), "--json")
+    assert res.code == 0 and len(json.loads(res.out)["groups"]) == 10
+
+
+@pytest.mark.slow
+def test_train_mini_writes_every_epoch(cli, tmp_path):
+    db = str(tmp_path / "r.db")
+    res = cli("train", "--config", "mini", "--tasks", "mw/reach-v3,fk/microwave", "--ratio", "high-fk",
+              "--db", db, "--device", "cpu", "--json")
+    assert res.code == 0, res.err
+    out = json.loads(res.out)  # stdout holds only the JSON object
+    assert out["status"] == "completed" and set(out["final"]) == {"mw/reach-v3", "fk/microwave"}
+    shown = cli("runs", "show", out["run_id"], "--db", db, "--json")
+    run = json.loads(shown.out)
+    assert (run["arch"], run["alignment"], run["ratio"], run["seed"]) == ("sal", "manual", "high-fk", 0)
+    assert [e["epoch"] for e in run["epochs"]] == [1, 2]
+    last = run["epochs"][-1]
+    assert last["env_steps"] == 80 and last["gradient_steps"] > 0
+    # High FK at the start: FK's task got more samples than MW's.
+    tasks = last["tasks"]
+    assert tasks["fk/microwave"]["samples_updated"] > tasks["mw/reach-v3"]["samples_updated"] > 0
+    assert last["shares"]["fk"] > 0.5
+    listed = json.loads(cli("runs", "list", "--db", db, "--json").out)
+    assert [r["run_id"] for r in listed] == [out["run_id"]]
+    assert listed[0]["epochs_done"] == 2
+    with ResultsDB(db) as store:
+        kinds = [(a["epoch"], a["kind"]) for a in store.artifacts(out["run_id"])]
+    assert kinds == [(1, "latents"), (2, "latents")]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--tasks", "mw/reach"], "unknown task 'reach' in domain 'mw'"),
+        (["--ratio", "70-30"], "unknown ratio '70-30'"),
+        (["--alignment", "nowhere"], "unknown alignment 'nowhere'"),
+        (["--arch", "transformer"], "unknown arch 'transformer'"),
+        (["--config", "huge"], "unknown config 'huge'"),
+        (["--tasks", "mw/reach-v3", "--ratio", "high-fk"], "needs a run with tasks of 'fk'"),
+        (["--tasks", "mw/reach-v3,fk/kettle", "--arch", "single"], "arch 'single' trains one domain"),
+    ],
+)
+def test_bad_input_fails_before_any_row(cli, tmp_path, args, message):
+    db = str(tmp_path / "r.db")
+    res = cli("train", "--db", db, *args)
+    assert res.code == 2
+    assert message in res.err and res.err.count("\n") == 1
+    with ResultsDB(db) as store:
+        assert store.list_runs() == []
+
+
+def test_unknown_run_is_one_line(cli, tmp_path):
+    res = cli("runs", "show", "abc", "--db", str(tmp_path / "r.db"))
+    assert res.code == 2 and "abc" in res.err and res.err.count("\n") == 1
