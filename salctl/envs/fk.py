@@ -1,0 +1,580 @@
+"""The paper's ten Franka Kitchen tasks as single-task gymnasium environments.
+
+Every task runs on gymnasium-robotics' ``FrankaKitchen-v1`` model (its `KitchenEnv`, built
+directly). The kitchen's own sparse reward and ``tasks_to_complete`` are not used: each task has
+a dense reward ported from the Meta-World reward function that the paper's Table 2 names for it,
+computed on the kitchen's MuJoCo sites and joints, and its own success rule (`TASK_TABLE`).
+
+Observation: Box(-inf, inf, (62,), float64) = the kitchen's 59-d array (9 robot qpos, 9 robot
+qvel, 21 object qpos, 20 object qvel, with the kitchen's observation noise), then the 3-d goal
+position of the task's judged point. No task ID. Every observation is a fresh array.
+Action: Box(-1, 1, (9,), float32), joint velocities of the 7 arm joints and the 2 fingers.
+``info["success"]`` (0.0 or 1.0) on every step and at reset; ``terminated`` is always False and
+``truncated`` becomes True at ``max_episode_steps``.
+
+Upstream behaviours fixed here: ``FrankaKitchen-v1``'s observations share objects between
+``reset`` and ``step`` (its goal dict), which corrupts buffers that keep references, and it
+declares a float64 action space; importing gymnasium-robotics prints a notice about Adroit
+environments to stderr (silenced, that message only, in `_kitchen_class`).
+
+Importing this module loads only gymnasium and numpy: MuJoCo, gymnasium-robotics and metaworld
+are imported when the first environment is built.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import sys
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from salctl.errors import SalctlError
+
+SUCCESS_RADIUS = 0.05
+"""The paper's rule (appendix E): the judged point within 5 cm of its goal position."""
+SUCCESS_PROGRESS = 0.9
+"""Joint-progress rule: at least 90% of the way from the initial to the goal joint value."""
+KNOB_POINTER = (0.0, 0.048, 0.038)
+"""The red tip of a burner knob's handle in the knob's body frame (oven_chain.xml), 4.8 cm off
+the knob axis: the knob sites themselves lie on the axis and do not move when a knob turns."""
+
+
+@dataclass(frozen=True)
+class FKTask:
+    """One Franka Kitchen task: the one place its joint, goal, judged point and rule are set."""
+
+    reward: str
+    """Meta-World reward function ported for it (the paper's Table 2)."""
+    success: str
+    """The success rule in words."""
+    joint: str
+    """The MuJoCo joint the task moves."""
+    qpos: int
+    """Its first qpos index."""
+    goal: float | tuple[float, float, float]
+    """Goal value of the joint (kettle: goal position of its free joint)."""
+    point: str
+    """The judged point, in words; its goal position is the observation's last 3 entries."""
+    point_site: str | None
+    """The judged point is this site ..."""
+    point_body: str | None
+    """... or this body's origin plus ``point_offset`` (in the body's frame)."""
+    point_offset: tuple[float, float, float]
+    reach_site: str
+    """Where the gripper must go to act: the handle, switch, knob or kettle handle."""
+    rule: str
+    """``distance``: judged point within ``threshold`` m of its goal position;
+    ``progress``: joint at least ``threshold`` of the way from its initial to its goal value."""
+    threshold: float
+
+
+def _task(reward, joint, qpos, goal, point, *, site=None, body=None, offset=(0.0, 0.0, 0.0),
+          reach, rule, moved=""):
+    if rule == "distance":
+        success = f"{point} within {SUCCESS_RADIUS * 100:.0f} cm of its goal position"
+        threshold = SUCCESS_RADIUS
+    else:
+        success = (
+            f"{moved} ({joint}) at least {SUCCESS_PROGRESS:.0%} of the way from its initial "
+            f"value to its goal {goal}"
+        )
+        threshold = SUCCESS_PROGRESS
+    return FKTask(reward, success, joint, qpos, goal, point, site, body, offset, reach, rule,
+                  threshold)
+
+
+# Joint ranges and measured travel of the judged points (cm, initial -> goal; at half way the
+# point is still this far from its goal): microwave handle 35.7 (18.2), hinge-cabinet handles
+# 43.4-43.6 (23.2-23.3), slide-cabinet handle 37.1 (18.5), kettle 40.2 (20.1). The light-switch
+# site moves 5.5 cm in all (a 5 cm rule would pass at 10% of the travel) and a knob pointer
+# 4.1-4.3 cm, so those five tasks are judged on joint progress.
+TASKS: dict[str, FKTask] = {
+    "microwave": _task(
+        "door-open", "microwave", 22, -0.75, "microwave handle (microhandle_site)",
+        site="microhandle_site", reach="microhandle_site", rule="distance"),
+    "right-hinge-cabinet": _task(
+        "door-open", "right_hinge_cabinet", 21, 1.45, "right hinge door handle (hinge_site2)",
+        site="hinge_site2", reach="hinge_site2", rule="distance"),
+    "left-hinge-cabinet": _task(
+        "door-open", "left_hinge_cabinet", 20, -1.45, "left hinge door handle (hinge_site1)",
+        site="hinge_site1", reach="hinge_site1", rule="distance"),
+    "light-switch": _task(
+        "sweep", "light_switch", 17, -0.69, "light switch site",
+        site="light_site", reach="light_site", rule="progress", moved="light switch"),
+    "top-right-burner": _task(
+        "dial-turn", "knob_Joint_3", 13, -0.92, "knob 3 pointer tip",
+        body="knob 3", offset=KNOB_POINTER, reach="knob3_site", rule="progress",
+        moved="burner knob"),
+    "top-left-burner": _task(
+        "dial-turn", "knob_Joint_4", 15, -0.92, "knob 4 pointer tip",
+        body="knob 4", offset=KNOB_POINTER, reach="knob4_site", rule="progress",
+        moved="burner knob"),
+    "bottom-right-burner": _task(
+        "dial-turn", "knob_Joint_1", 9, -0.88, "knob 1 pointer tip",
+        body="knob 1", offset=KNOB_POINTER, reach="knob1_site", rule="progress",
+        moved="burner knob"),
+    "bottom-left-burner": _task(
+        "dial-turn", "knob_Joint_2", 11, -0.88, "knob 2 pointer tip",
+        body="knob 2", offset=KNOB_POINTER, reach="knob2_site", rule="progress",
+        moved="burner knob"),
+    "slide-cabinet": _task(
+        "push", "slide_cabinet", 19, 0.37, "slide cabinet handle (slide_site)",
+        site="slide_site", reach="slide_site", rule="distance"),
+    "kettle": _task(
+        "pick-place", "kettle", 23, (-0.23, 0.75, 1.62), "kettle position (its free joint)",
+        body="kettle", reach="kettle_site", rule="distance"),
+}
+
+TASK_TABLE: dict[str, dict[str, Any]] = {name: asdict(t) for name, t in TASKS.items()}
+"""`TASKS` as plain dicts (keys ``reward``, ``success``, ``joint``, ``goal``, ...)."""
+
+_ADROIT_NOTICE = "AdroitHandRelocateDense-v1, AdroitHandHammerDense-v1, AdroitHandDoorDense-v1"
+
+
+def _kitchen_class():
+    """gymnasium-robotics' `KitchenEnv`, imported without its Adroit notice.
+
+    gymnasium-robotics prints (not warns) that notice to stderr on import; it is captured and
+    every other line written meanwhile is passed on to stderr.
+    """
+    if "gymnasium_robotics" not in sys.modules:
+        buf = io.StringIO()
+        with contextlib.redirect_stderr(buf):
+            import gymnasium_robotics  # noqa: F401
+        rest = [ln for ln in buf.getvalue().splitlines(True) if not ln.startswith(_ADROIT_NOTICE)]
+        sys.stderr.write("".join(rest))
+    from gymnasium_robotics.envs.franka_kitchen.kitchen_env import KitchenEnv
+
+    return KitchenEnv
+
+
+def _close_effort(action) -> float:
+    """The Franka's counterpart of Meta-World's gripper effort ``action[3]`` (+1 closes).
+
+    The Franka's two finger actions are velocities that open the hand when positive, so the
+    effort to close is minus their mean.
+    """
+    return -0.5 * (float(action[7]) + float(action[8]))
+
+
+_mj: Any = None
+_ru: Any = None
+_KitchenEnv: Any = None
+
+
+def _load() -> None:
+    """Import MuJoCo, metaworld's reward utilities and the kitchen, once."""
+    global _mj, _ru, _KitchenEnv
+    if _KitchenEnv is None:
+        import mujoco
+        from metaworld.utils import reward_utils
+
+        _mj, _ru, _KitchenEnv = mujoco, reward_utils, _kitchen_class()
+
+
+def _tol(x, lo, hi, margin, sigmoid="long_tail") -> float:
+    """metaworld's `reward_utils.tolerance` on scalars."""
+    return float(_ru.tolerance(float(x), bounds=(lo, hi), margin=float(margin), sigmoid=sigmoid))
+
+
+def _hp(a: float, b: float) -> float:
+    """metaworld's `reward_utils.hamacher_product`."""
+    return float(_ru.hamacher_product(a, b))
+
+
+def _norm(v) -> float:
+    return math.sqrt(float(v @ v))
+
+
+class FrankaKitchenTask(gym.Env):
+    """One of the paper's ten Franka Kitchen tasks (see the module docstring)."""
+
+    metadata = {"render_modes": [], "render_fps": 12}
+
+    def __init__(self, task: str, seed: int = 0, max_episode_steps: int = 500):
+        if task not in TASKS:
+            raise SalctlError(
+                f"unknown Franka Kitchen task {task!r}; valid tasks: {', '.join(TASKS)}"
+            )
+        if max_episode_steps < 1:
+            raise SalctlError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        _load()
+        self.task = task
+        self.definition = TASKS[task]
+        self.max_episode_steps = int(max_episode_steps)
+        self._kitchen = _KitchenEnv(tasks_to_complete=[], terminate_on_tasks_completed=False)
+        self._robot = self._kitchen.robot_env
+        self.model = m = self._kitchen.model
+        self.data = self._kitchen.data
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (9,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (62,), np.float64)
+        self._pending_seed: int | None = int(seed)
+        self.action_space.seed(int(seed))
+        self._steps = 0
+        self._last_action = np.zeros(9)
+        self._setup_ids(m)
+        self._setup_constants(m)
+        self.spec = gym.envs.registration.EnvSpec(
+            id=f"salctl/FrankaKitchen-{task}-v0",
+            entry_point="salctl.envs.fk:FrankaKitchenTask",
+            kwargs={"task": task, "seed": int(seed), "max_episode_steps": self.max_episode_steps},
+            max_episode_steps=None,
+        )
+
+    # ---- construction -------------------------------------------------------------
+    def _setup_ids(self, m) -> None:
+        t = self.definition
+        J = _mj.mjtObj.mjOBJ_JOINT
+        self._jid = _mj.mj_name2id(m, J, t.joint)
+        self._qadr = int(m.jnt_qposadr[self._jid])
+        self._vadr = int(m.jnt_dofadr[self._jid])
+        self._free = m.jnt_type[self._jid] == _mj.mjtJoint.mjJNT_FREE
+        # Joints tied to ours by a MuJoCo joint equality (burner slide = knob / 174, light
+        # block = switch / 14): set along with ours so that no constraint snaps back.
+        self._coupled = []
+        for e in range(m.neq):
+            if m.eq_type[e] == _mj.mjtEq.mjEQ_JOINT and m.eq_obj1id[e] == self._jid:
+                j2 = int(m.eq_obj2id[e])
+                a0, a1 = float(m.eq_data[e][0]), float(m.eq_data[e][1])
+                qa2 = int(m.jnt_qposadr[j2])
+                ref1, ref2 = float(m.qpos0[self._qadr]), float(m.qpos0[qa2])
+                self._coupled.append((qa2, int(m.jnt_dofadr[j2]), a0, a1, ref1, ref2))
+        S, B = _mj.mjtObj.mjOBJ_SITE, _mj.mjtObj.mjOBJ_BODY
+        self._ee = _mj.mj_name2id(m, S, "end_effector")
+        self._reach = _mj.mj_name2id(m, S, t.reach_site)
+        self._lpad = _mj.mj_name2id(m, B, "panda0_leftfinger")
+        self._rpad = _mj.mj_name2id(m, B, "panda0_rightfinger")
+        self._ljnt = _mj.mj_name2id(m, J, "robot:panda0_finger_joint1")
+        self._fq = (int(m.jnt_qposadr[self._ljnt]),
+                    int(m.jnt_qposadr[_mj.mj_name2id(m, J, "robot:panda0_finger_joint2")]))
+        if t.point_site is not None:
+            self._psite, self._pbody = _mj.mj_name2id(m, S, t.point_site), -1
+        else:
+            self._psite, self._pbody = -1, _mj.mj_name2id(m, B, t.point_body)
+        self._poffset = np.asarray(t.point_offset, dtype=np.float64)
+        if min(self._jid, self._ee, self._reach, self._lpad, self._rpad,
+               self._psite if self._pbody < 0 else self._pbody) < 0:
+            raise RuntimeError(f"Franka Kitchen model lacks a name of task {self.task!r}")
+
+    def _setup_constants(self, m) -> None:
+        """Initial and goal values, from the (deterministic) reset state in scratch data."""
+        t = self.definition
+        self._init_qpos = np.array(self._robot.init_qpos, dtype=np.float64)
+        scratch = _mj.MjData(m)
+        scratch.qpos[:] = self._init_qpos
+        _mj.mj_forward(m, scratch)
+        g = self._gripper(scratch)
+        self._init_tcp, self._init_lpad, self._init_rpad, self._init_u = (v.copy() for v in g)
+        self._init_point = self._point(scratch).copy()
+        self._init_reach = scratch.site_xpos[self._reach].copy()
+        if self._free:
+            self._q0 = self._init_qpos[self._qadr:self._qadr + 3].copy()
+            self._qg = np.asarray(t.goal, dtype=np.float64)
+            self._travel = self._qg - self._q0
+            self._travel2 = float(self._travel @ self._travel)
+        else:
+            self._q0 = float(self._init_qpos[self._qadr])
+            self._qg = float(t.goal)
+        self._set_progress(scratch, 1.0)
+        _mj.mj_forward(m, scratch)
+        self.goal_pos = self._point(scratch).copy()
+        """Goal position of the judged point (the observation's last 3 entries)."""
+        self._set_progress(scratch, SUCCESS_PROGRESS)
+        _mj.mj_forward(m, scratch)
+        # Distance of the judged point from its goal that the success rule stands for:
+        # 5 cm, or for the progress rule its distance at 90% progress (light switch 0.56 cm,
+        # knob pointers 0.42-0.44 cm). Meta-World's in-place terms use it as target radius
+        # where their fixed 5 or 7 cm would exceed the point's whole travel.
+        if t.rule == "distance":
+            self._radius = SUCCESS_RADIUS
+        else:
+            self._radius = _norm(self._point(scratch) - self.goal_pos)
+        self._init_to_goal = _norm(self._init_point - self.goal_pos)
+        # Meta-World's x-z caging margin: tcp to object across the grasp axis, at reset.
+        self._xz_margin0 = self._across(self._init_reach - self._init_tcp, self._init_u)
+        if not self._free:
+            # door-open: Meta-World's door opens 2*pi/3 (its reward's target angle); its
+            # angle bounds (0.5 rad) and margin (pi/3) are scaled to our goal opening.
+            self._open_goal = abs(self._qg - self._q0)
+            self._angle_scale = self._open_goal / (math.pi / 2.0 + math.pi / 6.0)
+        self._reward_fn = {
+            "door-open": self._reward_door_open,
+            "sweep": self._reward_sweep,
+            "dial-turn": self._reward_dial_turn,
+            "push": self._reward_push,
+            "pick-place": self._reward_pick_place,
+        }[t.reward]
+
+    # ---- state access -------------------------------------------------------------
+    def _gripper(self, d):
+        """tcp (end_effector site), finger COMs and the unit grasp axis (right -> left)."""
+        return (d.site_xpos[self._ee], d.xipos[self._lpad], d.xipos[self._rpad],
+                d.xaxis[self._ljnt])
+
+    def _point(self, d):
+        if self._pbody < 0:
+            return d.site_xpos[self._psite]
+        return d.xpos[self._pbody] + d.xmat[self._pbody].reshape(3, 3) @ self._poffset
+
+    def _progress(self, d) -> float:
+        if self._free:
+            moved = d.qpos[self._qadr:self._qadr + 3] - self._q0
+            return float(moved @ self._travel) / self._travel2
+        return (float(d.qpos[self._qadr]) - self._q0) / (self._qg - self._q0)
+
+    def _set_progress(self, d, fraction: float) -> None:
+        a = self._qadr
+        if self._free:
+            d.qpos[a:a + 3] = self._q0 + fraction * self._travel
+            d.qvel[self._vadr:self._vadr + 6] = 0.0
+            return
+        q = self._q0 + fraction * (self._qg - self._q0)
+        d.qpos[a] = q
+        d.qvel[self._vadr] = 0.0
+        for qa2, va2, a0, a1, ref1, ref2 in self._coupled:
+            # joint equality: q1 - ref1 = a0 + a1 * (q2 - ref2)
+            d.qpos[qa2] = ref2 + (q - ref1 - a0) / a1
+            d.qvel[va2] = 0.0
+
+    @staticmethod
+    def _across(v, u) -> float:
+        """Length of ``v`` across the unit axis ``u`` (Meta-World's x-z plane norm)."""
+        along = float(v @ u)
+        return math.sqrt(max(float(v @ v) - along * along, 0.0))
+
+    def _tcp_opened(self, d) -> float:
+        """Meta-World's ``obs[3]``: finger gap over its maximum (0.08 m here), in [0, 1]."""
+        gap = float(d.qpos[self._fq[0]] + d.qpos[self._fq[1]])
+        return min(max(gap / 0.08, 0.0), 1.0)
+
+    # ---- Meta-World gripper-caging terms, on the Franka's fingers -------------------
+    # Meta-World's Sawyer opens its pads along world y and measures "x-z" across it. The
+    # Franka's fingers open along their joint axis, which turns with the hand, so "y" here
+    # is the coordinate along the current grasp axis u (right finger -> left finger) and
+    # "x-z" is the distance across u. Pads are the finger bodies' centres of mass and the
+    # tcp is the `end_effector` site (midway between them). Constants that Meta-World takes
+    # from the reset state (initial pads, tcp, object) come from ours.
+    def _caging_base(self, d, u, lpad, rpad, tcp, obj, action, obj_radius,
+                     pad_success_thresh, xz_thresh, high_density):
+        """SawyerXYZEnv._gripper_caging_reward (as push-v3 calls it)."""
+        so = float(obj @ u)
+        soi = float(self._init_reach @ u)
+        cag = []
+        for pad in (lpad, rpad):
+            sp = float(pad @ u)
+            margin = abs(abs(sp - soi) - pad_success_thresh)
+            cag.append(_tol(abs(sp - so), obj_radius, pad_success_thresh, margin))
+        caging_y = _hp(cag[0], cag[1])
+        xz_margin = self._xz_margin0 - xz_thresh
+        caging_xz = _tol(self._across(tcp - obj, u), 0.0, xz_thresh, xz_margin)
+        closed = min(max(0.0, _close_effort(action)), 1.0)
+        caging = _hp(caging_y, caging_xz)
+        gripping = closed if caging > 0.97 else 0.0
+        out = _hp(caging, gripping)
+        if high_density:
+            out = (out + caging) / 2
+        return out
+
+    def _y_caging(self, u, lpad, rpad, obj, obj_radius, hi):
+        """The pad terms of sweep-v3's and pick-place-v3's own caging functions."""
+        so = float(obj @ u)
+        dl = float(lpad @ u) - so
+        dr = so - float(rpad @ u)
+        mr = abs(abs(so - float(self._init_rpad @ u)) - 0.05)
+        ml = abs(abs(so - float(self._init_lpad @ u)) - 0.05)
+        return _tol(dr, obj_radius, hi, mr), _tol(dl, obj_radius, hi, ml)
+
+    def _xz_caging(self, u, tcp, obj):
+        return _tol(self._across(tcp - obj, u), 0.0, 0.005, self._xz_margin0 - 0.005)
+
+    # ---- the five ported reward functions (Meta-World v2 reward versions) ------------
+    # Each returns (reward, grasp_reward, in_place_reward); reward is 10 on success, as
+    # Meta-World's door-open, sweep, push and pick-place set it.
+    def _reward_door_open(self, d, g, point, to_goal, action):
+        """door-open-v3. The hand must reach the handle (reach site), then the joint opens.
+
+        Changed: Meta-World's hand "floor" funnel is in its absolute table-height frame (the
+        kitchen's handles are approached from the front at 1.8-2.6 m, where it is always
+        met), so it is 1; the hand target is the handle site itself rather than Meta-World's
+        offset from its handle geom; the opening angle is signed so that opening is
+        positive, with Meta-World's angle target, bounds and margin scaled to our goal.
+        """
+        tcp = g[0]
+        reach = d.site_xpos[self._reach]
+        in_place = _tol(_norm(tcp - reach), 0.0, 0.06, 0.5)
+        ready = in_place  # hamacher_product(above_floor=1, in_place)
+        grab = (min(max(_close_effort(action), -1.0), 1.0) + 1.0) / 2.0
+        opening = (float(d.qpos[self._qadr]) - self._q0) * math.copysign(1.0, self._qg - self._q0)
+        k = self._angle_scale
+        opened = 0.2 * float(opening > math.pi / 90.0) + 0.8 * _tol(
+            self._open_goal - opening, 0.0, 0.5 * k, (math.pi / 3.0) * k)
+        reward = 2.0 * _hp(ready, grab) + 8.0 * opened
+        return reward, grab, opened
+
+    def _reward_sweep(self, d, g, point, to_goal, action):
+        """sweep-v3 on the light switch site: cage it with the fingers, move it to its goal.
+
+        Changed: the in-place radius is the switch site's distance at 90% progress (0.56 cm),
+        not 5 cm, which exceeds 90% of its 5.5 cm travel.
+        """
+        tcp, lpad, rpad, u = g
+        obj = d.site_xpos[self._reach]
+        in_place = _tol(to_goal, 0.0, self._radius, self._init_to_goal)
+        r = 0.02  # sweep-v3's OBJ_RADIUS
+        rc, lc = self._y_caging(u, lpad, rpad, obj, r, 0.05)
+        rg, lg = self._y_caging(u, lpad, rpad, obj, r, r + 0.01)
+        y_caging = _hp(rc, lc)
+        y_gripping = _hp(rg, lg)
+        caging = _hp(y_caging, self._xz_caging(u, tcp, obj))
+        gripping = y_gripping if caging > 0.95 else 0.0
+        grasped = (caging + gripping) / 2
+        reward = 2 * grasped + 6 * _hp(grasped, in_place)
+        return reward, grasped, in_place
+
+    def _reward_dial_turn(self, d, g, point, to_goal, action):
+        """dial-turn-v3 on a knob's pointer tip: reach the knob, turn the tip to its goal.
+
+        Changed: the hand reaches the knob site (the handle centre) instead of Meta-World's
+        push point beside its dial; the in-place radius is the tip's distance at 90% progress
+        (0.42-0.44 cm), not 7 cm (more than the tip's 4.3 cm travel), its margin from the
+        tip's initial distance to its goal; and success sets the
+        reward to 10 as in the other four functions (dial-turn's own reward is 0 whenever the
+        fingers are not closing, so a turned knob would not pay more than an untouched one).
+        """
+        tcp = g[0]
+        in_place = _tol(to_goal, 0.0, self._radius, abs(self._init_to_goal - self._radius))
+        radius = 0.005
+        reach_margin = abs(_norm(self._init_reach - self._init_tcp) - radius)
+        tcp_to_knob = _norm(d.site_xpos[self._reach] - tcp)
+        reach = _tol(tcp_to_knob, 0.0, radius, reach_margin, "gaussian")
+        closed = min(max(0.0, _close_effort(action)), 1.0)
+        reach = _hp(reach, closed)
+        return 10.0 * _hp(reach, in_place), reach, in_place
+
+    def _reward_push(self, d, g, point, to_goal, action):
+        """push-v3 on the slide cabinet's handle site."""
+        tcp, lpad, rpad, u = g
+        obj = point  # the handle site is both the judged point and the object to cage
+        in_place = _tol(to_goal, 0.0, self._radius, self._init_to_goal)
+        grasped = self._caging_base(d, u, lpad, rpad, tcp, obj, action, obj_radius=0.015,
+                                    pad_success_thresh=0.05, xz_thresh=0.005,
+                                    high_density=True)
+        reward = 2 * grasped
+        if _norm(obj - tcp) < 0.02 and self._tcp_opened(d) > 0:
+            reward += 1.0 + reward + 5.0 * in_place
+        return reward, grasped, in_place
+
+    def _reward_pick_place(self, d, g, point, to_goal, action):
+        """pick-place-v3 on the kettle: grasp its handle, carry the kettle to its goal.
+
+        Changed: the gripper terms use the handle site (``kettle_site``, 26 cm above the
+        kettle's origin) while distance to goal and lift use the kettle's position.
+        """
+        tcp, lpad, rpad, u = g
+        handle = d.site_xpos[self._reach]
+        in_place = _tol(to_goal, 0.0, self._radius, self._init_to_goal)
+        rc, lc = self._y_caging(u, lpad, rpad, handle, 0.015, 0.05)
+        caging = _hp(_hp(lc, rc), self._xz_caging(u, tcp, handle))
+        closed = min(max(0.0, _close_effort(action)), 1.0)
+        gripping = closed if caging > 0.97 else 0.0
+        grasped = (_hp(caging, gripping) + caging) / 2
+        reward = _hp(grasped, in_place)
+        lifted = float(point[2]) - 0.01 > float(self._init_point[2])
+        if _norm(handle - tcp) < 0.02 and self._tcp_opened(d) > 0 and lifted:
+            reward += 1.0 + 5.0 * in_place
+        return reward, grasped, in_place
+
+    # ---- gymnasium API --------------------------------------------------------------
+    def evaluate_state(self, action=None) -> tuple[float, dict[str, float]]:
+        """Reward and info of the current simulation state, without stepping.
+
+        ``action`` (default: the last action taken, zeros after reset) only enters the
+        gripper-effort terms of the reward.
+        """
+        d = self.data
+        action = self._last_action if action is None else action
+        point = self._point(d)
+        to_goal = _norm(point - self.goal_pos)
+        progress = self._progress(d)
+        if self.definition.rule == "distance":
+            success = to_goal <= SUCCESS_RADIUS
+        else:
+            success = progress >= SUCCESS_PROGRESS
+        reward, grasp, in_place = self._reward_fn(d, self._gripper(d), point, to_goal, action)
+        if success:
+            reward = 10.0
+        info = {
+            "success": float(success),
+            "progress": progress,
+            "obj_to_target": to_goal,
+            "grasp_reward": float(grasp),
+            "in_place_reward": float(in_place),
+        }
+        return float(reward), info
+
+    def _obs(self, robot_obs) -> np.ndarray:
+        # The kitchen's own 59-d observation (noise included), then our goal: a new array.
+        kobs = self._kitchen._get_obs(robot_obs)["observation"]
+        return np.concatenate((kobs, self.goal_pos))
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is None and self._pending_seed is not None:
+            seed = self._pending_seed  # the construction seed, on the first reset
+        self._pending_seed = None
+        super().reset(seed=seed)
+        robot_obs, _ = self._robot.reset(seed=seed)
+        obs = self._obs(robot_obs)
+        self._steps = 0
+        self._last_action = np.zeros(9)
+        _, info = self.evaluate_state()
+        return obs, info
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (9,):
+            raise ValueError(f"action must have shape (9,), got {action.shape}")
+        robot_obs, _, _, _, _ = self._robot.step(action)
+        obs = self._obs(robot_obs)
+        # mj_step leaves positions one substep behind qpos; bring them up to date so the
+        # reward and success judge the state the observation reports.
+        _mj.mj_kinematics(self.model, self.data)
+        self._last_action = action
+        self._steps += 1
+        reward, info = self.evaluate_state()
+        # The tasks have no terminal state: episodes end only by the time limit.
+        return obs, reward, False, self._steps >= self.max_episode_steps, info
+
+    def set_task_progress(self, fraction: float) -> None:
+        """See the module-level `set_task_progress`."""
+        self._set_progress(self.data, float(fraction))
+        _mj.mj_forward(self.model, self.data)
+
+    def close(self) -> None:
+        self._kitchen.close()
+
+def make_task_env(task: str, seed: int, max_episode_steps: int) -> gym.Env:
+    """The Franka Kitchen task ``task``; its first ``reset()`` without a seed uses ``seed``."""
+    if task not in TASKS:
+        raise SalctlError(f"unknown Franka Kitchen task {task!r}; valid tasks: {', '.join(TASKS)}")
+    return FrankaKitchenTask(task, seed=seed, max_episode_steps=max_episode_steps)
+
+
+def set_task_progress(env: gym.Env, fraction: float) -> None:
+    """Put the task's joint ``fraction`` of the way from its initial to its goal value.
+
+    For the kettle the free joint's position is interpolated and its orientation kept. Joints
+    tied to it by an equality (a burner's slide, the light block) follow; the moved joints get
+    zero velocity, and the model is brought up to date with ``mj_forward``, so `evaluate_state`
+    judges that state at once and the next ``step`` starts from it. Every interpolated kettle
+    position rests on the stove top (its goal height equals its initial one, 1.62 m) and the
+    doors, knobs and switch hold still, so a zero-action step keeps the state (measured: still
+    solved at the goal, still at 50% from half way); a kettle put in the air would fall during
+    that step, so judge such states with ``env.unwrapped.evaluate_state()``. For tests and
+    checks; works on the env or any wrapper of it.
+    """
+    env.unwrapped.set_task_progress(fraction)
