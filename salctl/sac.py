@@ -1,0 +1,365 @@
+"""Multi-task, multi-domain Soft Actor-Critic with one actor over all domains (paper appendix B.1).
+
+`MultiTaskSAC` couples one `salctl.networks.Actor` (any of `ARCHS`) with one twin multi-head
+critic per domain and a learned log-temperature per run task (MTMHSAC). Run tasks are indexed
+globally in the order of ``domains`` and then of each domain's ``task_keys``; `act`, `latents`
+and the `Batch` rows take a task's *local* index within its domain.
+
+One `update` is one Adam step each of the critics, the actor and the temperatures on the union of
+the given domains' samples. Every loss is the mean over all samples of the union, so a domain
+weighs in proportion to its share of the batch: the data ratio of paper section 4.5 is exactly the
+split of rows between the domains' batches. Per sample, with ``alpha`` the sample's task
+temperature (its value before this step, detached):
+
+- critic: ``(Q1(s, a) - y)^2 + (Q2(s, a) - y)^2`` with
+  ``y = r + gamma * (1 - terminated) * (min Q_targ(s', a') - alpha * log pi(a'|s'))``,
+  ``a' ~ pi(.|s')``; ``terminated`` is the true-termination flag, so truncations bootstrap;
+- actor: ``alpha * log pi(a|s) - min Q(s, a)``, ``a ~ pi(.|s)`` reparameterised (paper eq. 1);
+- temperature: ``-log_alpha * (log pi(a|s) + target_entropy)`` with the actor step's ``log pi``
+  and ``target_entropy = -target_entropy_scale * action_dim`` of the task's domain (paper eq. 2).
+
+Each optimizer step clips its gradients to a global norm of ``grad_clip``. A domain without rows
+in a step is left exactly as it was: its translation layer, head and critic are not in the graph,
+their gradients stay ``None``, so Adam (which skips ``None`` gradients) does not move them with
+its momentum, and its target critic is not averaged. The same holds for the temperature of any
+task without rows. The shared trunk (and a shared ``*-max`` head) moves from every domain present.
+
+All randomness comes from generators seeded from ``seed``: parameter initialisation (a CPU
+generator, so CPU and CUDA runs start from the same weights), exploration noise in `act` and the
+policy samples of `update` (two generators on the device, so acting does not shift the update's
+noise). `state_dict` holds them all for an exact resume.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from salctl.buffers import Batch
+from salctl.config import NetConfig, SACConfig
+from salctl.networks import Actor, DomainSpec, TwinQ, one_hot_table
+
+__all__ = ["MultiTaskSAC"]
+
+
+class MultiTaskSAC:
+    """The learner: actor, per-domain twin critics and targets, per-task temperatures."""
+
+    def __init__(
+        self,
+        domains: Sequence[DomainSpec],
+        num_ids: int,
+        arch: str,
+        net: NetConfig,
+        sac: SACConfig,
+        device: str | torch.device,
+        seed: int,
+    ):
+        self.domains: dict[str, DomainSpec] = {d.name: d for d in domains}
+        self.num_ids = num_ids
+        self.arch = arch
+        self.net = net
+        self.cfg = sac
+        self.device = torch.device(device)
+
+        init_seed, act_seed, update_seed = np.random.SeedSequence(seed).generate_state(3)
+        init_gen = torch.Generator().manual_seed(int(init_seed))
+        self.actor = Actor(tuple(domains), num_ids, arch, net, init_gen).to(self.device)
+        self.critics = nn.ModuleDict(
+            {
+                d.name: TwinQ(
+                    d.obs_dim + num_ids + d.action_dim, net.critic_hidden, d.n_tasks, init_gen
+                )
+                for d in domains
+            }
+        ).to(self.device)
+        self.critic_targets = copy.deepcopy(self.critics).requires_grad_(False)
+
+        self.task_keys: tuple[str, ...] = tuple(k for d in domains for k in d.task_keys)
+        """All run tasks in global order."""
+        self.offsets = dict(self.actor.offsets)
+        n_total = len(self.task_keys)
+        self.log_alpha = nn.ParameterList(
+            [
+                nn.Parameter(torch.tensor(math.log(sac.init_alpha), device=self.device))
+                for _ in range(n_total)
+            ]
+        )
+        self.target_entropy = torch.tensor(
+            [-sac.target_entropy_scale * d.action_dim for d in domains for _ in d.task_keys],
+            device=self.device,
+        )
+        self._onehot = {d.name: one_hot_table(d.task_ids, num_ids).to(self.device) for d in domains}
+
+        self._actor_params = list(self.actor.parameters())
+        self._critic_params = list(self.critics.parameters())
+        self._alpha_params = list(self.log_alpha)
+        self.actor_opt = torch.optim.Adam(self._actor_params, lr=sac.actor_lr)
+        self.critic_opt = torch.optim.Adam(self._critic_params, lr=sac.critic_lr)
+        self.alpha_opt = torch.optim.Adam(self._alpha_params, lr=sac.alpha_lr)
+
+        self._act_gen = torch.Generator(device=self.device).manual_seed(int(act_seed))
+        self._update_gen = torch.Generator(device=self.device).manual_seed(int(update_seed))
+
+        self.updates = 0
+        """Gradient steps taken."""
+        self.samples = np.zeros(n_total, np.int64)
+        """Cumulative samples of each run task (global order) consumed by `update`."""
+
+    # ------------------------------------------------------------------ inputs
+
+    def _spec(self, domain: str) -> DomainSpec:
+        try:
+            return self.domains[domain]
+        except KeyError:
+            raise ValueError(
+                f"unknown domain {domain!r}; this learner has {', '.join(self.domains)}"
+            ) from None
+
+    def _obs_task(
+        self, domain: str, obs: np.ndarray, task_idx: np.ndarray
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        d = self._spec(domain)
+        obs = np.asarray(obs, dtype=np.float32)
+        task_idx = np.asarray(task_idx, dtype=np.int64).reshape(-1)
+        if obs.ndim != 2 or obs.shape[1] != d.obs_dim or obs.shape[0] != task_idx.shape[0]:
+            raise ValueError(
+                f"domain {domain!r}: obs shape {obs.shape} and {task_idx.shape[0]} task indices "
+                f"do not match [n, {d.obs_dim}]"
+            )
+        if task_idx.size and (task_idx.min() < 0 or task_idx.max() >= d.n_tasks):
+            raise ValueError(
+                f"domain {domain!r}: task indices must lie in [0, {d.n_tasks}), "
+                f"got {task_idx.min()}..{task_idx.max()}"
+            )
+        return (
+            torch.from_numpy(obs).to(self.device),
+            torch.from_numpy(task_idx).to(self.device),
+        )
+
+    def _float(self, x: np.ndarray, shape: tuple[int, ...], domain: str, what: str) -> torch.Tensor:
+        a = np.asarray(x, dtype=np.float32)
+        if a.shape != shape:
+            raise ValueError(f"domain {domain!r}: {what} has shape {a.shape}, expected {shape}")
+        return torch.from_numpy(a).to(self.device)
+
+    def alphas(self) -> np.ndarray:
+        """Current temperature of each run task, global order."""
+        with torch.no_grad():
+            return torch.stack(list(self.log_alpha)).exp().cpu().numpy()
+
+    # ------------------------------------------------------------------ acting
+
+    def act(
+        self, domain: str, obs: np.ndarray, task_idx: np.ndarray, deterministic: bool
+    ) -> np.ndarray:
+        """Actions ``[n, action_dim]`` float32 in [-1, 1] for ``obs`` ``[n, obs_dim]``.
+
+        ``deterministic`` gives ``tanh(mean)`` (evaluation); otherwise a tanh-Gaussian sample
+        drawn with the learner's own exploration generator.
+        """
+        obs_t, task_t = self._obs_task(domain, obs, task_idx)
+        with torch.no_grad():
+            ((mean, log_std),) = self.actor([(domain, obs_t, task_t)])
+            if deterministic:
+                a = torch.tanh(mean)
+            else:
+                a, _ = Actor.sample(mean, log_std, self._act_gen)
+        return a.cpu().numpy().astype(np.float32, copy=False)
+
+    def latents(self, domain: str, obs: np.ndarray, task_idx: np.ndarray) -> dict[str, np.ndarray]:
+        """Latent vectors for t-SNE (paper section 4.6), each ``[n, width]`` float32.
+
+        ``translation``: the shared trunk's input (translation output, or the padded input of
+        ``pad-*`` architectures); ``trunk``: the shared trunk's output.
+        """
+        obs_t, task_t = self._obs_task(domain, obs, task_idx)
+        with torch.no_grad():
+            _, xs, hs = self.actor.forward_with_latents([(domain, obs_t, task_t)])
+        return {"translation": xs[0].cpu().numpy(), "trunk": hs[0].cpu().numpy()}
+
+    # ------------------------------------------------------------------ learning
+
+    def update(self, batches: Mapping[str, Batch]) -> dict[str, float]:
+        """One gradient step of critics, actor and temperatures; see the module docstring.
+
+        ``batches`` maps domain names to their samples; a missing domain or one with zero rows
+        takes no part. Returns the step's losses and means (floats).
+        """
+        groups = []
+        counts = np.zeros(len(self.task_keys), np.int64)
+        for name, b in batches.items():
+            d = self._spec(name)
+            if len(b) == 0:
+                continue
+            obs, task = self._obs_task(name, b.obs, b.task_idx)
+            n = obs.shape[0]
+            nobs = self._float(b.next_obs, (n, d.obs_dim), name, "next_obs")
+            act = self._float(b.action, (n, d.action_dim), name, "action")
+            rew = self._float(b.reward, (n,), name, "reward")
+            term = self._float(b.terminated, (n,), name, "terminated")
+            onehot = self._onehot[name][task]
+            counts += np.bincount(
+                np.asarray(b.task_idx).reshape(-1) + self.offsets[name], minlength=counts.size
+            )
+            groups.append(
+                {
+                    "name": name,
+                    "task": task,
+                    "gidx": task + self.offsets[name],
+                    "obs": obs,
+                    "nobs": nobs,
+                    "x": torch.cat([obs, onehot], dim=1),
+                    "nx": torch.cat([nobs, onehot], dim=1),
+                    "act": act,
+                    "rew": rew,
+                    "term": term,
+                }
+            )
+        if not groups:
+            raise ValueError("update needs at least one sample")
+        n_total = float(sum(g["obs"].shape[0] for g in groups))
+        cfg = self.cfg
+        log_alpha = torch.stack(self._alpha_params)
+        alpha = log_alpha.detach().exp()
+
+        # Critic step. Targets need no graph.
+        with torch.no_grad():
+            next_out = self.actor([(g["name"], g["nobs"], g["task"]) for g in groups])
+            for g, (mean, log_std) in zip(groups, next_out, strict=True):
+                a2, logp2 = Actor.sample(mean, log_std, self._update_gen)
+                q_targ = self.critic_targets[g["name"]](
+                    torch.cat([g["nx"], a2], dim=1), g["task"]
+                ).amin(0)
+                soft = q_targ - alpha[g["gidx"]] * logp2
+                g["y"] = g["rew"] + cfg.gamma * (1.0 - g["term"]) * soft
+        critic_sum = 0.0
+        q_sum = 0.0
+        for g in groups:
+            q = self.critics[g["name"]](torch.cat([g["x"], g["act"]], dim=1), g["task"])
+            critic_sum = critic_sum + (q - g["y"]).pow(2).sum()
+            q_sum = q_sum + q.detach().sum()
+        critic_loss = critic_sum / n_total
+        self._step(self.critic_opt, self._critic_params, critic_loss)
+
+        # Actor step, through the just-updated critics. Gradients are taken for the actor's
+        # parameters only: the critics' weight gradients would be discarded anyway.
+        outs = self.actor([(g["name"], g["obs"], g["task"]) for g in groups])
+        actor_sum = 0.0
+        logps = []
+        for g, (mean, log_std) in zip(groups, outs, strict=True):
+            a, logp = Actor.sample(mean, log_std, self._update_gen)
+            q_pi = self.critics[g["name"]](torch.cat([g["x"], a], dim=1), g["task"]).amin(0)
+            actor_sum = actor_sum + (alpha[g["gidx"]] * logp - q_pi).sum()
+            logps.append(logp.detach())
+        actor_loss = actor_sum / n_total
+        self._step(self.actor_opt, self._actor_params, actor_loss)
+
+        # Temperature step, per task; tasks without rows keep a None gradient.
+        gidx = torch.cat([g["gidx"] for g in groups])
+        logp_all = torch.cat(logps)
+        alpha_loss = -(log_alpha[gidx] * (logp_all + self.target_entropy[gidx])).sum() / n_total
+        self._step(self.alpha_opt, self._alpha_params, alpha_loss, keep=counts > 0)
+
+        with torch.no_grad():
+            tau = cfg.tau
+            for g in groups:
+                online = self.critics[g["name"]].parameters()
+                for tp, p in zip(self.critic_targets[g["name"]].parameters(), online, strict=True):
+                    tp.mul_(1.0 - tau).add_(p, alpha=tau)
+
+        self.updates += 1
+        self.samples += counts
+        present = torch.from_numpy(np.flatnonzero(counts)).to(self.device)
+        stats = torch.stack(
+            [
+                critic_loss.detach(),
+                actor_loss.detach(),
+                alpha_loss.detach(),
+                alpha[present].mean(),
+                -logp_all.mean(),
+                q_sum / (2.0 * n_total),
+            ]
+        ).tolist()
+        keys = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q")
+        return dict(zip(keys, stats, strict=True))
+
+    def _step(
+        self,
+        opt: torch.optim.Optimizer,
+        params: list[torch.Tensor],
+        loss: torch.Tensor,
+        keep: np.ndarray | None = None,
+    ) -> None:
+        """Set ``params``' gradients of ``loss`` (None where unused or not kept), clip, step."""
+        grads = torch.autograd.grad(loss, params, allow_unused=True)
+        live = []
+        for i, (p, g) in enumerate(zip(params, grads, strict=True)):
+            if keep is not None and not keep[i]:
+                g = None
+            p.grad = g
+            if g is not None:
+                live.append(p)
+        if self.cfg.grad_clip > 0 and live:
+            torch.nn.utils.clip_grad_norm_(live, self.cfg.grad_clip)
+        opt.step()
+
+    # ------------------------------------------------------------------ state
+
+    def _meta(self) -> dict:
+        return {
+            "arch": self.arch,
+            "num_ids": self.num_ids,
+            "domains": [dataclasses.asdict(d) for d in self.domains.values()],
+        }
+
+    def state_dict(self) -> dict:
+        """Everything for an exact resume. Tensors are references (as in torch's
+        ``state_dict``): serialise or deep-copy before further updates."""
+        return {
+            "meta": self._meta(),
+            "actor": self.actor.state_dict(),
+            "critics": self.critics.state_dict(),
+            "critic_targets": self.critic_targets.state_dict(),
+            "log_alpha": self.log_alpha.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+            "act_rng": self._act_gen.get_state(),
+            "update_rng": self._update_gen.get_state(),
+            "updates": self.updates,
+            "samples": self.samples.copy(),
+        }
+
+    def load_state_dict(self, d: dict) -> None:
+        """Restore a `state_dict` of a learner with the same architecture and domains."""
+        meta = self._meta()
+        got = dict(d["meta"])
+        got["domains"] = [
+            {k: (tuple(v) if isinstance(v, list) else v) for k, v in dom.items()}
+            for dom in got["domains"]
+        ]
+        if got != meta:
+            raise ValueError(
+                f"learner state is for arch {got.get('arch')!r} with domains "
+                f"{[x['name'] for x in got['domains']]}, num_ids {got.get('num_ids')}; "
+                f"this learner is arch {meta['arch']!r}, domains {list(self.domains)}, "
+                f"num_ids {self.num_ids}"
+            )
+        self.actor.load_state_dict(d["actor"])
+        self.critics.load_state_dict(d["critics"])
+        self.critic_targets.load_state_dict(d["critic_targets"])
+        self.log_alpha.load_state_dict(d["log_alpha"])
+        self.actor_opt.load_state_dict(d["actor_opt"])
+        self.critic_opt.load_state_dict(d["critic_opt"])
+        self.alpha_opt.load_state_dict(d["alpha_opt"])
+        self._act_gen.set_state(d["act_rng"])
+        self._update_gen.set_state(d["update_rng"])
+        self.updates = int(d["updates"])
+        self.samples = np.asarray(d["samples"], np.int64).copy()
