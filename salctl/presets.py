@@ -47,7 +47,7 @@ PRESETS: dict[str, RunConfig] = {
         ),
         sac=SACConfig(batch_size=256, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4),
         train=TrainConfig(
-            epochs=10, steps_per_epoch=2000, warmup_steps=1000, buffer_capacity=100_000,
+            epochs=12, steps_per_epoch=3000, warmup_steps=1000, buffer_capacity=100_000,
             eval_episodes=5, max_episode_steps=200, latent_states=64,
         ),
     ),
