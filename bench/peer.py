@@ -6,7 +6,8 @@ steps, one process after the other. Prints success at equal env steps and wall t
 
 Both use 2 x 256 actor and critic layers, batch 256, Adam 3e-4, gamma 0.99, tau 0.005, one
 gradient step per env step after 1,000 random steps, 200-step episodes, a learned temperature
-(target entropy -|A|), deterministic evaluation on the same seeded evaluation episodes.
+(target entropy -|A|), and the same evaluation protocol: deterministic actions, an episode
+ends at its first success, fixed-seed evaluation episodes (each tool its own seeds).
 """
 
 from __future__ import annotations

@@ -98,3 +98,40 @@ def test_bad_input_fails_before_any_row(cli, tmp_path, args, message):
 def test_unknown_run_is_one_line(cli, tmp_path):
     res = cli("runs", "show", "abc", "--db", str(tmp_path / "r.db"))
     assert res.code == 2 and "abc" in res.err and res.err.count("\n") == 1
+
+
+@pytest.mark.slow
+def test_crash_marks_the_run_failed_and_resume_completes_it(cli, tmp_path, monkeypatch):
+    import math
+
+    from salctl.sac import MultiTaskSAC
+
+    db = str(tmp_path / "r.db")
+    args = ("--config", "mini", "--tasks", "mw/reach-v3,fk/slide-cabinet", "--device", "cpu", "--db", db)
+    ref = json.loads(cli("train", *args, "--json").out)
+
+    real = MultiTaskSAC.update
+
+    def poisoned(self, batches):
+        stats = real(self, batches)
+        if self.updates > 15:  # inside epoch 2 of mini
+            stats["actor_loss"] = math.nan
+        return stats
+
+    monkeypatch.setattr(MultiTaskSAC, "update", poisoned)
+    res = cli("train", *args, "--json")
+    assert res.code == 2 and "training diverged at epoch 2" in res.err
+    runs = json.loads(cli("runs", "list", "--db", db, "--json").out)
+    failed = next(r for r in runs if r["run_id"] != ref["run_id"])
+    assert failed["status"] == "failed" and "actor_loss is nan" in failed["error"]
+    assert failed["epochs_done"] == 1  # the finished epoch is kept
+
+    monkeypatch.setattr(MultiTaskSAC, "update", real)
+    res = cli("train", "--resume", failed["run_id"], "--db", db, "--json")
+    assert res.code == 0, res.err
+    resumed = json.loads(res.out)
+    assert resumed["status"] == "completed" and resumed["final"] == ref["final"]
+    a = json.loads(cli("runs", "show", ref["run_id"], "--db", db, "--json").out)["epochs"]
+    b = json.loads(cli("runs", "show", failed["run_id"], "--db", db, "--json").out)["epochs"]
+    strip = lambda es: [{k: v for k, v in e.items() if k != "wall_time_s"} for e in es]  # noqa: E731
+    assert strip(a) == strip(b)
