@@ -13,7 +13,6 @@ import argparse
 import json
 import os
 import time
-import warnings
 
 import numpy as np
 
@@ -47,18 +46,18 @@ def raw_mw(task: str):
 def raw_fk():
     import gymnasium as gym
 
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*Adroit.*")
-        import gymnasium_robotics
+    from salctl.envs.fk import _kitchen_class
 
-    gym.register_envs(gymnasium_robotics)
-    return gym.make("FrankaKitchen-v1", max_episode_steps=10**9)
+    _kitchen_class()  # imports gymnasium-robotics with its Adroit notice silenced
+    # What a user of gymnasium-robotics gets, without the passive checker's per-step warnings.
+    return gym.make("FrankaKitchen-v1", max_episode_steps=10**9, disable_env_checker=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="steps per single-env measurement")
     ap.add_argument("--vec-steps", type=int, default=200, help="vector steps (all ten tasks)")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; the best of each is kept")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
@@ -71,9 +70,11 @@ def main() -> None:
         steps = args.steps if domain == "mw" else max(args.steps // 4, 100)
         for task in tasks:
             raw = raw_mw(task) if domain == "mw" else raw_fk()
-            raw_sps = _rate(raw, steps, dim, raw_limit=500)
             ours = make_env(domain, task, seed=0)
-            our_sps = _rate(ours, steps, dim)
+            raw_sps = our_sps = 0.0
+            for _ in range(args.rounds):  # alternate, so background load hits both alike
+                raw_sps = max(raw_sps, _rate(raw, steps, dim, raw_limit=500))
+                our_sps = max(our_sps, _rate(ours, steps, dim))
             rows.append({
                 "what": "single", "domain": domain, "task": task, "raw_sps": round(raw_sps, 1),
                 "ours_sps": round(our_sps, 1), "overhead_pct": round(100 * (raw_sps / our_sps - 1), 1),
