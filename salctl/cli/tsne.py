@@ -1,0 +1,32 @@
+"""`salctl tsne`: the paper's Figure 7 from a run's stored latents."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from salctl.cli._out import console, print_json
+from salctl.cli.train import DB_OPTION
+
+
+def tsne(
+    run: str = typer.Option(..., "--run", help="Run id (see `salctl runs list`)."),
+    db: str = DB_OPTION,
+    out: Path = typer.Option(Path("figures"), "--out", help="Directory for tsne-RUN_ID.png/.pdf/.json."),
+    perplexity: float = typer.Option(30.0, "--perplexity", min=1.0, help="t-SNE perplexity (must be below the number of stored states)."),
+    seed: int = typer.Option(0, "--seed", help="t-SNE random state."),
+    max_iter: int = typer.Option(1000, "--max-iter", min=250, help="t-SNE iterations."),
+    json_out: bool = typer.Option(False, "--json", help="Print the written paths as a JSON list."),
+) -> None:
+    """t-SNE of the translation-layer and shared-trunk outputs after the first and the last epoch."""
+    from salctl.db import ResultsDB
+    from salctl.reports.tsne import TsneParams, draw
+
+    with ResultsDB(db) as store:
+        paths = draw(store, run, out, TsneParams(perplexity=perplexity, seed=seed, max_iter=max_iter))
+    if json_out:
+        print_json([str(p) for p in paths])
+    else:
+        for p in paths:
+            console().print(f"wrote {p}")
