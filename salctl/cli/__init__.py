@@ -10,7 +10,7 @@ import sys
 
 import typer
 
-from salctl.cli import alignment, envs, runs, train
+from salctl.cli import alignment, envs, report, runs, train, tsne
 from salctl.errors import SalctlError
 
 app = typer.Typer(
@@ -25,6 +25,8 @@ app.command("envs")(envs.envs)
 app.add_typer(alignment.app, name="alignment")
 app.command("train")(train.train)
 app.add_typer(runs.app, name="runs")
+app.add_typer(report.app, name="report")
+app.command("tsne")(tsne.tsne)
 
 
 def main() -> None:

@@ -1,0 +1,132 @@
+"""Success curves: mean success over tasks against env steps per task (paper Figures 2, 3, 6).
+
+One line per procedure (the columns of `salctl.reports.tables`), one figure per domain and one
+for both domains' tasks together, each as PNG and PDF at paper column width. The x axis is the
+training env steps taken in each task (the ``task_env_steps`` counter, averaged over the tasks
+and seeds of the procedure at each epoch), so procedures trained on different numbers of tasks
+share a scale. A seed's curve is its mean success over the figure's tasks at each evaluation;
+the line is the mean over seeds, the band either the min-max over seeds (``range``, as the
+paper) or the 95% stratified-bootstrap interval of the mean over (run, task) scores (``ci``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from salctl.errors import SalctlError
+from salctl.reports.tables import DOMAIN_NAMES, Column, Selection
+
+__all__ = ["BANDS", "Curve", "curves", "plot_curves"]
+
+BANDS = ("range", "ci")
+FIG_SIZE_IN = (3.3, 2.4)
+"""One column of a two-column paper."""
+FONT_PT = 8
+CI_REPS = 1000
+
+
+@dataclass(frozen=True)
+class Curve:
+    """One procedure's line: per evaluation epoch, x (env steps per task), mean and band."""
+
+    label: str
+    epochs: np.ndarray
+    env_steps: np.ndarray
+    mean: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+
+def _curve(sel: Selection, col: Column, tasks: list[str], band: str) -> Curve | None:
+    from salctl.reports.stats import mean, stratified_bootstrap
+
+    ids = {r.run_id: r.seed for r in col.runs}
+    f = sel.frame
+    f = f[f["run_id"].isin(list(ids)) & f["task"].isin(tasks)]
+    if f.empty:
+        return None
+    # Runs merged in one column (one per domain) are one seed: group by the seed value.
+    per_seed = f.groupby(["seed", "epoch"]).agg(
+        success=("success_rate", "mean"), steps=("task_env_steps", "mean")
+    )
+    by_epoch = per_seed.groupby(level="epoch")
+    epochs = np.array(sorted(f["epoch"].unique()))
+    mu = by_epoch["success"].mean().reindex(epochs).to_numpy()
+    steps = by_epoch["steps"].mean().reindex(epochs).to_numpy()
+    if band == "range":
+        low = by_epoch["success"].min().reindex(epochs).to_numpy()
+        high = by_epoch["success"].max().reindex(epochs).to_numpy()
+    else:
+        low, high = np.empty_like(mu), np.empty_like(mu)
+        for i, (_, at) in enumerate(f.groupby("epoch", sort=True)):
+            per_task = [g["success_rate"].to_numpy() for _, g in at.groupby("task")]
+            ci = stratified_bootstrap(per_task, mean, reps=CI_REPS, seed=i)
+            low[i], high[i] = ci.low, ci.high
+    return Curve(col.label, epochs, steps, mu, low, high)
+
+
+def curves(sel: Selection, tasks: list[str], band: str = "range") -> list[Curve]:
+    """One `Curve` per procedure that trained any of ``tasks``."""
+    if band not in BANDS:
+        raise SalctlError(f"unknown band {band!r}; valid bands: {', '.join(BANDS)}")
+    out = [_curve(sel, c, tasks, band) for c in sel.columns]
+    return [c for c in out if c is not None]
+
+
+def _figure(lines: list[Curve], title: str, band: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=FIG_SIZE_IN)
+    for i, c in enumerate(lines):
+        color = f"C{i % 10}"
+        ax.plot(c.env_steps, c.mean, color=color, lw=1.2, marker="o" if len(c.epochs) < 3 else None,
+                ms=3, label=c.label)
+        ax.fill_between(c.env_steps, c.low, c.high, color=color, alpha=0.2, lw=0)
+    ax.set_xlabel("env steps per task")
+    ax.set_ylabel("mean success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title)
+    ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
+    ax.grid(alpha=0.3, lw=0.5)
+    shade = "min-max over seeds" if band == "range" else "95% bootstrap CI"
+    ax.legend(title=f"shaded: {shade}", loc="best", frameon=False)
+    fig.tight_layout()
+    return fig
+
+
+def plot_curves(sel: Selection, out: Path, band: str = "range") -> list[Path]:
+    """Write ``curves_<mw|fk|all>.png`` and ``.pdf`` under ``out``; returns the paths written.
+
+    The combined figure (``all``) is drawn when the runs span both domains.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    figures = [(d, sel.domain_tasks(d), DOMAIN_NAMES[d]) for d in DOMAIN_NAMES if sel.domain_tasks(d)]
+    if len(figures) > 1:
+        figures.append(("all", list(sel.tasks), " + ".join(DOMAIN_NAMES.values())))
+    paths: list[Path] = []
+    style = {
+        "font.size": FONT_PT, "axes.titlesize": FONT_PT, "axes.labelsize": FONT_PT,
+        "xtick.labelsize": 7, "ytick.labelsize": 7, "legend.fontsize": 7,
+        "legend.title_fontsize": 7, "pdf.fonttype": 42,
+    }  # fmt: skip
+    with plt.rc_context(style):
+        for name, tasks, title in figures:
+            lines = curves(sel, tasks, band)
+            fig = _figure(lines, f"{title} ({len(tasks)} tasks)", band)
+            for suffix in ("png", "pdf"):
+                path = out / f"curves_{name}.{suffix}"
+                fig.savefig(path, dpi=300)
+                paths.append(path)
+            plt.close(fig)
+    return paths

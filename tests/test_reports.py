@@ -1,0 +1,370 @@
+"""`salctl report`: exact table values from a database of known curves, the IQM and its
+stratified bootstrap, success-curve images, the error paths, and one real `mini` run."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+
+import numpy as np
+import pytest
+
+from salctl.db import ResultsDB
+from salctl.records import EpochRecord, TaskEpoch
+from salctl.reports.stats import iqm, mean, stratified_bootstrap
+from salctl.reports.tables import procedure_label
+
+REACH, PUSH, MICRO = "mw/reach-v3", "mw/push-v3", "fk/microwave"
+
+# (arch, alignment, ratio, seed, millions of samples per task per epoch,
+#  {task: successes out of 10 at epochs 1, 2, 3})
+RUNS = [
+    # Single-domain baseline, one run set per domain: one "Single domain" column.
+    ("single", "manual", "50-50", 0, 1.0, {REACH: [5, 9, 10], PUSH: [0, 1, 2]}),
+    ("single", "manual", "50-50", 1, 1.0, {REACH: [10, 10, 10], PUSH: [0, 1, 2]}),
+    ("single", "manual", "50-50", 0, 1.0, {MICRO: [9, 9, 9]}),
+    ("single", "manual", "50-50", 1, 1.0, {MICRO: [0, 0, 9]}),
+    # SAL 50/50: seed 2 never reaches 0.9 on reach; no seed reaches it on push.
+    ("sal", "manual", "50-50", 0, 0.5, {REACH: [9, 9, 9], PUSH: [0, 1, 2], MICRO: [0, 0, 10]}),
+    ("sal", "manual", "50-50", 1, 0.5, {REACH: [0, 9, 9], PUSH: [0, 1, 2], MICRO: [0, 0, 9]}),
+    ("sal", "manual", "50-50", 2, 0.5, {REACH: [0, 0, 0], PUSH: [0, 1, 2], MICRO: [0, 9, 9]}),
+    ("sal", "manual", "high-fk", 0, 1.0, {REACH: [0, 0, 9], PUSH: [9, 9, 9], MICRO: [10, 10, 10]}),
+]  # fmt: skip
+SD, SAL, HFK = "Single domain", "FK&MW(50/50)", "High FK"
+
+
+def _add_run(store: ResultsDB, arch, alignment, ratio, seed, per_epoch, curves, epochs=3) -> str:
+    tasks = list(curves)
+    cfg = {"arch": arch, "alignment": alignment, "ratio": ratio, "seed": seed, "tasks": tasks,
+           "preset": "mini"}  # fmt: skip
+    run_id = store.create_run(
+        cfg, alignment_ids={t: i for i, t in enumerate(tasks)}, run_dir="runs/x", device="cpu",
+        versions={}, epochs_planned=3,
+    )
+    for e in range(1, epochs + 1):
+        store.record_epoch(
+            run_id,
+            EpochRecord(
+                epoch=e, env_steps=100 * e * len(tasks), gradient_steps=10 * e, wall_time_s=1.0,
+                shares={"mw": 0.5, "fk": 0.5},
+                tasks=tuple(
+                    TaskEpoch(t, curves[t][e - 1], 10, 0.0, 100 * e, round(per_epoch * e * 1e6))
+                    for t in tasks
+                ),
+            ),
+        )
+    store.finish_run(run_id, "completed")
+    return run_id
+
+
+@pytest.fixture
+def db(tmp_path) -> str:
+    path = str(tmp_path / "results.db")
+    with ResultsDB(path) as store:
+        for spec in RUNS:
+            _add_run(store, *spec)
+        # A run that never finished an epoch is left out of every report.
+        _add_run(store, "sal", "manual", "50-50", 9, 0.5, {REACH: [9, 9, 9]}, epochs=0)
+    return path
+
+
+def _long(cli, db, *args) -> list[dict]:
+    res = cli("report", "tables", "--db", db, "--format", "json", *args)
+    assert res.code == 0, res.err
+    return json.loads(res.out)
+
+
+def _index(rows, table):
+    return {(r["task"], r["procedure"]): r for r in rows if r["table"] == table}
+
+
+# -- labels ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "arch, alignment, ratio, show, label",
+    [
+        ("single", "manual", "50-50", False, "Single domain"),
+        ("sal", "unique", "50-50", False, "FK&MW(50/50)"),
+        ("sal", "manual", "50-50", True, "FK&MW(50/50) (MTA)"),
+        ("sal", "manual", "high-fk", False, "High FK"),
+        ("sal", "random-2", "high-mw", True, "High MW (random-2)"),
+        ("pad-max", "unique", "50-50", False, "pad-max / unique / 50-50"),
+        ("trans-max", "alignments/mine.yaml", "high-mw", False, "trans-max / mine / high-mw"),
+    ],
+)
+def test_procedure_label(arch, alignment, ratio, show, label):
+    assert procedure_label(arch, alignment, ratio, show_alignment=show) == label
+
+
+# -- tables ----------------------------------------------------------------------------------
+
+
+def test_json_long_form_exact(cli, db):
+    rows = _long(cli, db)
+    assert {r["table"] for r in rows} == {"table1", "table4", "table5", "success"}
+    keys = {"table", "task", "procedure", "arch", "alignment", "ratio", "seeds", "seeds_reached", "value"}
+    for r in rows:
+        assert keys <= set(r)
+    t4 = _index(rows, "table4")
+    got = {k: (r["value"], r["seeds_reached"], r["seeds"]) for k, r in t4.items() if k[0] != "total"}
+    assert got == {
+        (REACH, SD): (1.5, 2, 2), (PUSH, SD): (0.0, 0, 2),
+        (REACH, SAL): (0.75, 2, 3), (PUSH, SAL): (0.0, 0, 3),
+        (REACH, HFK): (3.0, 1, 1), (PUSH, HFK): (1.0, 1, 1),
+    }  # fmt: skip
+    assert t4["total", SD]["value"] == 1.5 and t4["total", SAL]["value"] == 0.75
+    assert t4["total", HFK] | {} == {
+        "table": "table4", "task": "total", "procedure": HFK, "arch": "sal", "alignment": "manual",
+        "ratio": "high-fk", "seeds": 1, "seeds_reached": None, "value": 4.0, "tasks": 2,
+        "tasks_reached": 2,
+    }  # fmt: skip
+    assert t4[REACH, SAL] == {
+        "table": "table4", "task": REACH, "procedure": SAL, "arch": "sal", "alignment": "manual",
+        "ratio": "50-50", "seeds": 3, "seeds_reached": 2, "value": 0.75,
+    }  # fmt: skip
+    t5 = _index(rows, "table5")
+    assert t5[MICRO, SD]["value"] == 2.0 and t5[MICRO, SD]["seeds_reached"] == 2
+    assert t5[MICRO, SAL]["value"] == 4 / 3 and t5[MICRO, SAL]["seeds_reached"] == 3
+    assert t5[MICRO, HFK]["value"] == 1.0
+    assert [r["task"] for r in rows if r["table"] == "table5" and r["procedure"] == SD] == [MICRO, "total"]
+    t1 = _index(rows, "table1")
+    assert {p for _, p in t1} == {"Single env", "SAL (MTA)", "High FK"}
+    assert t1["total", "Single env"]["value"] == 3.5
+    assert t1["total", "SAL (MTA)"]["value"] == pytest.approx(0.75 + 4 / 3)
+    assert t1["total", "High FK"]["value"] == 5.0
+    # Final success (last epoch), with the IQM over the 3 x 3 (run, task) scores of SAL.
+    s = _index(rows, "success")
+    assert (s[REACH, SAL]["value"], s[REACH, SAL]["min"], s[REACH, SAL]["max"]) == pytest.approx((0.6, 0.0, 0.9))
+    assert s[REACH, SAL]["seeds_reached"] == 2 and s[PUSH, SD]["value"] == pytest.approx(0.2)
+    # sorted: 0, .2, .2, .2, .9, .9, .9, .9, 1; drop 2 at each end: mean(.2, .2, .9, .9, .9)
+    agg = s["iqm:all", SAL]
+    assert agg["value"] == pytest.approx(0.62) and agg["ci_low"] <= 0.62 <= agg["ci_high"]
+    assert agg["tasks"] == 3 and agg["seeds"] == 3
+    assert ("iqm:all", SD) in s and s["iqm:fk", SD]["value"] == pytest.approx(0.9)
+
+
+def test_markdown_marks_what_beats_the_baseline(cli, db):
+    res = cli("report", "tables", "--db", db)
+    assert res.code == 0, res.err
+    md = res.out
+    t1 = md[md.index("### table1"):md.index("### table4")]
+    assert "| Single env | SAL (MTA) | High FK |" in t1
+    assert f"| {REACH} | 1.5 (2/2) | **0.75** (2/3) | 3.0 (1/1) |" in t1
+    assert f"| {PUSH} | 0.0 (0/2) | 0.0 (0/3) | 1.0 (1/1) |" in t1  # baseline 0: not marked
+    assert f"| {MICRO} | 2.0 (2/2) | **1.3** (3/3) | **1.0** (1/1) |" in t1
+    assert "| total | 3.5 | 2.1 | 5.0 |" in t1
+    t4 = md[md.index("### table4"):md.index("### table5")]
+    assert f"| task | {SD} | {SAL} | {HFK} |" in t4 and "**" not in t4
+    assert "| total | 1.5 | 0.75 | 4.0 |" in t4
+    assert "| IQM all |" in md and "0.62 [" in md
+
+
+def test_csv_parses_back(cli, db, tmp_path):
+    out = tmp_path / "csv"
+    res = cli("report", "tables", "--db", db, "--format", "csv", "--out", str(out))
+    assert res.code == 0, res.err
+    assert res.out.split() == [str(out / f"{n}.csv") for n in ("table1", "table4", "table5", "success")]
+    rows = list(csv.DictReader(io.StringIO((out / "table4.csv").read_text())))
+    assert [r["task"] for r in rows] == [REACH, PUSH, "total"]
+    assert float(rows[0][SAL]) == 0.75 and rows[0][f"{SAL} seeds"] == "2/3"
+    assert float(rows[1][SD]) == 0.0 and rows[1][f"{SD} seeds"] == "0/2"
+    assert float(rows[2][HFK]) == 4.0
+    t5 = list(csv.DictReader(io.StringIO((out / "table5.csv").read_text())))
+    assert float(t5[0][SAL]) == 4 / 3
+    printed = cli("report", "tables", "--db", db, "--format", "csv").out
+    assert printed.startswith("# table1\n") and "# success\n" in printed
+
+
+def test_latex_bold_and_escaping(cli, db, tmp_path):
+    res = cli("report", "tables", "--db", db, "--format", "latex", "--out", str(tmp_path))
+    assert res.code == 0, res.err
+    tex = (tmp_path / "table1.tex").read_text()
+    assert r"\textbf{0.75} (2/3)" in tex and r"\textbf{1.3} (3/3)" in tex
+    assert r"\begin{tabular}{lrrr}" in tex and r"\toprule" in tex
+    assert "\x00" not in tex and "\x01" not in tex
+    t4 = (tmp_path / "table4.tex").read_text()
+    assert r"FK\&MW(50/50)" in t4 and r"\textbf" not in t4 and r"mw/reach-v3" in t4
+    assert r"\label{tab:table4}" in t4 and r"\%" in t4
+
+
+def test_threshold_and_filters(cli, db):
+    # At 0.5, single seed 0 reaches reach at epoch 1 (5/10): mean (1 + 1) / 2.
+    t4 = _index(_long(cli, db, "--threshold", "0.5"), "table4")
+    assert t4[REACH, SD]["value"] == 1.0
+    rows = _long(cli, db, "--arch", "sal", "--ratio", "high-fk")
+    assert {r["procedure"] for r in rows} == {HFK}
+    rows = _long(cli, db, "--arch", "single")
+    assert {r["table"] for r in rows} == {"table1", "table4", "table5", "success"}
+    with ResultsDB(db) as store:
+        ids = [r["run_id"] for r in store.list_runs(arch="sal", ratio="50-50")][:2]
+    rows = _long(cli, db, "--runs", ",".join(ids))
+    assert _index(rows, "table4")[REACH, SAL]["seeds"] == 2
+
+
+def test_two_sal_alignments_get_named(cli, tmp_path):
+    path = str(tmp_path / "two.db")
+    with ResultsDB(path) as store:
+        _add_run(store, "sal", "manual", "50-50", 0, 1.0, {REACH: [9, 9, 9]})
+        _add_run(store, "sal", "unique", "50-50", 0, 1.0, {REACH: [0, 9, 9]})
+        _add_run(store, "pad-max", "unique", "50-50", 0, 1.0, {REACH: [0, 0, 9]})
+    t4 = _index(_long(cli, path), "table4")
+    assert t4[REACH, "FK&MW(50/50) (MTA)"]["value"] == 1.0
+    assert t4[REACH, "FK&MW(50/50) (unique)"]["value"] == 2.0
+    assert t4[REACH, "pad-max / unique / 50-50"]["value"] == 3.0
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--arch", "pad-heads"], "no runs in {db} match --arch pad-heads"),
+        (["--runs", "nope"], "no run 'nope' in {db}"),
+        (["--format", "xls"], "unknown format 'xls'"),
+        (["--threshold", "0"], "--threshold must be in (0, 1]"),
+    ],
+)
+def test_table_errors(cli, db, args, message):
+    res = cli("report", "tables", "--db", db, *args)
+    assert res.code == 2 and res.out == ""
+    assert message.format(db=db) in res.err and len(res.err.strip().splitlines()) == 1
+
+
+def test_empty_or_missing_database(cli, tmp_path):
+    missing = tmp_path / "missing.db"
+    for cmd in ("tables", "curves"):
+        res = cli("report", cmd, "--db", str(missing), "--out", str(tmp_path / "o"))
+        assert res.code == 2
+        assert res.err.strip() == f"salctl: error: no runs in {missing}; train some with salctl train"
+    assert not missing.exists()  # reporting does not create a database
+    empty = tmp_path / "empty.db"
+    ResultsDB(str(empty)).close()
+    res = cli("report", "tables", "--db", str(empty))
+    assert res.code == 2 and "no runs in" in res.err
+    with ResultsDB(str(empty)) as store:
+        _add_run(store, "sal", "manual", "50-50", 0, 1.0, {REACH: [9]}, epochs=0)
+    res = cli("report", "curves", "--db", str(empty))
+    assert res.code == 2 and "have no finished epoch yet" in res.err
+
+
+# -- statistics ------------------------------------------------------------------------------
+
+
+def test_iqm_hand_checked():
+    assert iqm(np.arange(8.0)) == 3.5  # drop 0, 1 and 6, 7
+    assert iqm(np.array([[0.0, 1, 2, 3], [4, 5, 6, 100]]).ravel()) == 3.5
+    assert iqm(np.array([1.0, 2, 3])) == 2.0  # int(0.75) = 0: plain mean
+    assert stratified_bootstrap(np.array([[0.0, 4], [1, 5], [2, 6], [3, 7]])).point == 3.5
+
+
+def test_stratified_bootstrap_hand_checked():
+    # Runs identical within each task: every resample is the data itself.
+    same = np.array([[0.2, 0.5, 0.9]] * 4)
+    ci = stratified_bootstrap(same)
+    # 12 scores, 3 dropped at each end: mean(0.2, 0.5, 0.5, 0.5, 0.5, 0.9)
+    assert (ci.point, ci.low, ci.high) == pytest.approx((3.1 / 6,) * 3)
+    # One task, runs (0, 1): resample means 0, 0.5, 1 with probability 1/4, 1/2, 1/4.
+    ci = stratified_bootstrap([[0.0, 1.0]], mean, reps=4000, seed=3)
+    assert (ci.point, ci.low, ci.high) == (0.5, 0.0, 1.0)
+    # Stratified: a task's runs are never mixed with another's, so with tasks (0, 0) and
+    # (1, 1) the mean of every resample is exactly 0.5.
+    ci = stratified_bootstrap([[0.0, 0.0], [1.0, 1.0]], mean)
+    assert (ci.low, ci.high) == (0.5, 0.5)
+
+
+def test_stratified_bootstrap_properties():
+    rng = np.random.default_rng(0)
+    few = rng.uniform(size=(3, 5))
+    many = rng.uniform(size=(30, 5))
+    a, b = stratified_bootstrap(few, seed=7), stratified_bootstrap(few, seed=7)
+    assert a == b  # reproducible with the seed
+    assert stratified_bootstrap(few, seed=8) != a
+    for scores in (few, many):
+        ci = stratified_bootstrap(scores)
+        assert ci.low <= ci.point <= ci.high
+    assert (lambda c: c.high - c.low)(stratified_bootstrap(many)) < a.high - a.low
+    ragged = stratified_bootstrap([[0.1, 0.3], [0.5], [0.7, 0.8, 0.9]])
+    assert ragged.point == pytest.approx(np.mean([0.3, 0.5, 0.7, 0.8]))
+
+
+def test_matches_rliable():
+    rliable = pytest.importorskip("rliable.library")
+    metrics = pytest.importorskip("rliable.metrics")
+    scores = np.random.default_rng(1).uniform(size=(6, 4))
+    np.random.seed(0)  # rliable draws from numpy's global generator
+    point, interval = rliable.get_interval_estimates(
+        {"x": scores}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=5000
+    )
+    ours = stratified_bootstrap(scores, reps=5000)
+    assert ours.point == pytest.approx(point["x"][0], abs=1e-12)
+    assert ours.low == pytest.approx(interval["x"][0][0], abs=0.02)
+    assert ours.high == pytest.approx(interval["x"][1][0], abs=0.02)
+
+
+# -- curves ----------------------------------------------------------------------------------
+
+
+def _check_images(paths):
+    import matplotlib.image
+
+    for p in paths:
+        assert p.exists() and p.stat().st_size > 0
+        if p.suffix == ".png":
+            img = matplotlib.image.imread(p)
+            h, w = img.shape[:2]
+            assert w == pytest.approx(3.3 * 300, abs=2) and h > 300
+        else:
+            assert p.read_bytes().startswith(b"%PDF")
+
+
+@pytest.mark.parametrize("band", ["range", "ci"])
+def test_curves_images(cli, db, tmp_path, band):
+    out = tmp_path / "fig"
+    res = cli("report", "curves", "--db", db, "--out", str(out), "--band", band, "--json")
+    assert res.code == 0, res.err
+    paths = [out / f"curves_{d}.{s}" for d in ("mw", "fk", "all") for s in ("png", "pdf")]
+    assert json.loads(res.out) == [str(p) for p in paths]
+    _check_images(paths)
+
+
+def test_curve_values(db):
+    from salctl.reports.curves import curves
+    from salctl.reports.tables import select
+
+    sel = select(db, arch="sal", ratio="50-50")
+    (c,) = curves(sel, [REACH], "range")
+    assert list(c.epochs) == [1, 2, 3] and list(c.env_steps) == [100, 200, 300]
+    assert c.mean == pytest.approx([0.3, 0.6, 0.6])
+    assert list(c.low) == [0.0, 0.0, 0.0] and c.high == pytest.approx([0.9, 0.9, 0.9])
+    res = select(db, arch="sal", ratio="50-50")
+    (c,) = curves(res, [REACH, PUSH, MICRO], "ci")
+    assert np.all(c.low <= c.mean + 1e-12) and np.all(c.mean <= c.high + 1e-12)
+
+
+def test_curve_band_error(cli, db):
+    res = cli("report", "curves", "--db", db, "--band", "sd")
+    assert res.code == 2 and "unknown band 'sd'" in res.err
+
+
+# -- end to end ------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_mini_run_tables_and_curves(cli, tmp_path):
+    db = str(tmp_path / "r.db")
+    res = cli("train", "--config", "mini", "--tasks", "mw/reach-v3,fk/microwave", "--db", db,
+              "--device", "cpu", "--json")  # fmt: skip
+    assert res.code == 0, res.err
+    md = cli("report", "tables", "--db", db)
+    assert md.code == 0, md.err
+    assert "### table4" in md.out and "### table5" in md.out and "FK&MW(50/50)" in md.out
+    rows = _long(cli, db)
+    t4 = _index(rows, "table4")
+    assert t4["mw/reach-v3", SAL]["seeds"] == 1
+    assert _index(rows, "table5")["fk/microwave", SAL]["seeds"] == 1
+    out = tmp_path / "fig"
+    res = cli("report", "curves", "--db", db, "--out", str(out), "--json")
+    assert res.code == 0, res.err
+    from pathlib import Path
+
+    _check_images([Path(p) for p in json.loads(res.out)])
