@@ -17,20 +17,36 @@ import time
 import numpy as np
 
 
-def _rate(env, steps: int, action_dim: int, raw_limit: int | None = None) -> float:
-    """Steps/s of random actions, resetting at truncation (or every ``raw_limit`` steps)."""
-    rng = np.random.default_rng(0)
-    acts = rng.uniform(-1, 1, (steps, action_dim)).astype(np.float32)
-    env.reset(seed=0) if raw_limit is None else env.reset()
-    t = 0
-    start = time.perf_counter()
-    for a in acts:
-        _, _, term, trunc, _ = env.step(a)
-        t += 1
-        if term or trunc or (raw_limit is not None and t >= raw_limit):
-            env.reset()
-            t = 0
-    return steps / (time.perf_counter() - start)
+class _Stepper:
+    """Random-action steps of one env, resetting at truncation (or every ``raw_limit`` steps)."""
+
+    def __init__(self, env, action_dim: int, raw_limit: int | None = None):
+        self.env, self.raw_limit, self.t = env, raw_limit, 0
+        self.rng = np.random.default_rng(0)
+        self.dim = action_dim
+        env.reset(seed=0) if raw_limit is None else env.reset()
+
+    def seconds(self, steps: int) -> float:
+        acts = self.rng.uniform(-1, 1, (steps, self.dim)).astype(np.float32)
+        start = time.perf_counter()
+        for a in acts:
+            _, _, term, trunc, _ = self.env.step(a)
+            self.t += 1
+            if term or trunc or (self.raw_limit is not None and self.t >= self.raw_limit):
+                self.env.reset()
+                self.t = 0
+        return time.perf_counter() - start
+
+
+def _compare(raw: _Stepper, ours: _Stepper, steps: int, chunks: int) -> tuple[float, float]:
+    """Steps/s of both, measured in interleaved chunks so that the machine's drifting load
+    falls on both alike."""
+    t_raw = t_ours = 0.0
+    for _ in range(chunks):
+        t_raw += raw.seconds(steps)
+        t_ours += ours.seconds(steps)
+    n = steps * chunks
+    return n / t_raw, n / t_ours
 
 
 def raw_mw(task: str):
@@ -55,9 +71,9 @@ def raw_fk():
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=2000, help="steps per single-env measurement")
+    ap.add_argument("--steps", type=int, default=6000, help="MW steps per single-env measurement (FK: a quarter)")
     ap.add_argument("--vec-steps", type=int, default=200, help="vector steps (all ten tasks)")
-    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; the best of each is kept")
+    ap.add_argument("--chunks", type=int, default=12, help="interleaved raw/ours chunks per task")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
@@ -69,12 +85,9 @@ def main() -> None:
         dim = DOMAINS[domain].action_dim
         steps = args.steps if domain == "mw" else max(args.steps // 4, 100)
         for task in tasks:
-            raw = raw_mw(task) if domain == "mw" else raw_fk()
-            ours = make_env(domain, task, seed=0)
-            raw_sps = our_sps = 0.0
-            for _ in range(args.rounds):  # alternate, so background load hits both alike
-                raw_sps = max(raw_sps, _rate(raw, steps, dim, raw_limit=500))
-                our_sps = max(our_sps, _rate(ours, steps, dim))
+            raw = _Stepper(raw_mw(task) if domain == "mw" else raw_fk(), dim, raw_limit=500)
+            ours = _Stepper(make_env(domain, task, seed=0), dim)
+            raw_sps, our_sps = _compare(raw, ours, max(steps // args.chunks, 1), args.chunks)
             rows.append({
                 "what": "single", "domain": domain, "task": task, "raw_sps": round(raw_sps, 1),
                 "ours_sps": round(our_sps, 1), "overhead_pct": round(100 * (raw_sps / our_sps - 1), 1),

@@ -45,9 +45,6 @@ log = logging.getLogger(__name__)
 CHECKPOINT_KEEP = 2
 """Checkpoints kept in a run directory: the newest, and one to fall back on if it is cut short."""
 
-EVAL_SEED_OFFSET = 1_000_003
-"""Evaluation environments are seeded apart from the training ones."""
-
 
 class TrainingDiverged(SalctlError):
     """A learner statistic became NaN or infinite."""
@@ -166,8 +163,10 @@ class Trainer:
             self._envs[s.name] = TaskVectorEnv(
                 s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
             )
+            # Same construction seed (Meta-World: the same 50 goals per task, built once per
+            # process); every evaluation episode is reset with a seed of its own.
             self._eval_envs[s.name] = TaskVectorEnv(
-                s.name, tasks, self.cfg.seed + EVAL_SEED_OFFSET, t.max_episode_steps, t.vector
+                s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
             )
 
     def close(self) -> None:
@@ -212,13 +211,15 @@ class Trainer:
             old.unlink(missing_ok=True)
         return path
 
-    def resume(self) -> Path | None:
-        """Load the newest readable checkpoint; fall back to an older one if it is cut short."""
+    def resume(self, on_notice: Callable[[str], None] | None = None) -> Path | None:
+        """Load the newest readable checkpoint; fall back to an older one if it is cut short
+        (and say so through ``on_notice``, else the log)."""
+        notice = on_notice or log.warning
         for path in reversed(checkpoints(self.run_dir)):
             try:
                 state = torch.load(path, map_location=self.device, weights_only=False)
             except Exception as e:  # a truncated or corrupt file: any unpickling error
-                log.warning("checkpoint %s is unreadable (%s); falling back to the previous one", path.name, e)
+                notice(f"checkpoint {path.name} is unreadable ({type(e).__name__}); falling back to the previous one")
                 continue
             self.load_state_dict(state)
             return path
