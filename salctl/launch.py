@@ -8,8 +8,10 @@ epoch (the loop's callback), and ends it completed, or failed with its error. `s
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
+import threading
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -53,8 +55,35 @@ def create_run(
     return run_id
 
 
+HEARTBEAT_S = 10.0
+"""Seconds between a worker's heartbeats (shorter when the staleness window is short)."""
+
+
 def worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
+
+
+class Heartbeat:
+    """Refresh a run's heartbeat every ``interval`` seconds from a daemon thread."""
+
+    def __init__(self, db: ResultsDB, run_id: str, interval: float):
+        self._db, self._run_id, self._interval = db, run_id, interval
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._beat, name=f"heartbeat-{run_id}", daemon=True)
+
+    def _beat(self) -> None:
+        while not self._stop.wait(self._interval):
+            # A busy database: the next beat, or the epoch write, will do.
+            with contextlib.suppress(SalctlError):
+                self._db.heartbeat(self._run_id)
+
+    def __enter__(self) -> Heartbeat:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
 
 
 def execute_run(
@@ -64,6 +93,7 @@ def execute_run(
     device: str | None = None,
     stale_after_s: float | None = None,
     force: bool = False,
+    heartbeat_s: float = HEARTBEAT_S,
     on_progress: Callable | None = None,
     on_notice: Callable[[str], None] | None = None,
 ) -> dict:
@@ -82,10 +112,11 @@ def execute_run(
         )
     try:
         cfg = RunConfig.from_dict(row["config"])
-        base = load_alignment(cfg.alignment)
-        alignment = Alignment(base.name, base.path, {**base.ids, **row["alignment_ids"]})
+        # The IDs recorded at creation, not the file: a worker on another machine, or after the
+        # file changed, trains exactly what was planned.
+        alignment = Alignment(cfg.alignment, "database", dict(row["alignment_ids"]))
         trainer = Trainer(cfg, alignment, device or row["device"], Path(row["run_dir"]))
-        ckpt = trainer.resume()
+        ckpt = trainer.resume(notice)
         if ckpt is not None:
             notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")
         removed = db.delete_epochs_after(run_id, trainer.epoch)
@@ -97,11 +128,14 @@ def execute_run(
             if (epoch, kind) not in have:
                 db.add_artifact(run_id, epoch, kind, str(path), meta)
 
-        trainer.run(
-            on_epoch=lambda rec: db.record_epoch(run_id, rec),
-            on_artifact=on_artifact,
-            on_progress=on_progress,
-        )
+        # Beat well inside the staleness window others judge this worker by.
+        interval = heartbeat_s if stale_after_s is None else min(heartbeat_s, max(stale_after_s / 3, 0.1))
+        with Heartbeat(db, run_id, interval):
+            trainer.run(
+                on_epoch=lambda rec: db.record_epoch(run_id, rec),
+                on_artifact=on_artifact,
+                on_progress=on_progress,
+            )
     except BaseException as e:
         msg = str(e) if isinstance(e, SalctlError) else f"{type(e).__name__}: {e}"
         if isinstance(e, KeyboardInterrupt):

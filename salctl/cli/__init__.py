@@ -10,7 +10,7 @@ import sys
 
 import typer
 
-from salctl.cli import alignment, envs, report, runs, train, tsne
+from salctl.cli import alignment, envs, report, runs, sweep, train, tsne
 from salctl.errors import SalctlError
 
 app = typer.Typer(
@@ -27,6 +27,9 @@ app.command("train")(train.train)
 app.add_typer(runs.app, name="runs")
 app.add_typer(report.app, name="report")
 app.command("tsne")(tsne.tsne)
+app.command("sweep")(sweep.sweep)
+app.command("worker")(sweep.worker)
+runs.app.command("resume")(sweep.resume)
 
 
 def main() -> None:

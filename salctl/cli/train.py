@@ -47,9 +47,11 @@ def train(
         else:
             run_id = resume
         with TrainProgress(run_id) as progress:
+            # A resumed run keeps its recorded device unless one is asked for; a run whose
+            # worker still beats is refused (`salctl runs resume --force` takes it anyway).
             result = execute_run(
                 store, run_id, device=device if resume is None or device != "auto" else None,
-                force=resume is not None, on_progress=progress.update, on_notice=progress.notice,
+                stale_after_s=60.0, on_progress=progress.update, on_notice=progress.notice,
             )
     if json_out:
         print_json(result)

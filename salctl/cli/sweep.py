@@ -1,0 +1,159 @@
+"""`salctl sweep` and `salctl worker`: many runs through worker processes, locally or on Ray."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import typer
+
+from salctl.cli._out import console, print_json
+from salctl.cli.train import DB_OPTION
+
+STALE_OPTION = typer.Option(
+    60.0, "--stale-after", min=0.0,
+    help="Seconds without a heartbeat after which a running run counts as abandoned by its worker.",
+)
+
+
+def sweep(
+    spec: Path = typer.Argument(..., help="YAML spec: values (one or a list) for config, arch, alignment, ratio, seed, tasks, epochs."),
+    db: str = DB_OPTION,
+    backend: str = typer.Option("local", "--backend", help="local (worker processes on this machine) or ray."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Local backend: worker processes at once."),
+    address: str | None = typer.Option(None, "--address", help="Ray backend: cluster address (e.g. ray://head:10001); a local Ray when omitted."),
+    cpus_per_run: float = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray backend: CPUs each run declares."),
+    gpus_per_run: float = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares."),
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda, for every run."),
+    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories go. [default: runs/ beside a SQLite file]"),
+    stale_after: float = STALE_OPTION,
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Also restart runs that failed."),
+    json_out: bool = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout."),
+) -> None:
+    """Create the spec's runs that are not in the database yet, then run every unfinished one."""
+    from salctl import sweep as sw
+    from salctl.db import ResultsDB
+    from salctl.errors import SalctlError
+    from salctl.launch import default_runs_dir
+
+    if backend not in sw.BACKENDS:
+        raise SalctlError(f"unknown backend {backend!r}; valid: {', '.join(sw.BACKENDS)}")
+    cfgs = sw.plan(sw.read_spec(spec), str(spec), device)
+    with ResultsDB(db) as store:
+        run_ids, created = sw.ensure_runs(store, cfgs, runs_dir or default_runs_dir(db), device)
+        todo = sw.runnable(store, run_ids, stale_after, retry_failed)
+        err = console(stderr=True)
+        err.print(f"sweep {spec}: {len(run_ids)} runs ({created} new), {len(todo)} to run on {backend}",
+                  soft_wrap=True)
+        table = LiveTable(store, run_ids)
+        with table:
+            if backend == "local":
+                results = sw.run_local(todo, db, workers=workers, device=device,
+                                       stale_after_s=stale_after, on_tick=table.tick)
+            else:
+                results = sw.run_ray(todo, db, address=address, device=device, stale_after_s=stale_after,
+                                     cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, on_tick=table.tick)
+        rows = {r["run_id"]: r for r in store.list_runs(run_ids=run_ids)}
+    codes = {r.run_id: r.exit_code for r in results}
+    outcome = [
+        {"run_id": rid, "status": rows[rid]["status"], "epochs_done": rows[rid]["epochs_done"],
+         "mean_success": rows[rid]["mean_success"], "exit_code": codes.get(rid), "error": rows[rid]["error"]}
+        for rid in run_ids
+    ]
+    failed = [o for o in outcome if o["exit_code"] not in (None, 0)]
+    if json_out:
+        print_json(outcome)
+    else:
+        err.print(f"sweep done: {sum(o['status'] == 'completed' for o in outcome)}/{len(outcome)} completed, "
+                  f"{len(failed)} worker(s) failed", soft_wrap=True)
+    if failed:
+        raise typer.Exit(1)
+
+
+class LiveTable:
+    """Each run's status, epoch and mean success, redrawn on stderr while workers run."""
+
+    def __init__(self, store, run_ids):
+        from rich.live import Live
+
+        self.store, self.run_ids = store, list(run_ids)
+        self.codes: dict[str, int | None] = {}
+        self._last = 0.0
+        self._live = Live(self._render(), console=console(stderr=True), refresh_per_second=2,
+                          transient=False)
+
+    def _render(self):
+        from rich.table import Table
+
+        table = Table(title="sweep")
+        for col in ("run_id", "arch", "alignment", "ratio", "seed", "status", "epoch", "success", "exit"):
+            table.add_column(col, no_wrap=col == "run_id")
+        for r in self.store.list_runs(run_ids=self.run_ids):
+            code = self.codes.get(r["run_id"])
+            success = "-" if r["mean_success"] is None else f"{r['mean_success']:.3f}"
+            table.add_row(r["run_id"], r["arch"], r["alignment"], r["ratio"], str(r["seed"]), r["status"],
+                          f"{r['epochs_done']}/{r['epochs_planned']}", success, "" if code is None else str(code))
+        return table
+
+    def tick(self, codes) -> None:
+        self.codes = dict(codes)
+        now = time.monotonic()
+        if now - self._last >= 1.0 or all(c is not None for c in codes.values()):
+            self._last = now
+            self._live.update(self._render())
+
+    def __enter__(self):
+        self._live.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._live.update(self._render())
+        self._live.__exit__(*exc)
+
+
+def worker(
+    run_id: str = typer.Argument(..., help="The run to execute."),
+    db: str = DB_OPTION,
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    stale_after: float = STALE_OPTION,
+    force: bool = typer.Option(False, "--force", help="Take the run even if its heartbeat is fresh."),
+) -> None:
+    """Claim one run, resume it from its last checkpoint, and train it to the end (one process)."""
+    from salctl.db import ResultsDB
+    from salctl.launch import execute_run
+
+    with ResultsDB(db) as store:
+        try:
+            result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
+                                 on_notice=lambda m: print(m, file=sys.stderr))
+        except Exception as e:  # the run is marked failed; the exit code says so
+            from salctl.errors import SalctlError
+
+            if isinstance(e, SalctlError):
+                raise
+            print(f"salctl: run {run_id} failed: {type(e).__name__}: {e}", file=sys.stderr)
+            raise typer.Exit(1) from None
+    print_json(result)
+
+
+def resume(
+    run_id: str = typer.Argument(..., help="The run to resume (see `salctl runs list`)."),
+    db: str = DB_OPTION,
+    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    stale_after: float = STALE_OPTION,
+    force: bool = typer.Option(False, "--force", help="Do not wait for a stale heartbeat: take the run now."),
+    json_out: bool = typer.Option(False, "--json", help="Print {run_id, status, final} as JSON."),
+) -> None:
+    """Resume a failed or abandoned run from its last checkpoint, in this process."""
+    from salctl.cli._progress import TrainProgress
+    from salctl.db import ResultsDB
+    from salctl.launch import execute_run
+
+    with ResultsDB(db) as store, TrainProgress(run_id) as progress:
+        result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
+                             on_progress=progress.update, on_notice=progress.notice)
+    if json_out:
+        print_json(result)
+    else:
+        console().print(f"run [bold]{run_id}[/] {result['status']}")

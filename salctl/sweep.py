@@ -1,0 +1,258 @@
+"""Sweeps: a grid of runs from a YAML spec, executed by worker processes, locally or on Ray.
+
+A spec lists values for any of ``arch, alignment, ratio, seed, config, tasks, epochs``; each is
+one value or a list, and the sweep is their grid. ``tasks`` values are comma-separated task-key
+strings (one task set each)::
+
+    config: mini
+    arch: [sal, pad-max]
+    ratio: [50-50, high-fk]
+    seed: [0, 1]
+    tasks: "mw/reach-v3,fk/microwave"
+
+`plan` validates every combination before anything is written; `ensure_runs` adds a pending run
+for each combination not already in the database (same config hash), so running a sweep twice
+adds nothing. Both backends start the same unit, ``salctl worker RUN_ID --db URL``, in its own
+process: a worker that dies (even by SIGKILL) loses at most its current epoch, and the next
+sweep or ``salctl runs resume`` picks its run up from its last checkpoint once its heartbeat
+is stale.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from salctl.config import RunConfig
+from salctl.errors import SalctlError
+
+SPEC_KEYS = ("config", "arch", "alignment", "ratio", "seed", "tasks", "epochs")
+"""Keys a sweep spec may have, in the order the grid is expanded."""
+
+BACKENDS = ("local", "ray")
+
+
+def read_spec(path: str | Path) -> dict[str, list]:
+    """The spec file as key -> list of values; unknown keys and bad YAML refused."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise SalctlError(f"{path}: sweep spec not found") from None
+    except yaml.YAMLError as e:
+        raise SalctlError(f"{path}: YAML syntax error: {getattr(e, 'problem', e)}") from None
+    if not isinstance(data, dict) or not data:
+        raise SalctlError(f"{path}: a sweep spec is a mapping of {', '.join(SPEC_KEYS)} to values")
+    unknown = [k for k in data if k not in SPEC_KEYS]
+    if unknown:
+        raise SalctlError(f"{path}: unknown key {unknown[0]!r}; valid keys: {', '.join(SPEC_KEYS)}")
+    spec = {}
+    for key in SPEC_KEYS:
+        if key in data:
+            values = data[key] if isinstance(data[key], list) else [data[key]]
+            if not values:
+                raise SalctlError(f"{path}: {key} has no values")
+            spec[key] = values
+    return spec
+
+
+def plan(spec: dict[str, list], source: str, device: str = "auto") -> list[RunConfig]:
+    """Every combination of ``spec`` as a validated `RunConfig`, before anything is created."""
+    from salctl.alignments import load_alignment
+    from salctl.envs.registry import parse_task_keys
+    from salctl.presets import load_config
+    from salctl.training import make_config, resolve_device, validate
+
+    resolve_device(device)
+    keys = list(spec)
+    cfgs: list[RunConfig] = []
+    for combo in itertools.product(*(spec[k] for k in keys)):
+        values: dict[str, Any] = dict(zip(keys, combo, strict=True))
+        where = ", ".join(f"{k}={v}" for k, v in values.items())
+        try:
+            for k in ("seed", "epochs"):
+                if k in values and (isinstance(values[k], bool) or not isinstance(values[k], int)):
+                    raise SalctlError(f"{k} must be an integer, got {values[k]!r}")
+            tasks = values.get("tasks")
+            if tasks is not None and not isinstance(tasks, str):
+                raise SalctlError(f"tasks must be a comma-separated string, got {tasks!r}")
+            cfg = make_config(
+                load_config(str(values.get("config", "mini"))),
+                arch=values.get("arch"), alignment=values.get("alignment"),
+                ratio=values.get("ratio"), seed=values.get("seed"), epochs=values.get("epochs"),
+                tasks=parse_task_keys(tasks) if tasks else None,
+            )
+            validate(cfg, load_alignment(cfg.alignment))
+        except SalctlError as e:
+            raise SalctlError(f"{source}: {where}: {e}") from None
+        cfgs.append(cfg)
+    hashes = [c.config_hash() for c in cfgs]
+    if len(set(hashes)) != len(hashes):
+        raise SalctlError(f"{source}: two combinations give the same run configuration")
+    return cfgs
+
+
+def ensure_runs(db, cfgs: Sequence[RunConfig], runs_dir: Path, device: str) -> tuple[list[str], int]:
+    """Run ids of ``cfgs``, creating pending runs for the ones not yet in ``db``; returns the ids
+    and how many were created."""
+    from salctl.launch import create_run
+
+    ids, created = [], 0
+    for cfg in cfgs:
+        found = db.find_runs_by_hash(cfg.config_hash())
+        if found:
+            ids.append(found[-1]["run_id"])
+        else:
+            ids.append(create_run(db, cfg, runs_dir, device))
+            created += 1
+    return ids, created
+
+
+def runnable(db, run_ids: Sequence[str], stale_after_s: float, retry_failed: bool) -> list[str]:
+    """The runs a sweep should start: pending ones, running ones whose heartbeat is stale (their
+    worker died), and failed ones with ``retry_failed``."""
+    from datetime import UTC, datetime, timedelta
+
+    cutoff = datetime.now(UTC) - timedelta(seconds=stale_after_s)
+    out = []
+    for row in db.list_runs(run_ids=list(run_ids)):
+        status = row["status"]
+        beat = row["heartbeat_at"]
+        stale = beat is None or datetime.fromisoformat(str(beat)) < cutoff
+        if status == "pending" or (status == "running" and stale) or (status == "failed" and retry_failed):
+            out.append(row["run_id"])
+    order = {r: i for i, r in enumerate(run_ids)}
+    return sorted(out, key=order.__getitem__)
+
+
+def worker_argv(run_id: str, db_url: str, device: str, stale_after_s: float, python: str | None = None) -> list[str]:
+    """The command line of one worker: ``python -m salctl worker RUN_ID --db URL ...``."""
+    return [
+        python or sys.executable, "-m", "salctl", "worker", run_id, "--db", db_url,
+        "--device", device, "--stale-after", str(stale_after_s),
+    ]
+
+
+@dataclass
+class WorkerResult:
+    run_id: str
+    exit_code: int
+    """0 completed; 1 crashed; 2 refused or failed with a message; negative: killed by signal."""
+
+
+def run_local(
+    run_ids: Sequence[str], db_url: str, *, workers: int, device: str, stale_after_s: float,
+    on_tick: Callable[[dict[str, int | None]], None] | None = None,
+) -> list[WorkerResult]:
+    """Run each worker in its own process, at most ``workers`` at a time.
+
+    Torch threads are split over the workers (``OMP_NUM_THREADS``); with CUDA GPUs visible, the
+    workers are spread over them round-robin (``CUDA_VISIBLE_DEVICES``).
+    """
+    gpus = _visible_gpus() if device in ("auto", "cuda") else 0
+    threads = max(1, (os.cpu_count() or 1) // max(1, workers))
+    queue = list(run_ids)
+    live: dict[str, tuple[subprocess.Popen, int, Any]] = {}
+    codes: dict[str, int | None] = dict.fromkeys(run_ids)
+    free_slots = list(range(workers))
+    while queue or live:
+        while queue and free_slots:
+            run_id, slot = queue.pop(0), free_slots.pop(0)
+            env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+            if gpus:
+                env["CUDA_VISIBLE_DEVICES"] = str(slot % gpus)
+            # A file, not a pipe: a chatty worker must never block on a full pipe.
+            log = tempfile.TemporaryFile("w+")  # noqa: SIM115 (closed when the worker ends)
+            proc = subprocess.Popen(
+                worker_argv(run_id, db_url, device, stale_after_s), env=env,
+                stdout=subprocess.DEVNULL, stderr=log, text=True,
+            )
+            live[run_id] = (proc, slot, log)
+        for run_id, (proc, slot, log) in list(live.items()):
+            if proc.poll() is not None:
+                codes[run_id] = proc.returncode
+                log.seek(0)
+                relay(run_id, log.read())
+                log.close()
+                free_slots.append(slot)
+                del live[run_id]
+        if on_tick is not None:
+            on_tick(codes)
+        time.sleep(0.5)
+    if on_tick is not None:
+        on_tick(codes)
+    return [WorkerResult(r, int(codes[r])) for r in run_ids]
+
+
+def relay(run_id: str, text: str) -> None:
+    """What a worker said on stderr (resumes, fall-backs, errors), each line marked with its run."""
+    for line in text.splitlines():
+        if line.strip():
+            sys.stderr.write(f"worker {run_id}: {line}\n")
+
+
+def _visible_gpus() -> int:
+    try:
+        import torch
+
+        return torch.cuda.device_count()
+    except Exception:  # no usable CUDA runtime: CPU workers
+        return 0
+
+
+def run_ray(
+    run_ids: Sequence[str], db_url: str, *, address: str | None, device: str, stale_after_s: float,
+    cpus_per_run: float, gpus_per_run: float,
+    on_tick: Callable[[dict[str, int | None]], None] | None = None,
+) -> list[WorkerResult]:
+    """Each worker is a Ray task on the cluster at ``address`` (a local Ray when None), with its
+    CPU and GPU needs declared; the task runs the same ``salctl worker`` unit as a subprocess.
+
+    On a cluster every node needs salctl installed and the database reachable (PostgreSQL).
+    """
+    import ray
+
+    if address is None:
+        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False,
+                 configure_logging=False)
+    else:
+        ray.init(address=address, log_to_driver=False, configure_logging=False)
+    try:
+        task = ray.remote(_ray_worker).options(num_cpus=cpus_per_run, num_gpus=gpus_per_run)
+        refs = {task.remote(r, db_url, device, stale_after_s, int(max(1, cpus_per_run))): r for r in run_ids}
+        codes: dict[str, int | None] = dict.fromkeys(run_ids)
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+            for ref in done:
+                try:
+                    code, err = ray.get(ref)
+                except Exception as e:  # the task itself died (node lost, ...)
+                    code, err = 1, f"{type(e).__name__}: {e}"
+                codes[refs[ref]] = code
+                relay(refs[ref], err)
+            if on_tick is not None:
+                on_tick(codes)
+        return [WorkerResult(r, int(codes[r])) for r in run_ids]
+    finally:
+        ray.shutdown()
+
+
+def _ray_worker(run_id: str, db_url: str, device: str, stale_after_s: float, threads: int) -> tuple[int, str]:
+    """Body of a Ray task: one ``salctl worker`` process on whatever node Ray chose."""
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    proc = subprocess.run(
+        worker_argv(run_id, db_url, device, stale_after_s), env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False,
+    )
+    return proc.returncode, proc.stderr[-4000:]

@@ -1,0 +1,197 @@
+"""Sweeps and workers on real mini runs: both backends, both databases, and the faults."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from salctl.db import ResultsDB
+
+TASKS = "mw/reach-v3,fk/slide-cabinet"
+
+
+def spec_file(tmp_path, name="spec.yaml", **values) -> str:
+    import yaml
+
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump({"config": "mini", "tasks": TASKS, **values}))
+    return str(p)
+
+
+def epochs_of(db: str, run_id: str) -> list[dict]:
+    with ResultsDB(db) as store:
+        return [{k: v for k, v in e.items() if k != "wall_time_s"} for e in store.run_epochs(run_id)]
+
+
+def salctl(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "salctl", *args], capture_output=True, text=True, **kw)
+
+
+def test_bad_specs_fail_before_any_run(cli, tmp_path):
+    db = str(tmp_path / "r.db")
+    cases = [
+        (spec_file(tmp_path, "a.yaml", colour="red"), "unknown key 'colour'; valid keys: config, arch"),
+        (spec_file(tmp_path, "b.yaml", arch=["sal", "transformer"]), "arch=transformer"),
+        (spec_file(tmp_path, "c.yaml", ratio="70-30"), "unknown ratio '70-30'"),
+        (spec_file(tmp_path, "d.yaml", seed="zero"), "seed must be an integer"),
+        (spec_file(tmp_path, "e.yaml", tasks="mw/reach-v3,fk/oven"), "unknown task 'oven'"),
+    ]
+    for path, message in cases:
+        res = cli("sweep", path, "--db", db)
+        assert res.code == 2 and message in res.err, (message, res.err)
+        assert res.err.count("\n") == 1
+    res = cli("sweep", path, "--db", db, "--backend", "slurm")
+    assert res.code == 2 and "unknown backend 'slurm'" in res.err
+    with ResultsDB(db) as store:
+        assert store.list_runs() == []
+
+
+@pytest.mark.slow
+def test_local_sweep_runs_the_grid_once(cli, tmp_path):
+    db = str(tmp_path / "r.db")
+    spec = spec_file(tmp_path, seed=[0, 1])
+    res = cli("sweep", spec, "--db", db, "--workers", "2", "--device", "cpu", "--json")
+    assert res.code == 0, res.err
+    out = json.loads(res.out)
+    assert [o["status"] for o in out] == ["completed", "completed"]
+    assert all(o["exit_code"] == 0 and o["epochs_done"] == 2 for o in out)
+    assert "2 runs (2 new), 2 to run on local" in res.err
+    # Again: nothing new, nothing to run.
+    res = cli("sweep", spec, "--db", db, "--json")
+    assert res.code == 0 and "2 runs (0 new), 0 to run" in res.err
+    listed = json.loads(cli("runs", "list", "--db", db, "--json").out)
+    assert len(listed) == 2
+    assert {"run_id", "status", "arch", "alignment", "ratio", "seed", "epochs_done"} <= set(listed[0])
+    assert sorted(r["seed"] for r in listed) == [0, 1]
+
+
+@pytest.mark.slow
+def test_ray_sweep_runs_both_runs(tmp_path):
+    pytest.importorskip("ray")
+    db = str(tmp_path / "r.db")
+    res = salctl("sweep", spec_file(tmp_path, ratio=["50-50", "high-fk"]), "--db", db,
+                 "--backend", "ray", "--device", "cpu", "--json", timeout=400)
+    assert res.returncode == 0, res.stderr
+    out = json.loads(res.stdout)
+    assert [o["status"] for o in out] == ["completed", "completed"]
+    assert all(o["exit_code"] == 0 for o in out)
+
+
+@pytest.mark.slow
+def test_postgres_sweep_and_worker(cli, tmp_path, fresh_postgres):
+    res = cli("sweep", spec_file(tmp_path, seed=[0, 1]), "--db", fresh_postgres, "--workers", "2",
+              "--device", "cpu", "--runs-dir", str(tmp_path / "runs"), "--json")
+    assert res.code == 0, res.err
+    out = json.loads(res.out)
+    assert [o["status"] for o in out] == ["completed", "completed"]
+    assert [e["epoch"] for e in epochs_of(fresh_postgres, out[0]["run_id"])] == [1, 2]
+
+
+def _long_config(tmp_path) -> str:
+    p = tmp_path / "long.yaml"
+    p.write_text("preset: mini\ntrain: {epochs: 4, steps_per_epoch: 150, max_episode_steps: 50}\n")
+    return str(p)
+
+
+def _wait_for_epoch(db: str, run_id: str, epoch: int, proc, limit: float = 240) -> None:
+    start = time.monotonic()
+    while time.monotonic() - start < limit:
+        with ResultsDB(db) as store:
+            if store.last_epoch(run_id) >= epoch:
+                return
+        assert proc.poll() is None, proc.stderr.read()
+        time.sleep(0.2)
+    raise AssertionError(f"no epoch {epoch} within {limit} s")
+
+
+@pytest.mark.slow
+def test_sigkilled_worker_is_resumed_to_the_same_metrics(cli, tmp_path):
+    from salctl.envs.registry import parse_task_keys
+    from salctl.launch import create_run
+    from salctl.presets import load_config
+    from salctl.training import make_config
+
+    db = str(tmp_path / "r.db")
+    cfg = _long_config(tmp_path)
+    ref = json.loads(cli("train", "--config", cfg, "--tasks", TASKS, "--db", db, "--device", "cpu", "--json").out)
+    with ResultsDB(db) as store:  # a second run of the same configuration
+        run_id = create_run(store, make_config(load_config(cfg), tasks=parse_task_keys(TASKS)),
+                            tmp_path / "runs", "cpu")
+    proc = subprocess.Popen([sys.executable, "-m", "salctl", "worker", run_id, "--db", db, "--device", "cpu"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _wait_for_epoch(db, run_id, 1, proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with ResultsDB(db) as store:
+        row = store.get_run(run_id)
+    assert row["status"] == "running" and 1 <= row["epochs_done"] < 4
+
+    # Its heartbeat is fresh: a plain resume refuses, --force takes it at once.
+    res = cli("runs", "resume", run_id, "--db", db)
+    assert res.code == 2 and "wait for its heartbeat to go stale or pass --force" in res.err
+    res = cli("runs", "resume", run_id, "--db", db, "--force", "--device", "cpu", "--json")
+    assert res.code == 0, res.err
+    assert json.loads(res.out)["final"] == ref["final"]
+    got = epochs_of(db, run_id)
+    assert [e["epoch"] for e in got] == [1, 2, 3, 4]  # no duplicate, no missing epoch
+    assert got == epochs_of(db, ref["run_id"])
+
+
+@pytest.mark.slow
+def test_next_sweep_resumes_a_dead_sweep_and_a_cut_checkpoint_falls_back(cli, tmp_path):
+    from salctl.training import checkpoints
+
+    db = str(tmp_path / "r.db")
+    cfg = _long_config(tmp_path)
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(f"config: {cfg}\ntasks: '{TASKS}'\n")
+    # The whole sweep (driver and worker) dies by SIGKILL after the run's second epoch.
+    proc = subprocess.Popen([sys.executable, "-m", "salctl", "sweep", str(spec), "--db", db, "--device", "cpu"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    start = time.monotonic()
+    while True:
+        with ResultsDB(db) as store:
+            runs = store.list_runs()
+            if runs and store.last_epoch(runs[0]["run_id"]) >= 2:
+                break
+        assert proc.poll() is None and time.monotonic() - start < 240
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    run_id = runs[0]["run_id"]
+    with ResultsDB(db) as store:
+        run_dir = store.get_run(run_id)["run_dir"]
+    newest = checkpoints(run_dir)[-1]
+    newest.write_bytes(newest.read_bytes()[: newest.stat().st_size // 3])  # cut short on disk
+    time.sleep(2.5)  # its heartbeat goes stale
+    res = cli("sweep", str(spec), "--db", db, "--device", "cpu", "--stale-after", "2", "--json")
+    assert res.code == 0, res.err
+    assert "1 runs (0 new), 1 to run" in res.err
+    assert f"{newest.name} is unreadable" in res.err and "falling back to the previous one" in res.err
+    assert json.loads(res.out)[0]["status"] == "completed"
+    res = salctl("worker", run_id, "--db", db)  # done: a worker refuses to run it again
+    assert res.returncode == 2 and "already completed" in res.stderr
+    # The same configuration, uninterrupted, gives the same epochs.
+    ref = json.loads(cli("train", "--config", cfg, "--tasks", TASKS, "--db", db, "--device", "cpu", "--json").out)
+    got = epochs_of(db, run_id)
+    assert [e["epoch"] for e in got] == [1, 2, 3, 4]
+    assert got == epochs_of(db, ref["run_id"])
+
+
+@pytest.mark.slow
+def test_four_workers_share_one_sqlite_file(cli, tmp_path):
+    db = str(tmp_path / "r.db")
+    res = cli("sweep", spec_file(tmp_path, seed=[0, 1, 2, 3]), "--db", db, "--workers", "4",
+              "--device", "cpu", "--json")
+    assert res.code == 0, res.err
+    out = json.loads(res.out)
+    assert len(out) == 4
+    for o in out:
+        assert o["status"] == "completed"
+        assert [e["epoch"] for e in epochs_of(db, o["run_id"])] == [1, 2]
