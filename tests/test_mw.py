@@ -11,6 +11,7 @@ pytestmark = pytest.mark.sim
 
 
 @pytest.mark.parametrize("task", MW_TASKS)
+@pytest.mark.filterwarnings("ignore:Constant\\(s\\) may be too high")  # metaworld's own policies
 def test_scripted_policy_reaches_success(task):
     from metaworld.policies import ENV_POLICY_MAP
 
@@ -28,6 +29,8 @@ def test_scripted_policy_reaches_success(task):
 
 
 @pytest.mark.parametrize("task", MW_TASKS)
+# Meta-World declares unbounded object features; the checker's note on that is expected.
+@pytest.mark.filterwarnings("ignore:.*A Box observation space m.* value is .*infinity")
 def test_passes_gymnasium_checker(task):
     env = make_env("mw", task, seed=1)
     check_env(env, skip_render_check=True)
