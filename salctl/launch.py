@@ -48,7 +48,7 @@ def create_run(
         alignment_ids={k: alignment.ids[k] for k in cfg.tasks},
         run_dir=str(run_dir),
         device=device,
-        versions=training.versions(),
+        versions=versions(),
         epochs_planned=cfg.train.epochs,
         run_id=run_id,
     )
@@ -154,3 +154,16 @@ def summary(db: ResultsDB, run_id: str) -> dict:
     epochs = db.run_epochs(run_id)
     final = {k: v["success_rate"] for k, v in epochs[-1]["tasks"].items()} if epochs else {}
     return {"run_id": run_id, "status": row["status"], "final": final}
+
+
+def versions() -> dict[str, str]:
+    """Versions of the software a run's numbers depend on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("salctl", "torch", "numpy", "gymnasium", "metaworld", "gymnasium-robotics", "mujoco"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out

@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
+from salctl.envs.registry import ALL_TASK_KEYS
 from salctl.errors import SalctlError
 
 PRESETS: dict[str, RunConfig] = {
@@ -148,3 +149,14 @@ def load_config(name_or_path: str) -> RunConfig:
     if preset not in PRESETS:
         raise SalctlError(f"{path}: unknown preset {preset!r}; presets: {', '.join(PRESETS)}")
     return apply_overrides(PRESETS[preset], data, str(path))
+
+
+def make_config(base: RunConfig, **overrides) -> RunConfig:
+    """``base`` with CLI overrides (None means keep); tasks default to the preset's or all."""
+    changes = {k: v for k, v in overrides.items() if v is not None and k != "epochs"}
+    cfg = dataclasses.replace(base, **changes)
+    if overrides.get("epochs") is not None:
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=overrides["epochs"]))
+    if not cfg.tasks:
+        cfg = dataclasses.replace(cfg, tasks=ALL_TASK_KEYS)
+    return cfg

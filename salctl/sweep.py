@@ -70,8 +70,8 @@ def plan(spec: dict[str, list], source: str, device: str = "auto") -> list[RunCo
     """Every combination of ``spec`` as a validated `RunConfig`, before anything is created."""
     from salctl.alignments import load_alignment
     from salctl.envs.registry import parse_task_keys
-    from salctl.presets import load_config
-    from salctl.training import make_config, resolve_device, validate
+    from salctl.presets import load_config, make_config
+    from salctl.training import resolve_device, validate
 
     resolve_device(device)
     keys = list(spec)

@@ -22,7 +22,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -379,11 +379,8 @@ class Trainer:
             domains += [s.name] * (n * k)
             trans.append(lat["translation"])
             trunk.append(lat["trunk"])
-        # Translation widths differ under pad-* archs only by domain; pad each to the widest.
-        width = max(x.shape[1] for x in trans)
-        arrays["translation"] = np.concatenate(
-            [np.pad(x, ((0, 0), (0, width - x.shape[1]))) for x in trans]
-        )
+        # Every domain's trunk input has one width (the latent, or the padded input).
+        arrays["translation"] = np.concatenate(trans)
         arrays["trunk"] = np.concatenate(trunk)
         arrays["task"] = np.array(tasks)
         arrays["domain"] = np.array(domains)
@@ -398,35 +395,3 @@ class Trainer:
 def checkpoints(run_dir: Path) -> list[Path]:
     """Checkpoints of ``run_dir``, oldest first."""
     return sorted(Path(run_dir).glob("checkpoint-*.pt"))
-
-
-def make_config(base: RunConfig, **overrides) -> RunConfig:
-    """``base`` with CLI overrides (None means keep); tasks default to the preset's or all."""
-    import dataclasses
-
-    from salctl.envs.registry import ALL_TASK_KEYS
-
-    changes = {k: v for k, v in overrides.items() if v is not None and k != "epochs"}
-    cfg = dataclasses.replace(base, **changes)
-    if overrides.get("epochs") is not None:
-        cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=overrides["epochs"]))
-    if not cfg.tasks:
-        cfg = dataclasses.replace(cfg, tasks=ALL_TASK_KEYS)
-    return cfg
-
-
-def versions() -> dict[str, str]:
-    """Versions of the software a run's numbers depend on."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {}
-    for pkg in ("salctl", "torch", "numpy", "gymnasium", "metaworld", "gymnasium-robotics", "mujoco"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
-
-
-def domain_names(task_keys: Sequence[str]) -> list[str]:
-    return list(dict.fromkeys(split_key(k)[0] for k in task_keys))

@@ -114,8 +114,7 @@ def _wait_for_epoch(db: str, run_id: str, epoch: int, proc, limit: float = 240) 
 def test_sigkilled_worker_is_resumed_to_the_same_metrics(cli, tmp_path):
     from salctl.envs.registry import parse_task_keys
     from salctl.launch import create_run
-    from salctl.presets import load_config
-    from salctl.training import make_config
+    from salctl.presets import load_config, make_config
 
     db = str(tmp_path / "r.db")
     cfg = _long_config(tmp_path)

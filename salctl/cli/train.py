@@ -33,8 +33,7 @@ def train(
     from salctl.db import ResultsDB
     from salctl.envs.registry import parse_task_keys
     from salctl.launch import create_run, default_runs_dir, execute_run
-    from salctl.presets import load_config
-    from salctl.training import make_config
+    from salctl.presets import load_config, make_config
 
     with ResultsDB(db) as store:
         if resume is None:
