@@ -26,7 +26,7 @@ def sweep(
     cpus_per_run: float = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray backend: CPUs each run declares."),
     gpus_per_run: float = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares."),
     device: str = typer.Option("auto", "--device", help="auto, cpu or cuda, for every run."),
-    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories go. [default: runs/ beside a SQLite file]"),
+    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories go. (default: runs/ beside a SQLite file)"),
     stale_after: float = STALE_OPTION,
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Also restart runs that failed."),
     json_out: bool = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout."),

@@ -15,17 +15,17 @@ DB_OPTION = typer.Option(
 
 
 def train(
-    alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, or a YAML path. [default: the config's, manual]"),
-    ratio: str | None = typer.Option(None, "--ratio", help="Data ratio schedule: 50-50, high-fk or high-mw (paper 4.5). [default: 50-50]"),
-    arch: str | None = typer.Option(None, "--arch", help="Architecture: sal, pad-heads, pad-max, trans-max or single. [default: sal]"),
+    alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, or a YAML path. (default: the config's, manual)"),
+    ratio: str | None = typer.Option(None, "--ratio", help="Data ratio schedule: 50-50, high-fk or high-mw (paper 4.5). (default: 50-50)"),
+    arch: str | None = typer.Option(None, "--arch", help="Architecture: sal, pad-heads, pad-max, trans-max or single. (default: sal)"),
     config: str = typer.Option("mini", "--config", help="Preset (mini, cpu, paper) or a YAML file of overrides."),
-    tasks: str | None = typer.Option(None, "--tasks", help="Comma-separated task keys, e.g. mw/reach-v3,fk/microwave. [default: the preset's, else all twenty]"),
-    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Number of epochs. [default: the config's]"),
-    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random in the run. [default: 0]"),
+    tasks: str | None = typer.Option(None, "--tasks", help="Comma-separated task keys, e.g. mw/reach-v3,fk/microwave. (default: the preset's, else all twenty)"),
+    epochs: int | None = typer.Option(None, "--epochs", min=1, help="Number of epochs. (default: the config's)"),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random in the run. (default: 0)"),
     db: str = DB_OPTION,
     device: str = typer.Option("auto", "--device", help="auto (CUDA when visible), cpu or cuda."),
     resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),
-    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories (checkpoints, latents) go. [default: runs/ beside a SQLite file]"),
+    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
     json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout; progress goes to stderr."),
 ) -> None:
     """Train one SAL (or baseline) agent and write every epoch to the results database."""
