@@ -545,14 +545,18 @@ class ResultsDB:
         done = (
             sa.select(sa.func.count()).where(_epochs.c.run_id == _runs.c.run_id).scalar_subquery()
         )
+        # Correlated to the outer run explicitly: nested inside `success`, auto-correlation
+        # would take the max epoch over every run's rows.
         last = (
             sa.select(sa.func.max(_epochs.c.epoch))
             .where(_epochs.c.run_id == _runs.c.run_id)
+            .correlate(_runs)
             .scalar_subquery()
         )
         success = (
             sa.select(sa.func.avg(_tasks.c.success_rate))
             .where(_tasks.c.run_id == _runs.c.run_id, _tasks.c.epoch == last)
+            .correlate(_runs)
             .scalar_subquery()
         )
         return sa.select(

@@ -481,3 +481,17 @@ def test_unknown_run(tmp_path):
         ):
             with pytest.raises(SalctlError, match=r"no run 'deadbeef' in .*`salctl runs list`"):
                 call()
+
+
+def test_summaries_are_per_run_when_runs_have_different_epoch_counts(tmp_path):
+    with ResultsDB(str(tmp_path / "r.db")) as db:
+        long_run, short_run = _create(db, seed=1), _create(db, seed=2)
+        for e in (1, 2, 3):
+            db.record_epoch(long_run, _record(e))
+        db.record_epoch(short_run, _record(1))
+        rows = {r["run_id"]: r for r in db.list_runs()}
+        # _record(e): task i has i + e successes of 10 episodes.
+        assert rows[long_run]["last_epoch"] == 3 and rows[short_run]["last_epoch"] == 1
+        assert rows[long_run]["mean_success"] == pytest.approx((3 + 4 + 5) / 30)
+        assert rows[short_run]["mean_success"] == pytest.approx((1 + 2 + 3) / 30)
+        assert db.get_run(short_run)["mean_success"] == pytest.approx(0.2)
