@@ -39,3 +39,7 @@ def main() -> None:
     except SalctlError as e:
         print(f"salctl: error: {e}", file=sys.stderr)
         sys.exit(2)
+    except KeyboardInterrupt:
+        # A run being trained is already marked failed ("interrupted") and resumable.
+        print("salctl: interrupted", file=sys.stderr)
+        sys.exit(130)
