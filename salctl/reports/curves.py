@@ -76,11 +76,20 @@ def curves(sel: Selection, tasks: list[str], band: str = "range") -> list[Curve]
     return [c for c in out if c is not None]
 
 
+def _steps_label(x: float, _pos: int) -> str:
+    """Tick label of an env-step count: 1500 -> 1.5k, 2000000 -> 2M."""
+    for scale, unit in ((1e6, "M"), (1e3, "k")):
+        if abs(x) >= scale:
+            return f"{x / scale:g}{unit}"
+    return f"{x:g}"
+
+
 def _figure(lines: list[Curve], title: str, band: str):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=FIG_SIZE_IN)
     for i, c in enumerate(lines):
@@ -92,7 +101,7 @@ def _figure(lines: list[Curve], title: str, band: str):
     ax.set_ylabel("mean success rate")
     ax.set_ylim(-0.02, 1.02)
     ax.set_title(title)
-    ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_steps_label))
     ax.grid(alpha=0.3, lw=0.5)
     shade = "min-max over seeds" if band == "range" else "95% bootstrap CI"
     ax.legend(title=f"shaded: {shade}", loc="best", frameon=False)
@@ -123,7 +132,8 @@ def plot_curves(sel: Selection, out: Path, band: str = "range") -> list[Path]:
     with plt.rc_context(style):
         for name, tasks, title in figures:
             lines = curves(sel, tasks, band)
-            fig = _figure(lines, f"{title} ({len(tasks)} tasks)", band)
+            count = f"{len(tasks)} task{'s' if len(tasks) != 1 else ''}"
+            fig = _figure(lines, f"{title} ({count})", band)
             for suffix in ("png", "pdf"):
                 path = out / f"curves_{name}.{suffix}"
                 fig.savefig(path, dpi=300)

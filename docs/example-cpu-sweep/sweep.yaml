@@ -1,0 +1,3 @@
+config: demo-config.yaml
+ratio: [50-50, high-fk]
+seed: [0, 1]
