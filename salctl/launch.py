@@ -13,6 +13,7 @@ import os
 import socket
 import threading
 import traceback
+import uuid
 from collections.abc import Callable
 from pathlib import Path
 
@@ -39,8 +40,6 @@ def create_run(
     alignment = load_alignment(cfg.alignment)
     training.validate(cfg, alignment)
     training.resolve_device(device)
-    import uuid
-
     run_id = uuid.uuid4().hex[:12]
     run_dir = Path(runs_dir).resolve() / run_id
     db.create_run(
@@ -122,11 +121,9 @@ def execute_run(
         removed = db.delete_epochs_after(run_id, trainer.epoch)
         if removed:
             notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")
-        have = {(a["epoch"], a["kind"]) for a in db.artifacts(run_id)}
-
+        # Re-adding an artifact replaces its row, and rows of removed epochs went with them.
         def on_artifact(epoch: int, kind: str, path: Path, meta: dict) -> None:
-            if (epoch, kind) not in have:
-                db.add_artifact(run_id, epoch, kind, str(path), meta)
+            db.add_artifact(run_id, epoch, kind, str(path), meta)
 
         # Beat well inside the staleness window others judge this worker by.
         interval = heartbeat_s if stale_after_s is None else min(heartbeat_s, max(stale_after_s / 3, 0.1))

@@ -33,7 +33,7 @@ from salctl.alignments import Alignment
 from salctl.buffers import ReplayBuffer
 from salctl.config import RunConfig
 from salctl.envs.registry import DOMAINS, split_key
-from salctl.envs.vector import TaskVectorEnv
+from salctl.envs.vector import VECTOR_MODES, TaskVectorEnv
 from salctl.errors import SalctlError
 from salctl.networks import ARCHS, DomainSpec
 from salctl.ratio import check_ratio, shares, split_batch
@@ -86,14 +86,21 @@ def validate(cfg: RunConfig, alignment: Alignment) -> dict[str, list[str]]:
         domain, _ = split_key(key)
         by_domain.setdefault(domain, []).append(key)
     check_ratio(cfg.ratio, list(by_domain))
-    if cfg.arch == "single" and len(by_domain) != 1:
+    if ARCHS[cfg.arch].single_domain and len(by_domain) != 1:
         raise SalctlError(
-            f"arch 'single' trains one domain; --tasks spans {', '.join(by_domain)}"
+            f"arch {cfg.arch!r} trains one domain; --tasks spans {', '.join(by_domain)}"
         )
     t = cfg.train
-    for name in ("epochs", "steps_per_epoch", "eval_episodes", "max_episode_steps", "buffer_capacity"):
+    for name in (
+        "epochs", "steps_per_epoch", "updates_per_step", "eval_episodes", "max_episode_steps",
+        "buffer_capacity", "latent_states",
+    ):
         if getattr(t, name) < 1:
             raise SalctlError(f"train.{name} must be at least 1")
+    if t.warmup_steps < 0 or t.ratio_ramp < 0:
+        raise SalctlError("train.warmup_steps and train.ratio_ramp must not be negative")
+    if t.vector not in VECTOR_MODES:
+        raise SalctlError(f"unknown train.vector {t.vector!r}; valid: {', '.join(VECTOR_MODES)}")
     if cfg.sac.batch_size < 1:
         raise SalctlError("sac.batch_size must be at least 1")
     missing = [k for k in cfg.tasks if k not in alignment.ids]

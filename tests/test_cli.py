@@ -135,3 +135,21 @@ def test_crash_marks_the_run_failed_and_resume_completes_it(cli, tmp_path, monke
     b = json.loads(cli("runs", "show", failed["run_id"], "--db", db, "--json").out)["epochs"]
     strip = lambda es: [{k: v for k, v in e.items() if k != "wall_time_s"} for e in es]  # noqa: E731
     assert strip(a) == strip(b)
+
+
+@pytest.mark.parametrize(
+    "train, message",
+    [
+        ("{vector: threads}", "unknown train.vector 'threads'; valid: sync, async"),
+        ("{updates_per_step: 0}", "train.updates_per_step must be at least 1"),
+        ("{warmup_steps: -5}", "train.warmup_steps and train.ratio_ramp must not be negative"),
+    ],
+)
+def test_bad_config_values_fail_before_any_row(cli, tmp_path, train, message):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"preset: mini\ntrain: {train}\n")
+    db = str(tmp_path / "r.db")
+    res = cli("train", "--config", str(cfg), "--db", db)
+    assert res.code == 2 and message in res.err
+    with ResultsDB(db) as store:
+        assert store.list_runs() == []

@@ -4,20 +4,11 @@ import math
 
 import pytest
 import torch
+from learner_specs import FK, MW, NET, NUM_IDS
 
 from salctl.config import NetConfig
 from salctl.networks import ARCHS, Actor, DomainSpec, TwinQ, tanh_gaussian_log_prob
 
-NUM_IDS = 5
-MW = DomainSpec("mw", 39, 4, 3, ("mw/a", "mw/b", "mw/c"), (0, 1, 2))
-FK = DomainSpec("fk", 62, 9, 3, ("fk/a", "fk/b", "fk/c"), (0, 3, 4))  # fk/a shares mw/a's ID
-NET = NetConfig(
-    translation_hidden=(16,),
-    latent_dim=12,
-    trunk_hidden=(10, 10),
-    head_hidden=(8,),
-    critic_hidden=(8, 8),
-)
 MULTI = [a for a in ARCHS if not ARCHS[a].single_domain]
 
 

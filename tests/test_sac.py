@@ -6,22 +6,12 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
+from learner_specs import FK, MW, NET, NUM_IDS
 
 from salctl.buffers import Batch
-from salctl.config import NetConfig, SACConfig
-from salctl.networks import DomainSpec
+from salctl.config import SACConfig
 from salctl.sac import MultiTaskSAC
 
-NUM_IDS = 5
-MW = DomainSpec("mw", 39, 4, 3, ("mw/a", "mw/b", "mw/c"), (0, 1, 2))
-FK = DomainSpec("fk", 62, 9, 3, ("fk/a", "fk/b", "fk/c"), (0, 3, 4))
-NET = NetConfig(
-    translation_hidden=(16,),
-    latent_dim=12,
-    trunk_hidden=(10, 10),
-    head_hidden=(8,),
-    critic_hidden=(8, 8),
-)
 SAC = SACConfig(actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-2)
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from salctl.cli._out import console, print_json
-from salctl.cli.train import DB_OPTION
+from salctl.cli.train import DB_OPTION, DEVICE_OPTION
 
 STALE_OPTION = typer.Option(
     60.0, "--stale-after", min=0.0,
@@ -115,7 +115,7 @@ class LiveTable:
 def worker(
     run_id: str = typer.Argument(..., help="The run to execute."),
     db: str = DB_OPTION,
-    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    device: str = DEVICE_OPTION,
     stale_after: float = STALE_OPTION,
     force: bool = typer.Option(False, "--force", help="Take the run even if its heartbeat is fresh."),
 ) -> None:
@@ -140,7 +140,7 @@ def worker(
 def resume(
     run_id: str = typer.Argument(..., help="The run to resume (see `salctl runs list`)."),
     db: str = DB_OPTION,
-    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda."),
+    device: str = DEVICE_OPTION,
     stale_after: float = STALE_OPTION,
     force: bool = typer.Option(False, "--force", help="Do not wait for a stale heartbeat: take the run now."),
     json_out: bool = typer.Option(False, "--json", help="Print {run_id, status, final} as JSON."),

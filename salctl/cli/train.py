@@ -12,6 +12,7 @@ DB_OPTION = typer.Option(
     "results.db", "--db", envvar="SALCTL_DB",
     help="Results database: a SQLite path or any SQLAlchemy URL (also $SALCTL_DB).",
 )
+DEVICE_OPTION = typer.Option("auto", "--device", help="auto (CUDA when visible), cpu or cuda.")
 
 
 def train(
@@ -23,7 +24,7 @@ def train(
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Number of epochs. (default: the config's)"),
     seed: int | None = typer.Option(None, "--seed", help="Seed of everything random in the run. (default: 0)"),
     db: str = DB_OPTION,
-    device: str = typer.Option("auto", "--device", help="auto (CUDA when visible), cpu or cuda."),
+    device: str = DEVICE_OPTION,
     resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),
     runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
     json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout; progress goes to stderr."),
