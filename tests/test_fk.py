@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import copy
+import math
 import subprocess
 import sys
+import types
 import warnings
 
 import numpy as np
 import pytest
 
-from salctl.envs.fk import TASK_TABLE, make_task_env, set_task_progress
+from salctl.envs.fk import TASK_TABLE, TASKS, make_task_env, set_task_progress
 from salctl.envs.registry import FK_TASKS
 from salctl.errors import SalctlError
 
@@ -17,6 +20,8 @@ SEEDS = (0, 1)
 EPISODE = 500  # the domain's episode length
 MW_REWARDS = {"door-open", "sweep", "dial-turn", "push", "pick-place"}
 ZERO = np.zeros(9, dtype=np.float32)
+DOORS = ("microwave", "right-hinge-cabinet", "left-hinge-cabinet")
+PASSED = (*DOORS, "slide-cabinet")
 
 _ENVS: dict = {}
 
@@ -43,13 +48,22 @@ def test_task_table_is_complete_and_in_registry_order():
     for task, row in TASK_TABLE.items():
         assert row["reward"] in MW_REWARDS, task
         assert isinstance(row["success"], str) and len(row["success"]) > 10, task
-        assert row["rule"] in {"distance", "progress"}, task
-    # The burners and the light switch cannot use the 5 cm rule (see fk.py).
-    progress = {t for t, r in TASK_TABLE.items() if r["rule"] == "progress"}
-    assert progress == {
+        assert row["rule"] in {"distance", "passed", "progress"}, task
+    rules = {rule: {t for t, r in TASK_TABLE.items() if r["rule"] == rule}
+             for rule in ("distance", "passed", "progress")}
+    # The burners and the light switch cannot use the 5 cm rule (see fk.py); the doors and the
+    # slide cabinet succeed from 5 cm before their goal onwards; the kettle is judged on its
+    # position and tilt.
+    assert rules["progress"] == {
         "light-switch", "top-right-burner", "top-left-burner", "bottom-right-burner",
         "bottom-left-burner",
     }
+    assert rules["passed"] == set(DOORS) | {"slide-cabinet"}
+    assert rules["distance"] == {"kettle"}
+    assert "upright" in TASK_TABLE["kettle"]["success"]
+    for task in rules["passed"]:
+        # The success text gives the measured progress (checked against the model below).
+        assert f"{TASK_TABLE[task]['success_progress']:.1%}" in TASK_TABLE[task]["success"]
 
 
 def test_import_is_light_and_adroit_notice_is_silenced():
@@ -160,17 +174,403 @@ def test_progress_rule_threshold():
     assert env.unwrapped.evaluate_state()[1]["success"] == 1.0
 
 
+def _judge_qpos(env, q: float):
+    """Put the task's joint at ``q`` (at rest) and judge that state."""
+    u = env.unwrapped
+    set_task_progress(env, (q - u._q0) / (u._qg - u._q0))
+    return u.evaluate_state()
+
+
+def _range_end(env) -> float:
+    """The end of the task joint's range in the direction of its goal."""
+    u = env.unwrapped
+    lo, hi = u.model.jnt_range[u._jid]
+    return float(hi if u._qg > u._q0 else lo)
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("task", PASSED)
+def test_passed_rule_threshold_is_where_the_point_comes_within_5_cm(task):
+    env = env_for(task, 0)
+    u = env.unwrapped
+    env.reset(seed=0)
+    p = u.success_progress
+    # The measured value that the success text gives.
+    assert p == pytest.approx(TASKS[task].success_progress, abs=5e-4)
+    # The judged point approaches its goal monotonically up to it, so the threshold is where
+    # it first comes within 5 cm.
+    dists = []
+    for f in np.linspace(0.0, 1.0, 41):
+        set_task_progress(env, f)
+        dists.append(u.evaluate_state()[1]["obj_to_target"])
+    assert np.all(np.diff(dists) < 0)
+    set_task_progress(env, p)
+    assert u.evaluate_state()[1]["obj_to_target"] <= 0.05
+    set_task_progress(env, p - 1e-6)
+    _, info = u.evaluate_state()
+    assert info["obj_to_target"] > 0.05 and info["success"] == 0.0
+    set_task_progress(env, p - 1e-3)  # just below the threshold
+    assert u.evaluate_state()[1]["success"] == 0.0
+    set_task_progress(env, p + 1e-9)
+    assert u.evaluate_state()[1]["success"] == 1.0
+
+
 @pytest.mark.sim
 def test_distance_rule_threshold():
+    # Changed with the "passed" rule: the microwave succeeds from 86.3% of the way (where its
+    # handle comes within 5 cm of its goal) on, and keeps succeeding past its goal.
     env = env_for("microwave", 0)
     env.reset(seed=0)
-    # The handle comes within 5 cm of its goal at 86.4% of the joint's way (measured).
     set_task_progress(env, 0.85)
     _, info = env.unwrapped.evaluate_state()
     assert info["success"] == 0.0 and info["obj_to_target"] > 0.05
     set_task_progress(env, 0.88)
     _, info = env.unwrapped.evaluate_state()
     assert info["success"] == 1.0 and info["obj_to_target"] <= 0.05
+    set_task_progress(env, 1.3)  # past the goal, more than 5 cm beyond it
+    _, info = env.unwrapped.evaluate_state()
+    assert info["success"] == 1.0 and info["obj_to_target"] > 0.05
+
+
+@pytest.mark.sim
+def test_slide_cabinet_at_its_end_stop_is_success():
+    env = env_for("slide-cabinet", 0)
+    u = env.unwrapped
+    assert tuple(u.model.jnt_range[u._jid]) == pytest.approx((0.0, 0.44))
+    for q in (0.43, 0.44):
+        env.reset(seed=0)
+        reward, info = _judge_qpos(env, q)
+        assert info["obj_to_target"] > 0.05  # a two-sided 5 cm rule would fail it
+        assert info["success"] == 1.0 and reward == 10.0, q
+        _, reward, _, _, info = env.step(ZERO)  # and it holds for a step
+        assert info["success"] == 1.0 and reward == 10.0, q
+        assert u.data.qpos[u._qadr] == pytest.approx(q, abs=0.005)
+    env.reset(seed=0)
+    _, info = _judge_qpos(env, 0.3195)  # just below the threshold (0.32: 5 cm before 0.37)
+    assert info["success"] == 0.0
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("task", DOORS)
+def test_door_at_its_range_end_is_success(task):
+    env = env_for(task, 0)
+    env.reset(seed=0)
+    reward, info = _judge_qpos(env, _range_end(env))
+    assert info["success"] == 1.0 and reward == 10.0
+    assert info["progress"] > 1.0
+    _, reward, _, _, info = env.step(ZERO)
+    assert info["success"] == 1.0 and reward == 10.0
+
+
+# Meta-World's object radius for each ported reward's pads (sweep-v3 0.02, push-v3 and
+# pick-place-v3 0.015); door-open and dial-turn do not look at the pads.
+_OBJ_RADIUS = {"door-open": 0.015, "sweep": 0.02, "dial-turn": 0.015, "push": 0.015,
+               "pick-place": 0.015}
+_CLOSE = np.zeros(9)
+_CLOSE[7:] = -1.0  # both fingers closing at full speed: Meta-World's gripper effort +1
+
+
+def _ideal_gripper(env):
+    """tcp at the reach site, pads around it along the grasp axis at the object radius."""
+    u = env.unwrapped
+    d = u.data
+    tcp = d.site_xpos[u._reach].copy()
+    axis = u._gripper(d)[3].copy()
+    r = _OBJ_RADIUS[u.definition.reward]
+    return tcp, tcp + r * axis, tcp - r * axis, axis
+
+
+def _dense(env, g, action):
+    """The task's reward function (before the success override) for gripper ``g``."""
+    u = env.unwrapped
+    d = u.data
+    point = u._point(d)
+    return u._reward_fn(d, g, point, float(np.linalg.norm(point - u.goal_pos)), action)[0]
+
+
+def _random_gripper(env, rng):
+    u = env.unwrapped
+    near = u.data.site_xpos[u._reach]
+    tcp = near + rng.normal(scale=rng.choice([0.003, 0.03, 0.3]), size=3)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    half = rng.uniform(0.0, 0.06)
+    jitter = rng.normal(scale=0.005, size=(2, 3))
+    action = rng.uniform(-1.2, 1.2, size=9)
+    return (tcp, tcp + half * axis + jitter[0], tcp - half * axis + jitter[1], axis), action
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("task", FK_TASKS)
+def test_reward_reaches_its_maximum_only_with_success(task):
+    """Below the success point even an ideal gripper earns less than 10, and its reward grows
+    along the way; from the success point on the task is solved and pays 10."""
+    env = env_for(task, 0)
+    u = env.unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(11)
+    p = u.success_progress
+    below = [*np.linspace(0.0, p, 24, endpoint=False), p - 1e-4]
+    ideal = []
+    for i, f in enumerate(below):
+        set_task_progress(env, f)
+        _, info = u.evaluate_state()
+        assert info["success"] == 0.0, f
+        r = _dense(env, _ideal_gripper(env), _CLOSE)
+        assert r < 10.0, (f, r)
+        ideal.append(r)
+        if i % 4 == 0 or i == len(below) - 1:
+            for _ in range(30):
+                g, action = _random_gripper(env, rng)
+                assert _dense(env, g, action) < 10.0, f
+    # The ideal gripper's reward leads to success: it never falls as the task progresses.
+    assert np.all(np.diff(ideal) >= -1e-12), np.round(ideal, 4)
+    assert ideal[-1] > ideal[0]
+    if u._free:
+        after = np.linspace(p + 1e-9, 1.0, 6)  # the kettle, along its path to the goal
+    else:
+        end = (_range_end(env) - u._q0) / (u._qg - u._q0)
+        after = np.linspace(p + 1e-9, end, 6)
+    for f in after:
+        set_task_progress(env, f)
+        reward, info = u.evaluate_state(_CLOSE)
+        assert info["success"] == 1.0 and reward == 10.0, f
+
+
+@pytest.mark.sim
+def test_door_open_term_saturates_at_the_success_point():
+    # The case that was wrong: hand at the microwave handle, fingers closing, door 85% open
+    # (past 76% where Meta-World's unscaled "opened" term saturates, before success at 86.3%).
+    env = env_for("microwave", 0)
+    u = env.unwrapped
+    env.reset(seed=0)
+    set_task_progress(env, 0.85)
+    d = u.data
+    point = u._point(d)
+    reward, grab, opened = u._reward_fn(d, _ideal_gripper(env), point,
+                                        float(np.linalg.norm(point - u.goal_pos)), _CLOSE)
+    assert u.evaluate_state()[1]["success"] == 0.0
+    assert grab == 1.0 and opened < 1.0 and reward < 10.0
+    set_task_progress(env, u.success_progress)
+    assert _dense(env, _ideal_gripper(env), _CLOSE) == pytest.approx(10.0, abs=1e-12)
+
+
+def _tilt_kettle(env, degrees: float, axis=(1.0, 0.0, 0.0)) -> None:
+    """Turn the kettle by ``degrees`` about the world ``axis`` (its position kept), at rest."""
+    import mujoco
+
+    u = env.unwrapped
+    a = u._qadr
+    turn = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(turn, np.asarray(axis, dtype=np.float64), math.radians(degrees))
+    quat = np.zeros(4)
+    mujoco.mju_mulQuat(quat, turn, u.data.qpos[a + 3:a + 7].copy())
+    u.data.qpos[a + 3:a + 7] = quat
+    u.data.qvel[u._vadr:u._vadr + 6] = 0.0
+    mujoco.mj_forward(u.model, u.data)
+
+
+@pytest.mark.sim
+def test_kettle_must_be_upright():
+    env = env_for("kettle", 0)
+    u = env.unwrapped
+    env.reset(seed=0)
+    set_task_progress(env, 1.0)
+    reward, upright = u.evaluate_state()
+    assert upright["success"] == 1.0 and reward == 10.0
+
+    # At its goal position but tilted 45 degrees about a horizontal axis: not solved.
+    _tilt_kettle(env, 45.0)
+    reward, info = u.evaluate_state()
+    assert info["obj_to_target"] < 1e-9
+    assert info["success"] == 0.0 and reward < 10.0
+    assert info["tilt_deg"] == pytest.approx(45.0, abs=1.0)
+    # One zero-action step rights it only partly (measured: 45 -> about 35 degrees) and
+    # leaves it within 5 cm of its goal, so only the tilt keeps it from success.
+    _, reward, _, _, info = env.step(ZERO)
+    assert info["obj_to_target"] <= 0.05
+    assert info["success"] == 0.0 and reward < 10.0
+    assert 25.0 < info["tilt_deg"] < 40.0
+
+    # A small tilt still counts as upright.
+    env.reset(seed=0)
+    set_task_progress(env, 1.0)
+    _tilt_kettle(env, 15.0)
+    _, info = u.evaluate_state()
+    assert info["tilt_deg"] < 20.0 and info["success"] == 1.0
+    assert upright["tilt_deg"] < 1.0  # upright as it stands at reset (0.9 degrees)
+
+
+@pytest.mark.sim
+def test_goals_lie_in_joint_ranges_and_match_gymnasium_robotics():
+    envs = {t: env_for(t, 0).unwrapped for t in FK_TASKS}  # imports gymnasium_robotics
+    from gymnasium_robotics.envs.franka_kitchen.kitchen_env import (
+        OBS_ELEMENT_GOALS,
+        OBS_ELEMENT_INDICES,
+    )
+
+    def kitchen_goal(qpos: int):
+        """gymnasium-robotics' goal for the joint at ``qpos``, or None."""
+        for element, idx in OBS_ELEMENT_INDICES.items():
+            hit = np.flatnonzero(idx == qpos)
+            if hit.size:
+                return element, float(OBS_ELEMENT_GOALS[element][hit[0]])
+        return None, None
+
+    for task, t in TASKS.items():
+        u = envs[task]
+        if u._free:  # the kettle: its position is the first 3 of its 7 goal entries
+            assert [int(i) for i in OBS_ELEMENT_INDICES["kettle"][:3]] == [t.qpos + i
+                                                                           for i in range(3)]
+            np.testing.assert_array_equal(t.goal, OBS_ELEMENT_GOALS["kettle"][:3])
+            continue
+        lo, hi = u.model.jnt_range[u._jid]
+        assert u.model.jnt_limited[u._jid] and lo <= t.goal <= hi, task
+        assert u._qadr == t.qpos, task
+        element, goal = kitchen_goal(t.qpos)
+        if task == "left-hinge-cabinet":
+            # gymnasium-robotics keeps this door shut; ours opens it to the mirror image of
+            # the right door's goal.
+            assert element == "hinge cabinet" and goal == 0.0
+            assert t.goal == -kitchen_goal(TASKS["right-hinge-cabinet"].qpos)[1]
+        elif task in ("top-right-burner", "bottom-right-burner"):
+            # No gymnasium-robotics goal: the goal of the left-hand burner of the same row.
+            assert element is None
+            row = "top-left-burner" if task.startswith("top") else "bottom-left-burner"
+            assert t.goal == kitchen_goal(TASKS[row].qpos)[1]
+        else:
+            assert goal == t.goal, (task, element)
+    assert kitchen_goal(11)[0] == "bottom burner" and kitchen_goal(15)[0] == "top burner"
+    assert TASKS["bottom-left-burner"].qpos == 11 and TASKS["top-left-burner"].qpos == 15
+
+
+# ---- the ported caging and grasp terms against metaworld's own functions --------------
+# In a frame where the grasp axis u is world y, "along u" is Meta-World's y and "across u" its
+# x-z plane, so every term must agree with metaworld's on the same inputs.
+_U = np.array([0.0, 1.0, 0.0])
+
+
+def _caging_cases(n: int, seed: int):
+    """Random reset and current states, from far away to a closed grasp around the object."""
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        obj_init = rng.uniform(-0.2, 0.2, 3) + np.array([0.0, 0.6, 0.1])
+        # Meta-World's hand starts well away from the object (its x-z margins are positive).
+        init_tcp = obj_init + rng.choice([-1.0, 1.0], 3) * rng.uniform(0.05, 0.3, 3)
+        init_lpad = init_tcp + np.array([0.0, rng.uniform(0.02, 0.05), 0.0])
+        init_rpad = init_tcp - np.array([0.0, rng.uniform(0.02, 0.05), 0.0])
+        obj = obj_init + rng.normal(scale=rng.choice([0.0, 0.01, 0.1]), size=3)
+        tcp = obj + rng.normal(scale=rng.choice([0.001, 0.01, 0.1]), size=3)
+        half = rng.uniform(0.0, 0.08)
+        lpad = tcp + np.array([0.0, half, 0.0]) + rng.normal(scale=0.003, size=3)
+        rpad = tcp - np.array([0.0, half, 0.0]) + rng.normal(scale=0.003, size=3)
+        effort = rng.uniform(-1.5, 1.5)
+        yield dict(obj_init=obj_init, init_tcp=init_tcp, init_lpad=init_lpad,
+                   init_rpad=init_rpad, obj=obj, tcp=tcp, lpad=lpad, rpad=rpad, effort=effort)
+
+
+def _pair(c):
+    """metaworld's ``self`` (the attributes its functions read) and our env with the same
+    reset constants, for case ``c``; plus the two actions (Meta-World's 4-d, our 9-d)."""
+    pads = {"leftpad": c["lpad"], "rightpad": c["rpad"]}
+    mw = types.SimpleNamespace(
+        tcp_center=c["tcp"], get_body_com=pads.__getitem__, obj_init_pos=c["obj_init"],
+        init_tcp=c["init_tcp"], init_left_pad=c["init_lpad"], init_right_pad=c["init_rpad"])
+    ours = copy.copy(env_for("slide-cabinet", 0).unwrapped)
+    ours._init_reach = c["obj_init"]
+    ours._init_tcp = c["init_tcp"]
+    ours._init_lpad = c["init_lpad"]
+    ours._init_rpad = c["init_rpad"]
+    ours._xz_margin0 = float(np.linalg.norm((c["obj_init"] - c["init_tcp"])[[0, 2]]))
+    a4 = np.array([0.0, 0.0, 0.0, c["effort"]])
+    a9 = np.zeros(9)
+    a9[7:] = -c["effort"]  # our close effort is minus the fingers' mean velocity
+    return mw, ours, a4, a9
+
+
+def _check_spread(values) -> None:
+    """The random cases cover the terms' whole range, the grasped branch included."""
+    values = np.asarray(values)
+    assert values.min() < 0.05 and values.max() > 0.9 and np.mean(values > 0.5) > 0.05
+
+
+@pytest.mark.parametrize("high_density", [False, True])
+def test_caging_base_matches_metaworld(high_density):
+    from metaworld.sawyer_xyz_env import SawyerXYZEnv
+
+    rng = np.random.default_rng(5)
+    got = []
+    for c in _caging_cases(1500, 1 + high_density):
+        mw, ours, a4, a9 = _pair(c)
+        radius, pad_thresh, xz_thresh = (rng.uniform(0.01, 0.03), rng.uniform(0.03, 0.07),
+                                         rng.uniform(0.003, 0.01))
+        want = SawyerXYZEnv._gripper_caging_reward(
+            mw, a4, c["obj"], obj_radius=radius, pad_success_thresh=pad_thresh,
+            object_reach_radius=0.01, xz_thresh=xz_thresh, high_density=high_density)
+        have = ours._caging_base(None, _U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9,
+                                 obj_radius=radius, pad_success_thresh=pad_thresh,
+                                 xz_thresh=xz_thresh, high_density=high_density)
+        assert have == pytest.approx(want, abs=1e-12, rel=0), c
+        got.append(have)
+    _check_spread(got)
+
+
+def test_sweep_and_pick_place_grasp_terms_match_metaworld():
+    from metaworld.envs.sawyer_pick_place_v3 import SawyerPickPlaceEnvV3
+    from metaworld.envs.sawyer_sweep_v3 import SawyerSweepEnvV3
+
+    sweep, pick = [], []
+    for c in _caging_cases(1500, 3):
+        mw, ours, a4, a9 = _pair(c)
+        want = SawyerSweepEnvV3._gripper_caging_reward(mw, a4, c["obj"], obj_radius=0.02)
+        have = ours._sweep_grasp(_U, c["lpad"], c["rpad"], c["tcp"], c["obj"])
+        assert have == pytest.approx(want, abs=1e-12, rel=0), c
+        sweep.append(have)
+        want = SawyerPickPlaceEnvV3._gripper_caging_reward(mw, a4, c["obj"])
+        have = ours._pick_place_grasp(_U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9)
+        assert have == pytest.approx(want, abs=1e-12, rel=0), c
+        pick.append(have)
+    _check_spread(sweep)
+    _check_spread(pick)
+
+
+def test_dial_turn_terms_match_metaworld():
+    """dial-turn-v3's reach, in-place and reward, with our knob site as its push position.
+
+    By design ours measures the in-place margin from the pointer tip's initial distance to its
+    goal and Meta-World from its push position's; the test gives both the same number.
+    """
+    from metaworld.envs.sawyer_dial_turn_v3 import SawyerDialTurnEnvV3
+
+    push_offset = np.array([0.05, 0.02, 0.09])  # dial-turn-v3's push point beside its dial
+    rng = np.random.default_rng(9)
+    reaches, rewards = [], []
+    for c in _caging_cases(1500, 4):
+        mw, ours, a4, a9 = _pair(c)
+        target = c["obj_init"] + rng.normal(scale=0.05, size=3)
+        radius = rng.uniform(0.003, 0.07)
+        push_init = c["obj_init"] + push_offset
+        pointer = c["obj"]
+        mw._get_pos_objects = lambda p=pointer: p.copy()
+        mw._target_pos = target
+        mw.TARGET_RADIUS = radius
+        mw.dial_push_position = push_init
+        mw.reward_function_version = "v2"
+        # The push position is the object plus the offset, as Meta-World computes it, and its
+        # tcp sits near it (the cases put the tcp near the object).
+        knob = pointer + push_offset
+        mw.tcp_center = ours_tcp = knob + (c["tcp"] - c["obj"])
+        reward, _, _, _, reach, in_place = SawyerDialTurnEnvV3.compute_reward(mw, a4, None)
+        ours._init_reach = push_init
+        ours._init_to_goal = float(np.linalg.norm(push_init - target))
+        ours._radius = radius
+        to_goal = float(np.linalg.norm(pointer - target))
+        have = ours._dial_turn_terms(ours_tcp, knob, to_goal, a9)
+        np.testing.assert_allclose(have, (reward, reach, in_place), rtol=0, atol=1e-12)
+        reaches.append(have[1])
+        rewards.append(have[0])
+    _check_spread(reaches)
+    assert max(rewards) > 5.0
 
 
 @pytest.mark.sim

@@ -9,8 +9,12 @@ Observation: Box(-inf, inf, (62,), float64) = the kitchen's 59-d array (9 robot 
 qvel, 21 object qpos, 20 object qvel, with the kitchen's observation noise), then the 3-d goal
 position of the task's judged point. No task ID. Every observation is a fresh array.
 Action: Box(-1, 1, (9,), float32), joint velocities of the 7 arm joints and the 2 fingers.
-``info["success"]`` (0.0 or 1.0) on every step and at reset; ``terminated`` is always False and
-``truncated`` becomes True at ``max_episode_steps``.
+``info["success"]`` (0.0 or 1.0) on every step and at reset, with ``progress`` (the task joint's
+fraction of the way from its initial to its goal value), ``obj_to_target`` (judged point to its
+goal position, m), ``grasp_reward`` and ``in_place_reward`` (the reward's two terms) and, for the
+kettle, ``tilt_deg``; ``terminated`` is always False and ``truncated`` becomes True at
+``max_episode_steps``. The reward is 10 on success and below 10 everywhere else. The rules, their
+measured thresholds and the reward's properties are in docs/domains.md.
 
 Upstream behaviours fixed here: ``FrankaKitchen-v1``'s observations share objects between
 ``reset`` and ``step`` (its goal dict), which corrupts buffers that keep references, and it
@@ -39,6 +43,8 @@ SUCCESS_RADIUS = 0.05
 """The paper's rule (appendix E): the judged point within 5 cm of its goal position."""
 SUCCESS_PROGRESS = 0.9
 """Joint-progress rule: at least 90% of the way from the initial to the goal joint value."""
+MAX_TILT_DEG = 20.0
+"""The kettle counts as upright while its z axis is less than this far from world z."""
 KNOB_POINTER = (0.0, 0.048, 0.038)
 """The red tip of a burner knob's handle in the knob's body frame (oven_chain.xml), 4.8 cm off
 the knob axis: the knob sites themselves lie on the axis and do not move when a knob turns."""
@@ -51,7 +57,7 @@ class FKTask:
     reward: str
     """Meta-World reward function ported for it (the paper's Table 2)."""
     success: str
-    """The success rule in words."""
+    """The success rule in words (what ``salctl envs`` prints)."""
     joint: str
     """The MuJoCo joint the task moves."""
     qpos: int
@@ -68,24 +74,44 @@ class FKTask:
     reach_site: str
     """Where the gripper must go to act: the handle, switch, knob or kettle handle."""
     rule: str
-    """``distance``: judged point within ``threshold`` m of its goal position;
+    """``passed``: the joint at least as far as the progress at which the judged point first
+    comes within ``threshold`` m of its goal position, or anywhere beyond it (a door or drawer
+    opened past its goal is still open);
+    ``distance``: judged point within ``threshold`` m of its goal position (the kettle, which
+    must also be upright, see ``max_tilt_deg``);
     ``progress``: joint at least ``threshold`` of the way from its initial to its goal value."""
     threshold: float
+    success_progress: float | None
+    """Joint progress (0 at reset, 1 at the goal) from which the task counts as solved: the
+    ``passed`` rule's measured value (rounded to 0.1%; the environment computes it exactly at
+    construction, `FrankaKitchenTask.success_progress`), the ``progress`` rule's threshold,
+    None for the kettle (judged on position and tilt)."""
+    max_tilt_deg: float | None
+    """Kettle only: the largest tilt (kettle z axis to world z, degrees) that counts as upright."""
 
 
 def _task(reward, joint, qpos, goal, point, *, site=None, body=None, offset=(0.0, 0.0, 0.0),
-          reach, rule, moved=""):
-    if rule == "distance":
-        success = f"{point} within {SUCCESS_RADIUS * 100:.0f} cm of its goal position"
-        threshold = SUCCESS_RADIUS
+          reach, rule, moved="", passed_at=None, max_tilt=None):
+    radius_cm = f"{SUCCESS_RADIUS * 100:.0f} cm"
+    if rule == "passed":
+        success = (
+            f"{point} within {radius_cm} of its goal position or past it ({moved} at least "
+            f"{passed_at:.1%} of the way from its initial value to its goal {goal}, or beyond)"
+        )
+        threshold, success_progress = SUCCESS_RADIUS, passed_at
+    elif rule == "distance":
+        success = f"{point} within {radius_cm} of its goal position"
+        if max_tilt is not None:
+            success += f" and upright (its z axis less than {max_tilt:.0f} degrees from vertical)"
+        threshold, success_progress = SUCCESS_RADIUS, None
     else:
         success = (
             f"{moved} ({joint}) at least {SUCCESS_PROGRESS:.0%} of the way from its initial "
             f"value to its goal {goal}"
         )
-        threshold = SUCCESS_PROGRESS
+        threshold = success_progress = SUCCESS_PROGRESS
     return FKTask(reward, success, joint, qpos, goal, point, site, body, offset, reach, rule,
-                  threshold)
+                  threshold, success_progress, max_tilt)
 
 
 # Joint ranges and measured travel of the judged points (cm, initial -> goal; at half way the
@@ -93,16 +119,33 @@ def _task(reward, joint, qpos, goal, point, *, site=None, body=None, offset=(0.0
 # 43.4-43.6 (23.2-23.3), slide-cabinet handle 37.1 (18.5), kettle 40.2 (20.1). The light-switch
 # site moves 5.5 cm in all (a 5 cm rule would pass at 10% of the travel) and a knob pointer
 # 4.1-4.3 cm, so those five tasks are judged on joint progress.
+#
+# The doors and the slide cabinet can go past their goals (microwave range [-2.094, 0], hinge
+# doors [0, 1.57] and [-1.57, 0], slide cabinet [0, 0.44]): a two-sided 5 cm rule would fail a
+# slide cabinet pushed to its end stop, so they succeed from the progress at which the handle
+# first comes within 5 cm of its goal onwards (``passed_at``, measured: microwave 86.3%, hinge
+# doors 89.4-89.5%, slide cabinet 86.5%; the test suite checks these against the model).
+#
+# Goals are gymnasium-robotics' OBS_ELEMENT_GOALS (kitchen_env.py) where it has one for the
+# joint: bottom burner = knob_Joint_2 (qpos 11) -0.88, top burner = knob_Joint_4 (qpos 15) -0.92,
+# light switch -0.69, slide cabinet 0.37, hinge cabinet qpos 21 1.45, microwave -0.75, kettle
+# position (-0.23, 0.75, 1.62). Ours by symmetry, as gymnasium-robotics has no goal for them: the
+# right-hand burners take their row's left-hand goal (top-right -0.92, bottom-right -0.88), and
+# the left hinge door (qpos 20) opens to -1.45, the mirror image of the right door's 1.45
+# (gymnasium-robotics' "hinge cabinet" goal keeps that door shut at 0.0). See docs/domains.md.
 TASKS: dict[str, FKTask] = {
     "microwave": _task(
         "door-open", "microwave", 22, -0.75, "microwave handle (microhandle_site)",
-        site="microhandle_site", reach="microhandle_site", rule="distance"),
+        site="microhandle_site", reach="microhandle_site", rule="passed",
+        moved="microwave door", passed_at=0.863),
     "right-hinge-cabinet": _task(
         "door-open", "right_hinge_cabinet", 21, 1.45, "right hinge door handle (hinge_site2)",
-        site="hinge_site2", reach="hinge_site2", rule="distance"),
+        site="hinge_site2", reach="hinge_site2", rule="passed", moved="right hinge door",
+        passed_at=0.895),
     "left-hinge-cabinet": _task(
         "door-open", "left_hinge_cabinet", 20, -1.45, "left hinge door handle (hinge_site1)",
-        site="hinge_site1", reach="hinge_site1", rule="distance"),
+        site="hinge_site1", reach="hinge_site1", rule="passed", moved="left hinge door",
+        passed_at=0.894),
     "light-switch": _task(
         "sweep", "light_switch", 17, -0.69, "light switch site",
         site="light_site", reach="light_site", rule="progress", moved="light switch"),
@@ -124,10 +167,11 @@ TASKS: dict[str, FKTask] = {
         moved="burner knob"),
     "slide-cabinet": _task(
         "push", "slide_cabinet", 19, 0.37, "slide cabinet handle (slide_site)",
-        site="slide_site", reach="slide_site", rule="distance"),
+        site="slide_site", reach="slide_site", rule="passed", moved="slide cabinet door",
+        passed_at=0.865),
     "kettle": _task(
         "pick-place", "kettle", 23, (-0.23, 0.75, 1.62), "kettle position (its free joint)",
-        body="kettle", reach="kettle_site", rule="distance"),
+        body="kettle", reach="kettle_site", rule="distance", max_tilt=MAX_TILT_DEG),
 }
 
 TASK_TABLE: dict[str, dict[str, Any]] = {name: asdict(t) for name, t in TASKS.items()}
@@ -189,6 +233,12 @@ def _hp(a: float, b: float) -> float:
 
 def _norm(v) -> float:
     return math.sqrt(float(v @ v))
+
+
+# sawyer_door_v3's "opened" term: tolerance(2*pi/3 - angle, bounds=(0, 0.5), margin=pi/3).
+_MW_DOOR_TARGET = math.pi / 2.0 + math.pi / 6.0
+_MW_DOOR_BOUND = 0.5
+_MW_DOOR_MARGIN = math.pi / 3.0
 
 
 class FrankaKitchenTask(gym.Env):
@@ -284,24 +334,32 @@ class FrankaKitchenTask(gym.Env):
         _mj.mj_forward(m, scratch)
         self.goal_pos = self._point(scratch).copy()
         """Goal position of the judged point (the observation's last 3 entries)."""
+        self.success_progress = (SUCCESS_PROGRESS if t.rule == "progress"
+                                 else self._progress_within(scratch, SUCCESS_RADIUS))
+        """Joint progress from which the task counts as solved: the ``progress`` rule's 0.9;
+        for the others the smallest progress at which the judged point is within 5 cm of its
+        goal (the ``passed`` rule's threshold; for the kettle, along the straight path that
+        `set_task_progress` puts it on, where it is judged on position and tilt instead)."""
         self._set_progress(scratch, SUCCESS_PROGRESS)
         _mj.mj_forward(m, scratch)
         # Distance of the judged point from its goal that the success rule stands for:
         # 5 cm, or for the progress rule its distance at 90% progress (light switch 0.56 cm,
         # knob pointers 0.42-0.44 cm). Meta-World's in-place terms use it as target radius
         # where their fixed 5 or 7 cm would exceed the point's whole travel.
-        if t.rule == "distance":
-            self._radius = SUCCESS_RADIUS
-        else:
+        if t.rule == "progress":
             self._radius = _norm(self._point(scratch) - self.goal_pos)
+        else:
+            self._radius = SUCCESS_RADIUS
         self._init_to_goal = _norm(self._init_point - self.goal_pos)
         # Meta-World's x-z caging margin: tcp to object across the grasp axis, at reset.
         self._xz_margin0 = self._across(self._init_reach - self._init_tcp, self._init_u)
         if not self._free:
-            # door-open: Meta-World's door opens 2*pi/3 (its reward's target angle); its
-            # angle bounds (0.5 rad) and margin (pi/3) are scaled to our goal opening.
+            # door-open: Meta-World's "opened" term is 1 from 2*pi/3 - 0.5 rad (its target
+            # angle less its bound) on; its angles are scaled so that this point is our
+            # success opening (see `_reward_door_open`).
             self._open_goal = abs(self._qg - self._q0)
-            self._angle_scale = self._open_goal / (math.pi / 2.0 + math.pi / 6.0)
+            self._open_success = self.success_progress * self._open_goal
+            self._angle_scale = self._open_success / (_MW_DOOR_TARGET - _MW_DOOR_BOUND)
         self._reward_fn = {
             "door-open": self._reward_door_open,
             "sweep": self._reward_sweep,
@@ -320,6 +378,11 @@ class FrankaKitchenTask(gym.Env):
         if self._pbody < 0:
             return d.site_xpos[self._psite]
         return d.xpos[self._pbody] + d.xmat[self._pbody].reshape(3, 3) @ self._poffset
+
+    def _tilt_deg(self, d) -> float:
+        """Angle (degrees) between the judged body's z axis and world z (the kettle's tilt)."""
+        zz = float(d.xmat[self._pbody][8])  # row-major rotation matrix: R[2, 2]
+        return math.degrees(math.acos(min(max(zz, -1.0), 1.0)))
 
     def _progress(self, d) -> float:
         if self._free:
@@ -341,11 +404,26 @@ class FrankaKitchenTask(gym.Env):
             d.qpos[qa2] = ref2 + (q - ref1 - a0) / a1
             d.qvel[va2] = 0.0
 
+    def _progress_within(self, d, radius: float) -> float:
+        """Smallest progress in [0, 1] at which the judged point is within ``radius`` of its
+        goal, by bisection on the scratch data ``d`` (its distance falls monotonically from
+        reset to the goal for every task: measured, and checked by the tests)."""
+        lo, hi = 0.0, 1.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            self._set_progress(d, mid)
+            _mj.mj_kinematics(self.model, d)
+            if _norm(self._point(d) - self.goal_pos) <= radius:
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
     @staticmethod
     def _across(v, u) -> float:
         """Length of ``v`` across the unit axis ``u`` (Meta-World's x-z plane norm)."""
-        along = float(v @ u)
-        return math.sqrt(max(float(v @ v) - along * along, 0.0))
+        w = v - float(v @ u) * u
+        return math.sqrt(float(w @ w))
 
     def _tcp_opened(self, d) -> float:
         """Meta-World's ``obs[3]``: finger gap over its maximum (0.08 m here), in [0, 1]."""
@@ -381,7 +459,7 @@ class FrankaKitchenTask(gym.Env):
         return out
 
     def _y_caging(self, u, lpad, rpad, obj, obj_radius, hi):
-        """The pad terms of sweep-v3's and pick-place-v3's own caging functions."""
+        """The pad terms (right, left) of sweep-v3's and pick-place-v3's own caging functions."""
         so = float(obj @ u)
         dl = float(lpad @ u) - so
         dr = so - float(rpad @ u)
@@ -390,11 +468,32 @@ class FrankaKitchenTask(gym.Env):
         return _tol(dr, obj_radius, hi, mr), _tol(dl, obj_radius, hi, ml)
 
     def _xz_caging(self, u, tcp, obj):
+        """The x-z term of sweep-v3's and pick-place-v3's own caging functions."""
         return _tol(self._across(tcp - obj, u), 0.0, 0.005, self._xz_margin0 - 0.005)
+
+    def _sweep_grasp(self, u, lpad, rpad, tcp, obj):
+        """SawyerSweepEnvV3._gripper_caging_reward (obj_radius 0.02, as sweep-v3 calls it)."""
+        r = 0.02  # sweep-v3's OBJ_RADIUS
+        rc, lc = self._y_caging(u, lpad, rpad, obj, r, 0.05)
+        rg, lg = self._y_caging(u, lpad, rpad, obj, r, r + 0.01)
+        y_caging = _hp(rc, lc)
+        y_gripping = _hp(rg, lg)
+        caging = _hp(y_caging, self._xz_caging(u, tcp, obj))
+        gripping = y_gripping if caging > 0.95 else 0.0
+        return (caging + gripping) / 2
+
+    def _pick_place_grasp(self, u, lpad, rpad, tcp, obj, action):
+        """SawyerPickPlaceEnvV3._gripper_caging_reward (its obj_radius 0.015)."""
+        rc, lc = self._y_caging(u, lpad, rpad, obj, 0.015, 0.05)
+        caging = _hp(_hp(lc, rc), self._xz_caging(u, tcp, obj))
+        closed = min(max(0.0, _close_effort(action)), 1.0)
+        gripping = closed if caging > 0.97 else 0.0
+        return (_hp(caging, gripping) + caging) / 2
 
     # ---- the five ported reward functions (Meta-World v2 reward versions) ------------
     # Each returns (reward, grasp_reward, in_place_reward); reward is 10 on success, as
-    # Meta-World's door-open, sweep, push and pick-place set it.
+    # Meta-World's door-open, sweep, push and pick-place set it, and below 10 everywhere else
+    # (docs/domains.md, "Reward properties").
     def _reward_door_open(self, d, g, point, to_goal, action):
         """door-open-v3. The hand must reach the handle (reach site), then the joint opens.
 
@@ -402,7 +501,14 @@ class FrankaKitchenTask(gym.Env):
         kitchen's handles are approached from the front at 1.8-2.6 m, where it is always
         met), so it is 1; the hand target is the handle site itself rather than Meta-World's
         offset from its handle geom; the opening angle is signed so that opening is
-        positive, with Meta-World's angle target, bounds and margin scaled to our goal.
+        positive. Meta-World's "opened" term ``tolerance(2*pi/3 - angle, bounds=(0, 0.5),
+        margin=pi/3)`` reaches 1 at 2*pi/3 - 0.5 rad, 76% of its target angle; scaled to our
+        goal opening it would pay the full 10 from 76% of the way on, while success needs
+        86-90% (`success_progress`). Its angles (target, bound and margin) are therefore
+        scaled by the one factor that puts that point at our success opening: the term
+        reaches 1 exactly where success begins and has Meta-World's shape below it. Meta-World's
+        door stops at 2 rad, short of its target angle; ours can open past the scaled target,
+        where the term stays 1.
         """
         tcp = g[0]
         reach = d.site_xpos[self._reach]
@@ -412,7 +518,8 @@ class FrankaKitchenTask(gym.Env):
         opening = (float(d.qpos[self._qadr]) - self._q0) * math.copysign(1.0, self._qg - self._q0)
         k = self._angle_scale
         opened = 0.2 * float(opening > math.pi / 90.0) + 0.8 * _tol(
-            self._open_goal - opening, 0.0, 0.5 * k, (math.pi / 3.0) * k)
+            max(_MW_DOOR_TARGET * k - opening, 0.0), 0.0, _MW_DOOR_BOUND * k,
+            _MW_DOOR_MARGIN * k)
         reward = 2.0 * _hp(ready, grab) + 8.0 * opened
         return reward, grab, opened
 
@@ -425,16 +532,19 @@ class FrankaKitchenTask(gym.Env):
         tcp, lpad, rpad, u = g
         obj = d.site_xpos[self._reach]
         in_place = _tol(to_goal, 0.0, self._radius, self._init_to_goal)
-        r = 0.02  # sweep-v3's OBJ_RADIUS
-        rc, lc = self._y_caging(u, lpad, rpad, obj, r, 0.05)
-        rg, lg = self._y_caging(u, lpad, rpad, obj, r, r + 0.01)
-        y_caging = _hp(rc, lc)
-        y_gripping = _hp(rg, lg)
-        caging = _hp(y_caging, self._xz_caging(u, tcp, obj))
-        gripping = y_gripping if caging > 0.95 else 0.0
-        grasped = (caging + gripping) / 2
+        grasped = self._sweep_grasp(u, lpad, rpad, tcp, obj)
         reward = 2 * grasped + 6 * _hp(grasped, in_place)
         return reward, grasped, in_place
+
+    def _dial_turn_terms(self, tcp, knob, to_goal, action):
+        """dial-turn-v3's (reward, reach, in_place) with ``knob`` as its push position."""
+        in_place = _tol(to_goal, 0.0, self._radius, abs(self._init_to_goal - self._radius))
+        radius = 0.005
+        reach_margin = abs(_norm(self._init_reach - self._init_tcp) - radius)
+        reach = _tol(_norm(knob - tcp), 0.0, radius, reach_margin, "gaussian")
+        closed = min(max(0.0, _close_effort(action)), 1.0)
+        reach = _hp(reach, closed)
+        return 10.0 * _hp(reach, in_place), reach, in_place
 
     def _reward_dial_turn(self, d, g, point, to_goal, action):
         """dial-turn-v3 on a knob's pointer tip: reach the knob, turn the tip to its goal.
@@ -442,19 +552,12 @@ class FrankaKitchenTask(gym.Env):
         Changed: the hand reaches the knob site (the handle centre) instead of Meta-World's
         push point beside its dial; the in-place radius is the tip's distance at 90% progress
         (0.42-0.44 cm), not 7 cm (more than the tip's 4.3 cm travel), its margin from the
-        tip's initial distance to its goal; and success sets the
+        tip's initial distance to its goal (Meta-World measures that margin from its push
+        point's initial position, not its dial's); and success sets the
         reward to 10 as in the other four functions (dial-turn's own reward is 0 whenever the
         fingers are not closing, so a turned knob would not pay more than an untouched one).
         """
-        tcp = g[0]
-        in_place = _tol(to_goal, 0.0, self._radius, abs(self._init_to_goal - self._radius))
-        radius = 0.005
-        reach_margin = abs(_norm(self._init_reach - self._init_tcp) - radius)
-        tcp_to_knob = _norm(d.site_xpos[self._reach] - tcp)
-        reach = _tol(tcp_to_knob, 0.0, radius, reach_margin, "gaussian")
-        closed = min(max(0.0, _close_effort(action)), 1.0)
-        reach = _hp(reach, closed)
-        return 10.0 * _hp(reach, in_place), reach, in_place
+        return self._dial_turn_terms(g[0], d.site_xpos[self._reach], to_goal, action)
 
     def _reward_push(self, d, g, point, to_goal, action):
         """push-v3 on the slide cabinet's handle site."""
@@ -478,11 +581,7 @@ class FrankaKitchenTask(gym.Env):
         tcp, lpad, rpad, u = g
         handle = d.site_xpos[self._reach]
         in_place = _tol(to_goal, 0.0, self._radius, self._init_to_goal)
-        rc, lc = self._y_caging(u, lpad, rpad, handle, 0.015, 0.05)
-        caging = _hp(_hp(lc, rc), self._xz_caging(u, tcp, handle))
-        closed = min(max(0.0, _close_effort(action)), 1.0)
-        gripping = closed if caging > 0.97 else 0.0
-        grasped = (_hp(caging, gripping) + caging) / 2
+        grasped = self._pick_place_grasp(u, lpad, rpad, tcp, handle, action)
         reward = _hp(grasped, in_place)
         lifted = float(point[2]) - 0.01 > float(self._init_point[2])
         if _norm(handle - tcp) < 0.02 and self._tcp_opened(d) > 0 and lifted:
@@ -501,10 +600,12 @@ class FrankaKitchenTask(gym.Env):
         point = self._point(d)
         to_goal = _norm(point - self.goal_pos)
         progress = self._progress(d)
-        if self.definition.rule == "distance":
-            success = to_goal <= SUCCESS_RADIUS
-        else:
-            success = progress >= SUCCESS_PROGRESS
+        t = self.definition
+        tilt = None if t.max_tilt_deg is None else self._tilt_deg(d)
+        if t.rule == "distance":  # the kettle: at its goal position and upright
+            success = to_goal <= t.threshold and (tilt is None or tilt < t.max_tilt_deg)
+        else:  # "passed" and "progress": at least this far, or beyond
+            success = progress >= self.success_progress
         reward, grasp, in_place = self._reward_fn(d, self._gripper(d), point, to_goal, action)
         if success:
             reward = 10.0
@@ -515,6 +616,8 @@ class FrankaKitchenTask(gym.Env):
             "grasp_reward": float(grasp),
             "in_place_reward": float(in_place),
         }
+        if tilt is not None:
+            info["tilt_deg"] = tilt
         return float(reward), info
 
     def _obs(self, robot_obs) -> np.ndarray:
