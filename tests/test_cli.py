@@ -26,11 +26,14 @@ def test_envs_json_lists_twenty_tasks(cli):
     assert res.code == 0
     rows = json.loads(res.out)
     assert len(rows) == 20
-    assert set(rows[0]) == {"key", "domain", "task", "obs_dim", "action_dim", "max_episode_steps", "reward", "success"}
+    assert set(rows[0]) == {"key", "domain", "task", "obs_dim", "action_dim", "max_episode_steps", "reward", "success", "proof"}
     by_key = {r["key"]: r for r in rows}
     assert by_key["mw/reach-v3"]["obs_dim"] == 39 and by_key["mw/reach-v3"]["action_dim"] == 4
     assert by_key["fk/kettle"]["obs_dim"] == 62 and by_key["fk/kettle"]["action_dim"] == 9
     assert "pick-place" in by_key["fk/kettle"]["reward"]
+    assert "upright" in by_key["fk/kettle"]["success"]
+    assert "scripted solver" in by_key["fk/kettle"]["proof"]
+    assert "beyond the arm's reach" in by_key["fk/left-hinge-cabinet"]["proof"]
 
 
 def test_envs_table(cli):

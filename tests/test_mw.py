@@ -1,4 +1,5 @@
-"""Meta-World MT10 through make_env: the real simulator, its own scripted policies."""
+"""Meta-World MT10 through make_env: the real simulator (its scripted policies solve every task
+in tests/test_scripted.py)."""
 
 import numpy as np
 import pytest
@@ -8,24 +9,6 @@ from salctl.envs import DOMAINS, make_env
 
 MW_TASKS = DOMAINS["mw"].tasks
 pytestmark = pytest.mark.sim
-
-
-@pytest.mark.parametrize("task", MW_TASKS)
-@pytest.mark.filterwarnings("ignore:Constant\\(s\\) may be too high")  # metaworld's own policies
-def test_scripted_policy_reaches_success(task):
-    from metaworld.policies import ENV_POLICY_MAP
-
-    env = make_env("mw", task, seed=0)
-    policy = ENV_POLICY_MAP[task]()
-    obs, info = env.reset(seed=0)
-    assert obs.shape == (39,) and env.action_space.shape == (4,)
-    assert info["success"] == 0.0
-    for _ in range(500):
-        obs, _, terminated, truncated, info = env.step(policy.get_action(obs))
-        assert not terminated
-        if info["success"] or truncated:
-            break
-    assert info["success"] == 1.0, f"{task}: scripted policy did not succeed"
 
 
 @pytest.mark.parametrize("task", MW_TASKS)

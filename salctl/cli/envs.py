@@ -10,7 +10,8 @@ from salctl.cli._out import console, print_json
 def envs(
     json_out: bool = typer.Option(False, "--json", help="Print a JSON list instead of a table."),
 ) -> None:
-    """List every task of every domain: sizes, episode length, reward function and success rule."""
+    """List every task of every domain: sizes, episode length, reward function, success rule,
+    and how the task is proven solvable (scripted solves; docs/domains.md)."""
     from salctl.envs import describe_tasks
 
     rows = describe_tasks()
@@ -25,9 +26,10 @@ def envs(
         table.add_column(col, justify="right")
     table.add_column("reward", overflow="fold")
     table.add_column("success", overflow="fold")
+    table.add_column("proven by", overflow="fold")
     for r in rows:
         table.add_row(
             r["key"], str(r["obs_dim"]), str(r["action_dim"]), str(r["max_episode_steps"]),
-            r["reward"], r["success"],
+            r["reward"], r["success"], r["proof"],
         )
     console().print(table)

@@ -35,6 +35,7 @@ __all__ = [
     "get_domain",
     "make_env",
     "parse_task_keys",
+    "scripted_policy",
     "split_key",
 ]
 
@@ -47,3 +48,14 @@ def make_env(
     return d.load().make_task_env(
         task, seed=seed, max_episode_steps=max_episode_steps or d.max_episode_steps
     )
+
+
+def scripted_policy(domain: str, task: str):
+    """The scripted solver of ``domain``/``task``: an object with ``get_action(obs)``.
+
+    ``mw``: Meta-World's own scripted policy; ``fk``: `salctl.envs.scripted.KitchenSolver`.
+    See `salctl.envs.scripted`.
+    """
+    from salctl.envs.scripted import scripted_policy as build
+
+    return build(domain, task)

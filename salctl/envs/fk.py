@@ -174,8 +174,28 @@ TASKS: dict[str, FKTask] = {
         body="kettle", reach="kettle_site", rule="distance", max_tilt=MAX_TILT_DEG),
 }
 
-TASK_TABLE: dict[str, dict[str, Any]] = {name: asdict(t) for name, t in TASKS.items()}
-"""`TASKS` as plain dicts (keys ``reward``, ``success``, ``joint``, ``goal``, ...)."""
+UNREACHABLE: dict[str, str] = {
+    "left-hinge-cabinet": (
+        "no scripted solve: its handle lies beyond the arm's reach at every opening (the "
+        "end effector gets no closer than 5.6 cm to it, 24 cm at the success opening; "
+        "docs/domains.md)"
+    ),
+}
+"""Tasks that no controller of this arm can solve, with the measured reason."""
+
+TASK_TABLE: dict[str, dict[str, Any]] = {
+    name: {
+        **asdict(t),
+        "proof": UNREACHABLE.get(
+            name,
+            "scripted solver (salctl.envs.scripted) solves it from reset through actions "
+            "(tests/test_scripted.py, bench/scripted.py)",
+        ),
+    }
+    for name, t in TASKS.items()
+}
+"""`TASKS` as plain dicts (keys ``reward``, ``success``, ``joint``, ``goal``, ...), each with
+``proof``: how the task is shown to be solvable."""
 
 _ADROIT_NOTICE = "AdroitHandRelocateDense-v1, AdroitHandHammerDense-v1, AdroitHandDoorDense-v1"
 

@@ -35,6 +35,10 @@ TASK_TABLE: dict[str, dict[str, str]] = {
 }
 
 
+for _row in TASK_TABLE.values():
+    _row["proof"] = ("Meta-World's scripted policy solves it through make_env "
+                     "(tests/test_scripted.py)")
+
 @functools.lru_cache(maxsize=4)
 def _benchmark(seed: int):
     """The MT10 benchmark for ``seed``: which 50 goals each task has. Cached, it is pure data."""

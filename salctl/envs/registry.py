@@ -157,6 +157,7 @@ def describe_tasks() -> list[dict]:
                     "max_episode_steps": d.max_episode_steps,
                     "reward": table[t]["reward"],
                     "success": table[t]["success"],
+                    "proof": table[t]["proof"],
                 }
             )
     return rows
