@@ -22,6 +22,10 @@ class NetConfig:
     """Width of the shared latent space (translation output, trunk width)."""
     trunk_hidden: tuple[int, ...] = (400,) * 6
     """Shared trunk layers (pi_eta in the paper)."""
+    pad_hidden: tuple[int, ...] = ()
+    """Padded architectures only: shared layers before the trunk's input layer. Empty (the
+    paper's Figure 2 baselines, which drop the translation layers) leaves a padded actor two
+    layers shallower than ``sal``; ``translation_hidden``'s widths make the depths equal."""
     head_hidden: tuple[int, ...] = (400, 400)
     """Hidden layers of each action head before the per-task output slice."""
     critic_hidden: tuple[int, ...] = (400, 400, 400)
@@ -51,9 +55,18 @@ class SACConfig:
     target_entropy_scale: float = 1.0
     """Target entropy of a task is ``-target_entropy_scale * action_dim`` of its domain."""
     grad_clip: float = 1.0
-    """Max global gradient norm of each optimizer step (0 disables)."""
-    batch_size: int = 1280
-    """Transitions per gradient step, over all domains and tasks."""
+    """Max global gradient norm of each network optimizer step (0 disables); the temperatures
+    are not clipped (the prototype's choice)."""
+    batch_size: int = 640
+    """Transitions per domain per gradient step, split equally over that domain's tasks (the
+    prototype's 640 per domain). A ratio schedule splits the total, ``batch_size`` x the number
+    of domains, between the domains; a single-domain run and a two-domain 50-50 run of the same
+    tasks so consume the same samples of each task per gradient step."""
+    actor_update: str = "per-domain"
+    """``per-domain``: each gradient step updates the domains one after another in registry
+    order, each on its own batch, with its own Adam optimizer over its translation layer, its
+    action head and the shared trunk (paper section 3.3); ``joint``: one step of one optimizer
+    on the union of all domains' samples. See docs/protocol.md for how a ratio acts in each."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,7 +84,17 @@ class TrainConfig:
     buffer_capacity: int = 1_000_000
     """Replay capacity per task."""
     eval_episodes: int = 10
-    """Deterministic evaluation episodes per task at the end of each epoch."""
+    """Evaluation episodes per task at the end of each epoch (paper appendix D: 100)."""
+    eval_goals: str = "cycle"
+    """Which goal each Meta-World evaluation episode has: ``cycle``: episode k of an evaluation
+    takes the task's goal k mod 50, so 100 episodes cover each of the 50 goals twice, in a
+    fixed order; ``random``: the environment's seeded draw. Kitchen goals are fixed; its
+    episodes differ by their seeded resets."""
+    eval_deterministic: bool = True
+    """Evaluate the deterministic action tanh(mean) rather than a policy sample."""
+    eval_stop_at_success: bool = True
+    """End an evaluation episode at its first success (Meta-World's protocol); its return is
+    summed up to there."""
     max_episode_steps: int = 500
     """Episode length (truncation) in both domains."""
     ratio_ramp: float = 1.0
@@ -88,8 +111,10 @@ class RunConfig:
 
     arch: str = "sal"
     """Architecture name (`salctl.networks.ARCHS`)."""
-    alignment: str = "manual"
-    """Alignment name or path (`alignments/`)."""
+    alignment: str = ""
+    """Alignment name or path (`alignments/`); empty: the architecture's default
+    (`salctl.archs.default_alignment`: ``unique`` for ``single``, ``manual`` otherwise), filled
+    in by `salctl.presets.make_config` and `salctl.launch.create_run`."""
     ratio: str = "50-50"
     """Data ratio schedule (`salctl.ratio.RATIOS`)."""
     tasks: tuple[str, ...] = ()
@@ -102,6 +127,14 @@ class RunConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
+    def with_defaults(self) -> RunConfig:
+        """This configuration with an empty ``alignment`` set to the architecture's default."""
+        if self.alignment:
+            return self
+        from salctl.archs import default_alignment
+
+        return dataclasses.replace(self, alignment=default_alignment(self.arch))
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
@@ -109,7 +142,7 @@ class RunConfig:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     def config_hash(self) -> str:
-        return hashlib.sha256(self.to_json().encode()).hexdigest()[:16]
+        return config_dict_hash(self.to_dict())
 
     @classmethod
     def from_dict(cls, data: dict) -> RunConfig:
@@ -121,3 +154,9 @@ class RunConfig:
         sections = {"net": NetConfig, "sac": SACConfig, "train": TrainConfig}
         top = fields({k: v for k, v in data.items() if k not in sections})
         return cls(**top, **{k: kind(**fields(data[k])) for k, kind in sections.items()})
+
+
+def config_dict_hash(data: dict) -> str:
+    """Hash of a JSON-ready config dict: sha256 of its sorted-key JSON, 16 hex digits. A run's
+    `RunConfig.config_hash`; reports hash a procedure's shared configuration with it."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]

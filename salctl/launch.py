@@ -37,6 +37,7 @@ def create_run(
     """Validate ``cfg`` (alignment, arch, ratio, tasks, device) and add a pending run row."""
     from salctl import training
 
+    cfg = cfg.with_defaults()
     alignment = load_alignment(cfg.alignment)
     training.validate(cfg, alignment)
     training.resolve_device(device)

@@ -11,8 +11,9 @@ Actors (`ARCHS`; widths and depths from `salctl.config.NetConfig`):
 
 - ``sal``: per-domain translation layer f_theta_i -> shared trunk pi_eta -> per-domain action head
   g_phi_i (paper section 3, Figure 1);
-- ``pad-heads``: padded input -> shared trunk (its first layer maps ``pad_dim + num_ids`` to
-  ``latent_dim``) -> per-domain action heads (Figure 2, blue);
+- ``pad-heads``: padded input -> shared trunk (its first layers, ``pad_hidden`` then one to
+  ``latent_dim``, map ``pad_dim + num_ids`` to the latent) -> per-domain action heads (Figure 2,
+  blue);
 - ``pad-max``: padded input -> shared trunk -> one head with the largest action size and one
   output slice per run task, each domain using its first ``action_dim`` dimensions (Figure 2,
   orange);
@@ -47,6 +48,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from salctl.archs import ARCHS, ArchSpec
 from salctl.config import NetConfig
 
 __all__ = [
@@ -97,53 +99,6 @@ class DomainSpec:
     @property
     def n_tasks(self) -> int:
         return len(self.task_keys)
-
-
-@dataclass(frozen=True)
-class ArchSpec:
-    """What an actor architecture is made of."""
-
-    padded: bool
-    """Shared padded input layout instead of per-domain translation layers."""
-    shared_head: bool
-    """One head of the largest action size over all run tasks instead of per-domain heads."""
-    single_domain: bool
-    """Refuse anything but exactly one domain."""
-    description: str
-
-
-ARCHS: dict[str, ArchSpec] = {
-    "sal": ArchSpec(
-        padded=False,
-        shared_head=False,
-        single_domain=False,
-        description="translation layers -> shared trunk -> per-domain action heads (Figure 1)",
-    ),
-    "pad-heads": ArchSpec(
-        padded=True,
-        shared_head=False,
-        single_domain=False,
-        description="padded inputs -> shared trunk -> per-domain action heads (Figure 2, blue)",
-    ),
-    "pad-max": ArchSpec(
-        padded=True,
-        shared_head=True,
-        single_domain=False,
-        description="padded inputs -> shared trunk -> one largest-action head (Figure 2, orange)",
-    ),
-    "trans-max": ArchSpec(
-        padded=False,
-        shared_head=True,
-        single_domain=False,
-        description="translation layers -> shared trunk -> one largest-action head (Figure 2, green)",
-    ),
-    "single": ArchSpec(
-        padded=False,
-        shared_head=False,
-        single_domain=True,
-        description="single-domain MT-SAC: input MLP -> trunk -> multi-head output (Tables 4-5)",
-    ),
-}
 
 
 def _init_linear(layer: nn.Linear, gen: torch.Generator) -> nn.Linear:
@@ -274,7 +229,7 @@ class Actor(nn.Module):
 
         if spec.padded:
             self.translation = None
-            first = [net.latent_dim]
+            first = [*net.pad_hidden, net.latent_dim]
             trunk_in = self.pad_dim + num_ids
         else:
             self.translation = nn.ModuleDict(
@@ -302,6 +257,17 @@ class Actor(nn.Module):
                     for d in domains
                 }
             )
+
+    def domain_parameters(self, name: str) -> list[nn.Parameter]:
+        """The parameters a step on domain ``name``'s samples can move: its translation layer
+        (if any), the shared trunk, and its action head (or the shared largest-action head)."""
+        self._domain(name)
+        mods: list[nn.Module] = []
+        if self.translation is not None:
+            mods.append(self.translation[name])
+        mods.append(self.trunk)
+        mods.append(self.heads[name] if self.heads is not None else self.shared_head)
+        return [p for m in mods for p in m.parameters()]
 
     def _domain(self, name: str) -> DomainSpec:
         try:

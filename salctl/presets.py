@@ -1,8 +1,8 @@
 """Named configurations (``--config mini|cpu|paper``) and YAML configuration files.
 
-Each preset value says where it comes from: the paper (section), the prototype (DOMAIN.md "The
-method, as the only public prototype did it") or standard MT10 practice (DOMAIN.md, Meta-World+ /
-mtrl). A YAML file starts from ``preset:`` (default ``mini``) and overrides fields by name::
+Each preset value says where it comes from: the paper (section), the paper's public prototype or
+standard MT10 practice (Meta-World+, mtrl); docs/protocol.md lists the paper preset value by
+value with its source. A YAML file starts from ``preset:`` (default ``mini``) and overrides fields by name::
 
     preset: cpu
     arch: sal
@@ -30,15 +30,15 @@ PRESETS: dict[str, RunConfig] = {
             translation_hidden=(32,), latent_dim=32, trunk_hidden=(32, 32),
             head_hidden=(32,), critic_hidden=(32, 32),
         ),
-        sac=SACConfig(batch_size=64),
+        sac=SACConfig(batch_size=32),
         train=TrainConfig(
             epochs=2, steps_per_epoch=20, warmup_steps=10, buffer_capacity=1000,
             eval_episodes=1, max_episode_steps=20, latent_states=8,
         ),
     ),
-    # A learning check that fits about 20 minutes of a 2-core CPU (DOMAIN.md costs): SB3-sized
+    # A learning check that fits about 20 minutes of a 2-core CPU (docs/protocol.md): SB3-sized
     # networks (2 x 256 like stable-baselines3's default), batch 256 per gradient step, and the
-    # two tasks a CPU can learn something on in that time.
+    # two tasks a CPU can learn something on in that time; 128 per domain (256 per gradient step).
     "cpu": RunConfig(
         preset="cpu",
         tasks=("mw/reach-v3", "fk/slide-cabinet"),
@@ -46,28 +46,35 @@ PRESETS: dict[str, RunConfig] = {
             translation_hidden=(256,), latent_dim=256, trunk_hidden=(256,),
             head_hidden=(256,), critic_hidden=(256, 256),
         ),
-        sac=SACConfig(batch_size=256, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4),
+        sac=SACConfig(batch_size=128, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=3e-4),
         train=TrainConfig(
             epochs=12, steps_per_epoch=3000, warmup_steps=1000, buffer_capacity=100_000,
             eval_episodes=5, max_episode_steps=200, latent_states=64,
         ),
     ),
-    # The paper's scale. Networks: the prototype (translation 400-400-400, trunk 6 x 400, heads
-    # 400-400 + per-task slice, critic 3 x 400 like standard MT10). SAC: prototype batch 640 per
-    # domain (1280 in all), buffer 1e6 per task (prototype/MT10), gamma 0.99 and tau 0.005
-    # (prototype), Adam 3e-4 (standard MT10; the prototype's last value was 3e-5), grad clip 1,
-    # per-task temperature from 1 with target entropy -|A| (prototype, paper B.1). Schedule:
-    # 2M env steps per task (standard MT10), evaluation every 200k total steps (prototype, MT10)
-    # = 10k steps per task with 20 tasks, 50 episodes per task (prototype and Meta-World's
-    # protocol; the paper's appendix D reports 100), 1,000 warm-up steps and one update per
-    # env step (prototype), 500-step episodes (prototype).
+    # The paper's scale; every value and its source is listed in docs/protocol.md. Networks:
+    # the prototype's (translation 400-400-400, trunk 6 x 400, heads 400-400 + per-task slice,
+    # critics 3 x 400). SAC: 640 transitions per domain per gradient step and per-domain actor
+    # optimizers (paper 3.3, prototype). Schedule (paper appendix D): an evaluation of 100
+    # episodes per task every 50,000 gradient steps, 40 of them (2M env steps per task).
     "paper": RunConfig(
         preset="paper",
         net=NetConfig(),
-        sac=SACConfig(batch_size=1280),
+        sac=SACConfig(batch_size=640, actor_update="per-domain"),
+        train=TrainConfig(
+            epochs=40, steps_per_epoch=50_000, warmup_steps=1000, buffer_capacity=1_000_000,
+            eval_episodes=100, eval_goals="cycle", max_episode_steps=500, latent_states=256,
+        ),
+    ),
+    # The paper preset with the prototype's evaluation cadence: 50 episodes per task every
+    # 10,000 vector steps (200 evaluations over the same 2M env steps per task).
+    "paper-proto": RunConfig(
+        preset="paper-proto",
+        net=NetConfig(),
+        sac=SACConfig(batch_size=640, actor_update="per-domain"),
         train=TrainConfig(
             epochs=200, steps_per_epoch=10_000, warmup_steps=1000, buffer_capacity=1_000_000,
-            eval_episodes=50, max_episode_steps=500, latent_states=256,
+            eval_episodes=50, eval_goals="cycle", max_episode_steps=500, latent_states=256,
         ),
     ),
 }
@@ -159,4 +166,4 @@ def make_config(base: RunConfig, **overrides) -> RunConfig:
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=overrides["epochs"]))
     if not cfg.tasks:
         cfg = dataclasses.replace(cfg, tasks=ALL_TASK_KEYS)
-    return cfg
+    return cfg.with_defaults()

@@ -2,7 +2,8 @@
 
 ``50-50`` keeps equal shares. ``high-<domain>`` starts with 90% of the batch from that domain and
 moves linearly to equal shares over the first ``ramp`` fraction of the run, then stays there.
-Shares are split into per-task sample counts by `split_batch`.
+Shares are split into per-task sample counts by `split_batch`; `batch_counts` does both for one
+gradient step, with the batch size counted per domain (``SACConfig.batch_size``).
 """
 
 from __future__ import annotations
@@ -70,3 +71,24 @@ def split_batch(
             per[(step + np.arange(extra)) % k] += 1
         out[d] = per
     return out
+
+
+def batch_counts(
+    batch_per_domain: int,
+    ratio: str,
+    tasks_per_domain: Mapping[str, int],
+    progress: float,
+    ramp: float = 1.0,
+    step: int = 0,
+) -> dict[str, np.ndarray]:
+    """Per-task sample counts of one gradient step.
+
+    The step draws ``batch_per_domain`` x the number of domains samples in all, split between
+    the domains by the ratio's shares at ``progress`` and evenly over each domain's tasks: at
+    50-50 every domain gets ``batch_per_domain``, so a task gets as many samples in a
+    single-domain run as in a two-domain run of the same tasks (paper appendix D's BS); at the
+    start of ``high-fk`` with 640 per domain, the kitchen gets 1152 and Meta-World 128.
+    """
+    domains = list(tasks_per_domain)
+    share = shares(ratio, domains, progress, ramp)
+    return split_batch(batch_per_domain * len(domains), share, tasks_per_domain, step)

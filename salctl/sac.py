@@ -5,11 +5,21 @@ critic per domain and a learned log-temperature per run task (MTMHSAC). Run task
 globally in the order of ``domains`` and then of each domain's ``task_keys``; `act`, `latents`
 and the `Batch` rows take a task's *local* index within its domain.
 
-One `update` is one Adam step each of the critics, the actor and the temperatures on the union of
-the given domains' samples. Every loss is the mean over all samples of the union, so a domain
-weighs in proportion to its share of the batch: the data ratio of paper section 4.5 is exactly the
-split of rows between the domains' batches. Per sample, with ``alpha`` the sample's task
-temperature (its value before this step, detached):
+One `update` is one gradient step, in one of two modes (``SACConfig.actor_update``):
+
+- ``per-domain`` (the default; paper section 3.3, "The optimizer for each domain i is operating
+  on the translation layer f_theta_i, the action head g_phi_i, and the shared policy parameters
+  pi_eta", and the prototype): the domains are updated one after another in the order given
+  (registry order), each on its own batch: its critic step, then its actor step with an Adam
+  optimizer of its own over its translation layer, its head and the shared trunk, then its
+  tasks' temperatures. Each loss is the mean over that domain's batch, so a data ratio acts
+  through each domain's batch size (how many of its samples a step consumes), not through a
+  weight;
+- ``joint``: one Adam step each of the critics, the actor and the temperatures on the union of
+  the given domains' samples. Every loss is the mean over all samples of the union, so a domain
+  weighs in proportion to its share of the batch: the data ratio is the split of rows.
+
+Per sample, with ``alpha`` the sample's task temperature (its value before the step, detached):
 
 - critic: ``(Q1(s, a) - y)^2 + (Q2(s, a) - y)^2`` with
   ``y = r + gamma * (1 - terminated) * (min Q_targ(s', a') - alpha * log pi(a'|s'))``,
@@ -18,7 +28,8 @@ temperature (its value before this step, detached):
 - temperature: ``-log_alpha * (log pi(a|s) + target_entropy)`` with the actor step's ``log pi``
   and ``target_entropy = -target_entropy_scale * action_dim`` of the task's domain (paper eq. 2).
 
-Each optimizer step clips its gradients to a global norm of ``grad_clip``. A domain without rows
+Each critic and actor optimizer step clips its gradients to a global norm of ``grad_clip``; the
+temperatures are not clipped (the prototype did not). A domain without rows
 in a step is left exactly as it was: its translation layer, head and critic are not in the graph,
 their gradients stay ``None``, so Adam (which skips ``None`` gradients) does not move them with
 its momentum, and its target critic is not averaged. The same holds for the temperature of any
@@ -45,7 +56,10 @@ from salctl.buffers import Batch
 from salctl.config import NetConfig, SACConfig
 from salctl.networks import Actor, DomainSpec, TwinQ, one_hot_table
 
-__all__ = ["MultiTaskSAC"]
+__all__ = ["ACTOR_UPDATES", "MultiTaskSAC"]
+
+ACTOR_UPDATES = ("per-domain", "joint")
+"""How one gradient step updates the actor; see the module docstring."""
 
 
 class MultiTaskSAC:
@@ -102,7 +116,19 @@ class MultiTaskSAC:
         self._alpha_params = list(self.log_alpha)
         # Fused Adam (CPU and CUDA): one kernel over all tensors, ~15% faster updates on CPU
         # than the per-tensor loop; parameters with a None gradient are still skipped.
-        self.actor_opt = torch.optim.Adam(self._actor_params, lr=sac.actor_lr, fused=True)
+        if sac.actor_update == "joint":
+            groups = {"joint": self._actor_params}
+        elif sac.actor_update == "per-domain":
+            groups = {d.name: self.actor.domain_parameters(d.name) for d in domains}
+        else:
+            raise ValueError(
+                f"unknown actor_update {sac.actor_update!r}; valid: {', '.join(ACTOR_UPDATES)}"
+            )
+        self.actor_opts = {
+            k: torch.optim.Adam(ps, lr=sac.actor_lr, fused=True) for k, ps in groups.items()
+        }
+        """Actor optimizers: one per domain (``per-domain``), or ``joint``."""
+        self._actor_groups = groups
         self.critic_opt = torch.optim.Adam(self._critic_params, lr=sac.critic_lr, fused=True)
         self.alpha_opt = torch.optim.Adam(self._alpha_params, lr=sac.alpha_lr, fused=True)
 
@@ -192,14 +218,53 @@ class MultiTaskSAC:
         """One gradient step of critics, actor and temperatures; see the module docstring.
 
         ``batches`` maps domain names to their samples; a missing domain or one with zero rows
-        takes no part. Returns the step's losses and means (floats).
+        takes no part. Returns the step's losses and means (floats; in ``per-domain`` mode
+        each is the mean over the domains weighted by their rows).
         """
+        groups = self._groups(batches)
+        if not groups:
+            raise ValueError("update needs at least one sample")
+        alpha_before = torch.stack(self._alpha_params).detach().exp()
+        for p in (*self._actor_params, *self._critic_params):
+            p.grad = None  # a domain left out of this step keeps no gradient of an earlier one
+        if self.cfg.actor_update == "joint":
+            parts = [self._learn(groups, "joint")]
+        else:
+            parts = [self._learn([g], g["name"]) for g in groups]
+
+        with torch.no_grad():
+            tau = self.cfg.tau
+            for g in groups:
+                online = self.critics[g["name"]].parameters()
+                for tp, p in zip(self.critic_targets[g["name"]].parameters(), online, strict=True):
+                    tp.mul_(1.0 - tau).add_(p, alpha=tau)
+
+        counts = sum(g["counts"] for g in groups)
+        self.updates += 1
+        self.samples += counts
+        n_total = float(sum(p["n"] for p in parts))
+        present = torch.from_numpy(np.flatnonzero(counts)).to(self.device)
+        stats = torch.stack(
+            [
+                sum(p["critic_loss"] * p["n"] for p in parts) / n_total,
+                sum(p["actor_loss"] * p["n"] for p in parts) / n_total,
+                sum(p["alpha_loss"] * p["n"] for p in parts) / n_total,
+                alpha_before[present].mean(),
+                -sum(p["logp_sum"] for p in parts) / n_total,
+                sum(p["q_sum"] for p in parts) / (2.0 * n_total),
+            ]
+        ).tolist()
+        keys = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q")
+        return dict(zip(keys, stats, strict=True))
+
+    def _groups(self, batches: Mapping[str, Batch]) -> list[dict]:
+        """The non-empty batches as tensors on the device, in the learner's domain order."""
         groups = []
-        counts = np.zeros(len(self.task_keys), np.int64)
-        for name, b in batches.items():
-            d = self._spec(name)
-            if len(b) == 0:
+        for name in self.domains:
+            b = batches.get(name)
+            if b is None or len(b) == 0:
                 continue
+            d = self.domains[name]
             obs, task = self._obs_task(name, b.obs, b.task_idx)
             n = obs.shape[0]
             nobs = self._float(b.next_obs, (n, d.obs_dim), name, "next_obs")
@@ -207,14 +272,16 @@ class MultiTaskSAC:
             rew = self._float(b.reward, (n,), name, "reward")
             term = self._float(b.terminated, (n,), name, "terminated")
             onehot = self._onehot[name][task]
-            counts += np.bincount(
-                np.asarray(b.task_idx).reshape(-1) + self.offsets[name], minlength=counts.size
+            counts = np.bincount(
+                np.asarray(b.task_idx).reshape(-1) + self.offsets[name],
+                minlength=len(self.task_keys),
             )
             groups.append(
                 {
                     "name": name,
                     "task": task,
                     "gidx": task + self.offsets[name],
+                    "counts": counts,
                     "obs": obs,
                     "nobs": nobs,
                     "x": torch.cat([obs, onehot], dim=1),
@@ -224,8 +291,15 @@ class MultiTaskSAC:
                     "term": term,
                 }
             )
-        if not groups:
-            raise ValueError("update needs at least one sample")
+        unknown = [name for name in batches if name not in self.domains]
+        if unknown:
+            self._spec(unknown[0])  # raises the error naming the learner's domains
+        return groups
+
+    def _learn(self, groups: list[dict], actor_opt: str) -> dict[str, torch.Tensor | float]:
+        """Critic, actor and temperature steps on ``groups`` (one domain, or the union), the
+        actor stepped by ``self.actor_opts[actor_opt]``. Losses are means over the groups'
+        rows; returns them (detached) with the row count and the sums behind the stats."""
         n_total = float(sum(g["obs"].shape[0] for g in groups))
         cfg = self.cfg
         log_alpha = torch.stack(self._alpha_params)
@@ -261,36 +335,22 @@ class MultiTaskSAC:
             actor_sum = actor_sum + (alpha[g["gidx"]] * logp - q_pi).sum()
             logps.append(logp.detach())
         actor_loss = actor_sum / n_total
-        self._step(self.actor_opt, self._actor_params, actor_loss)
+        self._step(self.actor_opts[actor_opt], self._actor_groups[actor_opt], actor_loss)
 
-        # Temperature step, per task; tasks without rows keep a None gradient.
+        # Temperature step, per task, unclipped; tasks without rows keep a None gradient.
         gidx = torch.cat([g["gidx"] for g in groups])
         logp_all = torch.cat(logps)
         alpha_loss = -(log_alpha[gidx] * (logp_all + self.target_entropy[gidx])).sum() / n_total
-        self._step(self.alpha_opt, self._alpha_params, alpha_loss, keep=counts > 0)
-
-        with torch.no_grad():
-            tau = cfg.tau
-            for g in groups:
-                online = self.critics[g["name"]].parameters()
-                for tp, p in zip(self.critic_targets[g["name"]].parameters(), online, strict=True):
-                    tp.mul_(1.0 - tau).add_(p, alpha=tau)
-
-        self.updates += 1
-        self.samples += counts
-        present = torch.from_numpy(np.flatnonzero(counts)).to(self.device)
-        stats = torch.stack(
-            [
-                critic_loss.detach(),
-                actor_loss.detach(),
-                alpha_loss.detach(),
-                alpha[present].mean(),
-                -logp_all.mean(),
-                q_sum / (2.0 * n_total),
-            ]
-        ).tolist()
-        keys = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q")
-        return dict(zip(keys, stats, strict=True))
+        keep = sum(g["counts"] for g in groups) > 0
+        self._step(self.alpha_opt, self._alpha_params, alpha_loss, keep=keep, clip=False)
+        return {
+            "n": n_total,
+            "critic_loss": critic_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "alpha_loss": alpha_loss.detach(),
+            "logp_sum": logp_all.sum(),
+            "q_sum": q_sum,
+        }
 
     def _step(
         self,
@@ -298,8 +358,10 @@ class MultiTaskSAC:
         params: list[torch.Tensor],
         loss: torch.Tensor,
         keep: np.ndarray | None = None,
+        clip: bool = True,
     ) -> None:
-        """Set ``params``' gradients of ``loss`` (None where unused or not kept), clip, step."""
+        """Set ``params``' gradients of ``loss`` (None where unused or not kept), clip to
+        ``grad_clip`` (when ``clip``), step."""
         grads = torch.autograd.grad(loss, params, allow_unused=True)
         live = []
         for i, (p, g) in enumerate(zip(params, grads, strict=True)):
@@ -308,7 +370,7 @@ class MultiTaskSAC:
             p.grad = g
             if g is not None:
                 live.append(p)
-        if self.cfg.grad_clip > 0 and live:
+        if clip and self.cfg.grad_clip > 0 and live:
             torch.nn.utils.clip_grad_norm_(live, self.cfg.grad_clip)
         opt.step()
 
@@ -317,6 +379,7 @@ class MultiTaskSAC:
     def _meta(self) -> dict:
         return {
             "arch": self.arch,
+            "actor_update": self.cfg.actor_update,
             "num_ids": self.num_ids,
             "domains": [dataclasses.asdict(d) for d in self.domains.values()],
         }
@@ -330,7 +393,7 @@ class MultiTaskSAC:
             "critics": self.critics.state_dict(),
             "critic_targets": self.critic_targets.state_dict(),
             "log_alpha": self.log_alpha.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
+            "actor_opts": {k: o.state_dict() for k, o in self.actor_opts.items()},
             "critic_opt": self.critic_opt.state_dict(),
             "alpha_opt": self.alpha_opt.state_dict(),
             "act_rng": self._act_gen.get_state(),
@@ -358,7 +421,8 @@ class MultiTaskSAC:
         self.critics.load_state_dict(d["critics"])
         self.critic_targets.load_state_dict(d["critic_targets"])
         self.log_alpha.load_state_dict(d["log_alpha"])
-        self.actor_opt.load_state_dict(d["actor_opt"])
+        for k, o in self.actor_opts.items():
+            o.load_state_dict(d["actor_opts"][k])
         self.critic_opt.load_state_dict(d["critic_opt"])
         self.alpha_opt.load_state_dict(d["alpha_opt"])
         self._act_gen.set_state(d["act_rng"])

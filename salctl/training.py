@@ -30,15 +30,16 @@ import numpy as np
 import torch
 
 from salctl.alignments import Alignment
+from salctl.archs import ARCHS
 from salctl.buffers import ReplayBuffer
 from salctl.config import RunConfig
 from salctl.envs.registry import DOMAINS, split_key
 from salctl.envs.vector import VECTOR_MODES, TaskVectorEnv
 from salctl.errors import SalctlError
-from salctl.networks import ARCHS, DomainSpec
-from salctl.ratio import check_ratio, shares, split_batch
+from salctl.networks import DomainSpec
+from salctl.ratio import batch_counts, check_ratio, shares
 from salctl.records import EpochRecord, TaskEpoch
-from salctl.sac import MultiTaskSAC
+from salctl.sac import ACTOR_UPDATES, MultiTaskSAC
 
 log = logging.getLogger(__name__)
 
@@ -99,14 +100,33 @@ def validate(cfg: RunConfig, alignment: Alignment) -> dict[str, list[str]]:
             raise SalctlError(f"train.{name} must be at least 1")
     if t.warmup_steps < 0 or t.ratio_ramp < 0:
         raise SalctlError("train.warmup_steps and train.ratio_ramp must not be negative")
+    if t.eval_goals not in EVAL_GOALS:
+        raise SalctlError(f"unknown train.eval_goals {t.eval_goals!r}; valid: {', '.join(EVAL_GOALS)}")
     if t.vector not in VECTOR_MODES:
         raise SalctlError(f"unknown train.vector {t.vector!r}; valid: {', '.join(VECTOR_MODES)}")
     if cfg.sac.batch_size < 1:
         raise SalctlError("sac.batch_size must be at least 1")
+    if cfg.sac.actor_update not in ACTOR_UPDATES:
+        raise SalctlError(
+            f"unknown sac.actor_update {cfg.sac.actor_update!r}; valid: {', '.join(ACTOR_UPDATES)}"
+        )
     missing = [k for k in cfg.tasks if k not in alignment.ids]
     if missing:
         raise SalctlError(f"alignment {alignment.name} has no ID for {missing[0]}")
+    if ARCHS[cfg.arch].single_domain:
+        slots = alignment.one_hot_index(cfg.tasks)
+        shared = [k for k in cfg.tasks if list(slots.values()).count(slots[k]) > 1]
+        if shared:
+            raise SalctlError(
+                f"arch {cfg.arch!r} gives every task its own one-hot slot (paper appendix D), "
+                f"but alignment {alignment.name} gives {', '.join(shared)} one slot; "
+                "use --alignment unique"
+            )
     return by_domain
+
+
+EVAL_GOALS = ("cycle", "random")
+"""Values of ``train.eval_goals``."""
 
 
 def _seed_of(*parts: int) -> int:
@@ -284,9 +304,12 @@ class Trainer:
             self.env_steps += 1
             if self.env_steps >= t.warmup_steps:
                 progress = self.env_steps / total_steps
+                share = shares(cfg.ratio, domains, progress, t.ratio_ramp)
                 for _ in range(t.updates_per_step):
-                    share = shares(cfg.ratio, domains, progress, t.ratio_ramp)
-                    counts = split_batch(cfg.sac.batch_size, share, n_tasks, self.learner.updates)
+                    counts = batch_counts(
+                        cfg.sac.batch_size, cfg.ratio, n_tasks, progress, t.ratio_ramp,
+                        self.learner.updates,
+                    )
                     batches = {
                         d: self.buffers[d].sample(c) for d, c in counts.items() if c.sum() > 0
                     }
@@ -341,9 +364,11 @@ class Trainer:
     def _evaluate(
         self, epoch: int, capture: bool
     ) -> tuple[dict[str, tuple[int, float]], dict[str, np.ndarray]]:
-        """Deterministic episodes of every task (Meta-World's protocol: an episode ends at its
-        first success). Returns task -> (successes, mean return), and, when ``capture``, each
-        domain's first ``latent_states`` states per task ``[n_tasks, k, obs_dim]``."""
+        """``eval_episodes`` episodes of every task, as the ``train.eval_*`` fields say (by
+        default deterministic, each ended at its first success as in Meta-World's protocol,
+        Meta-World goals in a fixed cycle; paper appendix D). Returns task -> (successes, mean
+        return), and, when ``capture``, each domain's first ``latent_states`` states per task
+        ``[n_tasks, k, obs_dim]``."""
         t = self.cfg.train
         out: dict[str, tuple[int, float]] = {}
         states: dict[str, np.ndarray] = {}
@@ -354,19 +379,23 @@ class Trainer:
             kept: list[np.ndarray] = []
             keep = min(t.latent_states, t.max_episode_steps) if capture else 0
             for ep in range(t.eval_episodes):
-                obs = env.reset(seed=_seed_of(self.cfg.seed, 4, epoch, i, ep))
+                options = {"goal_index": ep} if t.eval_goals == "cycle" else None
+                obs = env.reset(seed=_seed_of(self.cfg.seed, 4, epoch, i, ep), options=options)
                 live = np.ones(s.n_tasks, bool)
+                solved = np.zeros(s.n_tasks, bool)
                 for k in range(t.max_episode_steps):
                     if ep == 0 and k < keep:
                         kept.append(obs.copy())
-                    st = env.step(self.learner.act(s.name, obs, idx, deterministic=True))
+                    act = self.learner.act(s.name, obs, idx, deterministic=t.eval_deterministic)
+                    st = env.step(act)
                     ret += np.where(live, st.reward, 0.0)
-                    done_now = live & (st.success > 0)
-                    succ += done_now
-                    live &= ~done_now
+                    solved |= live & (st.success > 0)
+                    if t.eval_stop_at_success:
+                        live &= ~solved
                     obs = st.obs
                     if not live.any() and (ep > 0 or k + 1 >= keep):
                         break
+                succ += solved
             for j, key in enumerate(s.task_keys):
                 out[key] = (int(succ[j]), float(ret[j] / t.eval_episodes))
             if kept:

@@ -87,6 +87,9 @@ def test_train_mini_writes_every_epoch(cli, tmp_path):
         (["--config", "huge"], "unknown config 'huge'"),
         (["--tasks", "mw/reach-v3", "--ratio", "high-fk"], "needs a run with tasks of 'fk'"),
         (["--tasks", "mw/reach-v3,fk/kettle", "--arch", "single"], "arch 'single' trains one domain"),
+        (["--tasks", "fk/microwave,fk/left-hinge-cabinet,fk/kettle", "--arch", "single",
+          "--alignment", "manual"],
+         "alignment manual gives fk/microwave, fk/left-hinge-cabinet one slot"),
     ],
 )
 def test_bad_input_fails_before_any_row(cli, tmp_path, args, message):
@@ -146,6 +149,8 @@ def test_crash_marks_the_run_failed_and_resume_completes_it(cli, tmp_path, monke
         ("{vector: threads}", "unknown train.vector 'threads'; valid: sync, async"),
         ("{updates_per_step: 0}", "train.updates_per_step must be at least 1"),
         ("{warmup_steps: -5}", "train.warmup_steps and train.ratio_ramp must not be negative"),
+        ("{}\nsac: {actor_update: both}", "unknown sac.actor_update 'both'; valid: per-domain, joint"),
+        ("{eval_goals: all}", "unknown train.eval_goals 'all'; valid: cycle, random"),
     ],
 )
 def test_bad_config_values_fail_before_any_row(cli, tmp_path, train, message):

@@ -25,7 +25,7 @@ TASKS = ("mw/reach-v3", "mw/push-v3", "fk/kettle")
 
 
 def _config(seed: int = 0, **kw) -> RunConfig:
-    return RunConfig(tasks=TASKS, seed=seed, **kw)
+    return RunConfig(tasks=TASKS, seed=seed, **{"alignment": "manual", **kw})
 
 
 def _record(epoch: int, tasks=TASKS, **stats) -> EpochRecord:

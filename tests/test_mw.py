@@ -51,3 +51,13 @@ def test_episodes_draw_different_goals_and_truncate_at_the_limit():
             assert not terminated
             assert truncated == (k == 4)
     assert len(goals) > 1
+
+
+def test_evaluation_goals_cycle_through_the_tasks_fifty_goals():
+    env = make_env("mw", "reach-v3", seed=0, max_episode_steps=5)
+    goals = [tuple(np.round(env.reset(seed=9, options={"goal_index": k})[0][36:], 6))
+             for k in range(51)]
+    assert len(set(goals[:50])) == 50  # every goal once in 50 episodes
+    assert goals[50] == goals[0]  # then again in the same order
+    again = tuple(np.round(env.reset(seed=1, options={"goal_index": 7})[0][36:], 6))
+    assert again == goals[7]  # the index, not the seed, picks the goal

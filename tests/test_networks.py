@@ -213,3 +213,21 @@ def test_initialisation_is_seeded():
     bound = 1 / math.sqrt(MW.obs_dim + NUM_IDS)
     assert first.weight.abs().max() <= bound
     assert first.weight.abs().max() > 0.9 * bound
+
+
+def test_pad_hidden_makes_a_padded_actor_as_deep_as_sal():
+    import dataclasses
+
+    import torch
+    from learner_specs import FK, MW, NET, NUM_IDS
+
+    def depth(arch, net):
+        actor = Actor((MW, FK), NUM_IDS, arch, net, torch.Generator().manual_seed(0))
+        trunk_in = 0 if actor.translation is None else len(
+            [m for m in actor.translation["mw"] if isinstance(m, torch.nn.Linear)])
+        trunk = len([m for m in actor.trunk if isinstance(m, torch.nn.Linear)])
+        return trunk_in + trunk
+
+    assert depth("pad-heads", NET) == depth("sal", NET) - len(NET.translation_hidden)
+    deep = dataclasses.replace(NET, pad_hidden=NET.translation_hidden)
+    assert depth("pad-heads", deep) == depth("sal", NET)

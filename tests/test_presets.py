@@ -44,5 +44,22 @@ def test_bad_config_files_are_refused(tmp_path, text, message):
 
 
 def test_unknown_preset_name():
-    with pytest.raises(SalctlError, match="unknown config 'tiny'; presets: mini, cpu, paper"):
+    with pytest.raises(SalctlError, match="unknown config 'tiny'; presets: mini, cpu, paper, paper-proto"):
         load_config("tiny")
+
+
+def test_single_defaults_to_one_hot_task_ids_and_others_to_manual(tmp_path):
+    from salctl.presets import make_config
+
+    fk = ("fk/microwave", "fk/right-hinge-cabinet")
+    assert make_config(PRESETS["mini"], arch="single", tasks=fk).alignment == "unique"
+    assert make_config(PRESETS["mini"], tasks=fk).alignment == "manual"
+    assert make_config(PRESETS["mini"], arch="sal", alignment="random-1").alignment == "random-1"
+    p = tmp_path / "c.yaml"
+    p.write_text("preset: mini\narch: single\ntasks: [fk/microwave]\n")
+    assert make_config(load_config(str(p))).alignment == "unique"
+
+
+def test_paper_preset_batch_is_640_per_domain_with_per_domain_updates():
+    sac = PRESETS["paper"].sac
+    assert sac.batch_size == 640 and sac.actor_update == "per-domain"

@@ -49,3 +49,23 @@ def test_bad_ratios_are_refused():
     with pytest.raises(SalctlError, match="needs a run with tasks of 'fk' and another domain"):
         check_ratio("high-fk", ["mw"])
     check_ratio("high-fk", ["mw", "fk"])
+
+
+def test_batch_size_counts_per_domain_so_tasks_get_equal_samples():
+    from salctl.ratio import batch_counts
+
+    # The paper preset's 640 per domain: a single-domain run of the ten Meta-World tasks and a
+    # two-domain 50-50 run of those and the ten kitchen tasks draw the same 64 per task.
+    single = batch_counts(640, "50-50", {"mw": 10}, progress=0.3)
+    both = batch_counts(640, "50-50", {"mw": 10, "fk": 10}, progress=0.3)
+    assert single["mw"].tolist() == [64] * 10
+    assert both["mw"].tolist() == both["fk"].tolist() == [64] * 10
+
+
+def test_ratio_sets_each_domains_batch_size():
+    from salctl.ratio import batch_counts
+
+    start = batch_counts(640, "high-fk", {"mw": 10, "fk": 10}, progress=0.0)
+    assert int(start["fk"].sum()) == 1152 and int(start["mw"].sum()) == 128
+    end = batch_counts(640, "high-fk", {"mw": 10, "fk": 10}, progress=1.0)
+    assert int(end["fk"].sum()) == int(end["mw"].sum()) == 640

@@ -165,10 +165,12 @@ def test_targets_start_equal_to_online_critics():
     assert all(not p.requires_grad for p in agent.critic_targets.parameters())
 
 
-def test_loss_is_the_mean_over_the_union():
+@pytest.mark.parametrize("mode", ["joint", "per-domain"])
+def test_loss_is_the_mean_over_the_union(mode):
     # gamma = 0 makes the critic target the reward alone, so the three learners' losses are
-    # comparable: the union's loss is the row-weighted mean of the domains' losses.
-    sac = dataclasses.replace(SAC, gamma=0.0)
+    # comparable: the union's loss (joint) or the reported loss (per-domain: each domain's own
+    # mean, then weighted by rows) is the row-weighted mean of the domains' losses.
+    sac = dataclasses.replace(SAC, gamma=0.0, actor_update=mode)
     b = {"mw": batch(MW, [6, 6, 6]), "fk": batch(FK, [1, 1, 0])}
     joint = learner(sac=sac).update(b)["critic_loss"]
     mw = learner(sac=sac).update({"mw": b["mw"]})["critic_loss"]
@@ -247,3 +249,58 @@ def test_runs_on_cuda():
     other = learner(device="cuda", seed=3)
     other.load_state_dict(state)
     assert agent.update(both(1)) == other.update(both(1))
+
+
+def test_per_domain_update_is_each_domain_in_turn_on_its_own_batch():
+    """Section 3.3: each domain's optimizer steps its translation layer, head and the shared
+    trunk on its own batch, Meta-World first: one update of both equals an update of
+    Meta-World alone followed by one of the kitchen alone."""
+    b = both(5)
+    a = learner()
+    a.update(b)
+    c = learner()
+    c.update({"mw": b["mw"]})
+    c.update({"fk": b["fk"]})
+    assert same(snapshot(a.actor), snapshot(c.actor))
+    assert same(snapshot(a.critics), snapshot(c.critics))
+    assert same(snapshot(a.critic_targets), snapshot(c.critic_targets))
+    np.testing.assert_array_equal(a.alphas(), c.alphas())
+    # The joint mode is a different step (one optimizer on the union).
+    j = learner(sac=dataclasses.replace(SAC, actor_update="joint"))
+    j.update(b)
+    assert not same(snapshot(a.actor), snapshot(j.actor))
+
+
+def test_per_domain_optimizers_hold_their_domains_parameters_and_the_trunk():
+    agent = learner()
+    assert set(agent.actor_opts) == {"mw", "fk"}
+    trunk = {id(p) for p in agent.actor.trunk.parameters()}
+    for name, other in (("mw", "fk"), ("fk", "mw")):
+        held = {id(p) for g in agent.actor_opts[name].param_groups for p in g["params"]}
+        assert trunk <= held
+        assert {id(p) for p in agent.actor.translation[name].parameters()} <= held
+        assert {id(p) for p in agent.actor.heads[name].parameters()} <= held
+        assert not held & {id(p) for p in agent.actor.translation[other].parameters()}
+        assert not held & {id(p) for p in agent.actor.heads[other].parameters()}
+    joint = learner(sac=dataclasses.replace(SAC, actor_update="joint"))
+    assert set(joint.actor_opts) == {"joint"}
+
+
+@pytest.mark.parametrize("mode", ["joint", "per-domain"])
+def test_temperatures_are_not_clipped_with_the_networks(mode):
+    # A vanishing clip norm stops the networks (Adam's step of a 1e-12 gradient is ~1e-4 of
+    # its rate) but not the temperatures, which take a full Adam step of alpha_lr.
+    sac = dataclasses.replace(SAC, grad_clip=1e-12, actor_update=mode)
+    agent = learner(sac=sac)
+    before_alpha = agent.alphas()
+    before_actor = snapshot(agent.actor)
+    agent.update(both())
+    moved = np.abs(np.log(agent.alphas()) - np.log(before_alpha))
+    assert np.all(moved > 0.5 * SAC.alpha_lr)
+    drift = max(float((before_actor[k] - v).abs().max()) for k, v in snapshot(agent.actor).items())
+    assert drift < 1e-5
+
+
+def test_unknown_actor_update_is_refused():
+    with pytest.raises(ValueError, match="valid: per-domain, joint"):
+        learner(sac=dataclasses.replace(SAC, actor_update="both"))

@@ -16,10 +16,10 @@ DEVICE_OPTION = typer.Option("auto", "--device", help="auto (CUDA when visible),
 
 
 def train(
-    alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, or a YAML path. (default: the config's, manual)"),
+    alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, or a YAML path. (default: the config's; manual, or unique for --arch single)"),
     ratio: str | None = typer.Option(None, "--ratio", help="Data ratio schedule: 50-50, high-fk or high-mw (paper 4.5). (default: 50-50)"),
     arch: str | None = typer.Option(None, "--arch", help="Architecture: sal, pad-heads, pad-max, trans-max or single. (default: sal)"),
-    config: str = typer.Option("mini", "--config", help="Preset (mini, cpu, paper) or a YAML file of overrides."),
+    config: str = typer.Option("mini", "--config", help="Preset (mini, cpu, paper, paper-proto) or a YAML file of overrides."),
     tasks: str | None = typer.Option(None, "--tasks", help="Comma-separated task keys, e.g. mw/reach-v3,fk/microwave. (default: the preset's, else all twenty)"),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Number of epochs. (default: the config's)"),
     seed: int | None = typer.Option(None, "--seed", help="Seed of everything random in the run. (default: 0)"),
@@ -29,7 +29,10 @@ def train(
     runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
     json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout; progress goes to stderr."),
 ) -> None:
-    """Train one SAL (or baseline) agent and write every epoch to the results database."""
+    """Train one SAL (or baseline) agent and write every epoch to the results database.
+
+    A config's sac.batch_size counts transitions per domain per gradient step, split equally over the domain's tasks (paper preset 640); a ratio splits the total between domains, and by default each domain takes its own optimizer step on its own batch (sac.actor_update: per-domain). --arch single defaults to one-hot task IDs (--alignment unique). docs/protocol.md lists the paper preset value by value.
+    """
     from salctl.cli._progress import TrainProgress
     from salctl.db import ResultsDB
     from salctl.envs.registry import parse_task_keys

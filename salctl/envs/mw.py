@@ -48,7 +48,8 @@ def _benchmark(seed: int):
 
 
 class MetaWorldTask(gym.Env):
-    """One MT10 task; each episode samples one of its 50 goal variations.
+    """One MT10 task; each episode samples one of its 50 goal variations, or takes goal
+    ``k mod 50`` when reset with ``options={"goal_index": k}`` (evaluation).
 
     Observation: 39-d float64 (hand/object features of two frames, then the 3-d goal).
     Action: Box(-1, 1, (4,)). ``info["success"]`` is Meta-World's own 0/1 flag on every step.
@@ -80,7 +81,10 @@ class MetaWorldTask(gym.Env):
         super().reset(seed=seed)
         if seed is not None:
             self._seed(seed)
-        goal = self._goals[int(self._np_random.integers(len(self._goals)))]
+        if options and "goal_index" in options:
+            goal = self._goals[int(options["goal_index"]) % len(self._goals)]
+        else:
+            goal = self._goals[int(self._np_random.integers(len(self._goals)))]
         self._env.set_task(goal)
         obs, _ = self._env.reset()
         self._steps = 0

@@ -76,10 +76,11 @@ class TaskVectorEnv:
         self.single_observation_space = self._env.single_observation_space
         self.single_action_space = self._env.single_action_space
 
-    def reset(self, seed: int | None = None) -> np.ndarray:
-        """Reset every task (all with ``seed`` when given) and return their observations."""
+    def reset(self, seed: int | None = None, options: dict | None = None) -> np.ndarray:
+        """Reset every task (all with ``seed`` and ``options`` when given) and return their
+        observations."""
         seeds = None if seed is None else [seed] * self.num_envs
-        obs, _ = self._env.reset(seed=seeds)
+        obs, _ = self._env.reset(seed=seeds, options=options)
         return obs
 
     def step(self, actions: np.ndarray) -> VecStep:
