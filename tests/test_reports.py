@@ -6,11 +6,14 @@ from __future__ import annotations
 import csv
 import io
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from salctl.config import RunConfig, config_dict_hash
 from salctl.db import ResultsDB
+from salctl.presets import PRESETS
 from salctl.records import EpochRecord, TaskEpoch
 from salctl.reports.stats import iqm, mean, stratified_bootstrap
 from salctl.reports.tables import procedure_label
@@ -34,10 +37,18 @@ RUNS = [
 SD, SAL, HFK = "Single domain", "FK&MW(50/50)", "High FK"
 
 
-def _add_run(store: ResultsDB, arch, alignment, ratio, seed, per_epoch, curves, epochs=3) -> str:
+def _add_run(
+    store: ResultsDB, arch, alignment, ratio, seed, per_epoch, curves, epochs=3, config=None
+) -> str:
+    """A run with its epochs; ``config`` (a `RunConfig`, or a dict of its fields) supplies the
+    stored config's other fields, which is otherwise only arch, alignment, ratio, seed, tasks
+    and preset ``mini``."""
     tasks = list(curves)
     cfg = {"arch": arch, "alignment": alignment, "ratio": ratio, "seed": seed, "tasks": tasks,
            "preset": "mini"}  # fmt: skip
+    if config is not None:
+        base = config.to_dict() if isinstance(config, RunConfig) else dict(config)
+        cfg = base | cfg | {"preset": base.get("preset", "mini")}
     run_id = store.create_run(
         cfg, alignment_ids={t: i for i, t in enumerate(tasks)}, run_dir="runs/x", device="cpu",
         versions={}, epochs_planned=3,
@@ -104,7 +115,8 @@ def test_procedure_label(arch, alignment, ratio, show, label):
 def test_json_long_form_exact(cli, db):
     rows = _long(cli, db)
     assert {r["table"] for r in rows} == {"table1", "table4", "table5", "success"}
-    keys = {"table", "task", "procedure", "arch", "alignment", "ratio", "seeds", "seeds_reached", "value"}
+    keys = {"table", "task", "procedure", "config_hash", "arch", "alignment", "ratio", "seeds",
+            "seeds_reached", "value"}  # fmt: skip
     for r in rows:
         assert keys <= set(r)
     t4 = _index(rows, "table4")
@@ -115,15 +127,24 @@ def test_json_long_form_exact(cli, db):
         (REACH, HFK): (3.0, 1, 1), (PUSH, HFK): (1.0, 1, 1),
     }  # fmt: skip
     assert t4["total", SD]["value"] == 1.5 and t4["total", SAL]["value"] == 0.75
+    # The hash of the config the column's runs share: the stored one without seed and tasks.
+    hfk_hash = config_dict_hash({"arch": "sal", "alignment": "manual", "ratio": "high-fk",
+                                 "preset": "mini"})  # fmt: skip
     assert t4["total", HFK] | {} == {
-        "table": "table4", "task": "total", "procedure": HFK, "arch": "sal", "alignment": "manual",
-        "ratio": "high-fk", "seeds": 1, "seeds_reached": None, "value": 4.0, "tasks": 2,
-        "tasks_reached": 2,
+        "table": "table4", "task": "total", "procedure": HFK, "config_hash": hfk_hash,
+        "arch": "sal", "alignment": "manual", "ratio": "high-fk", "seeds": 1,
+        "seeds_reached": None, "value": 4.0, "tasks": 2, "tasks_reached": 2,
     }  # fmt: skip
+    sal_hash = config_dict_hash({"arch": "sal", "alignment": "manual", "ratio": "50-50",
+                                 "preset": "mini"})  # fmt: skip
     assert t4[REACH, SAL] == {
-        "table": "table4", "task": REACH, "procedure": SAL, "arch": "sal", "alignment": "manual",
-        "ratio": "50-50", "seeds": 3, "seeds_reached": 2, "value": 0.75,
+        "table": "table4", "task": REACH, "procedure": SAL, "config_hash": sal_hash,
+        "arch": "sal", "alignment": "manual", "ratio": "50-50", "seeds": 3, "seeds_reached": 2,
+        "value": 0.75,
     }  # fmt: skip
+    hashes = {(r["table"], r["procedure"]): r["config_hash"] for r in rows}
+    assert hashes["table1", "SAL (MTA)"] == hashes["success", SAL] == sal_hash
+    assert len({hashes["table4", p] for p in (SD, SAL, HFK)}) == 3
     t5 = _index(rows, "table5")
     assert t5[MICRO, SD]["value"] == 2.0 and t5[MICRO, SD]["seeds_reached"] == 2
     assert t5[MICRO, SAL]["value"] == 4 / 3 and t5[MICRO, SAL]["seeds_reached"] == 3
@@ -209,10 +230,114 @@ def test_two_sal_alignments_get_named(cli, tmp_path):
         _add_run(store, "sal", "manual", "50-50", 0, 1.0, {REACH: [9, 9, 9]})
         _add_run(store, "sal", "unique", "50-50", 0, 1.0, {REACH: [0, 9, 9]})
         _add_run(store, "pad-max", "unique", "50-50", 0, 1.0, {REACH: [0, 0, 9]})
-    t4 = _index(_long(cli, path), "table4")
+    rows = _long(cli, path)
+    t4 = _index(rows, "table4")
     assert t4[REACH, "FK&MW(50/50) (MTA)"]["value"] == 1.0
     assert t4[REACH, "FK&MW(50/50) (unique)"]["value"] == 2.0
     assert t4[REACH, "pad-max / unique / 50-50"]["value"] == 3.0
+    # Table 1 names the manual alignment once, as the paper does.
+    assert {p for _, p in _index(rows, "table1")} == {"SAL (MTA)"}
+
+
+# -- procedures: a column is a configuration ----------------------------------------------
+
+
+MINI = PRESETS["mini"]
+
+
+def _ramp(value: float) -> RunConfig:
+    return replace(MINI, train=replace(MINI.train, ratio_ramp=value))
+
+
+def _hash_of(config: RunConfig, arch: str, alignment: str, ratio: str) -> str:
+    """The column hash of ``_add_run(..., config=config)`` runs: seed and tasks left out."""
+    shared = replace(config, arch=arch, alignment=alignment, ratio=ratio).to_dict()
+    return config_dict_hash({k: v for k, v in shared.items() if k not in ("seed", "tasks")})
+
+
+def test_a_procedure_is_a_configuration(cli, tmp_path):
+    assert MINI.train.ratio_ramp not in (0.5, 0.25)  # both differ from the preset
+    path = str(tmp_path / "ramp.db")
+    with ResultsDB(path) as store:
+        # Two seeds of one configuration, and a run that differs from them only in the ramp.
+        _add_run(store, "sal", "manual", "high-fk", 0, 1.0, {REACH: [9, 9, 9]}, config=_ramp(0.5))
+        _add_run(store, "sal", "manual", "high-fk", 1, 1.0, {REACH: [0, 9, 9]}, config=_ramp(0.5))
+        _add_run(store, "sal", "manual", "high-fk", 0, 1.0, {REACH: [0, 0, 9]}, config=_ramp(0.25))
+    half, quarter = "High FK, train.ratio_ramp=0.5", "High FK, train.ratio_ramp=0.25"
+    rows = _long(cli, path)
+    t4 = _index(rows, "table4")
+    assert {p for _, p in t4} == {half, quarter}
+    assert (t4[REACH, half]["value"], t4[REACH, half]["seeds"]) == (1.5, 2)  # (1 + 2) / 2
+    assert (t4[REACH, quarter]["value"], t4[REACH, quarter]["seeds"]) == (3.0, 1)
+    hashes = {p: {r["config_hash"] for r in rows if r["procedure"] == p} for p in (half, quarter)}
+    assert hashes == {half: {_hash_of(_ramp(0.5), "sal", "manual", "high-fk")},
+                      quarter: {_hash_of(_ramp(0.25), "sal", "manual", "high-fk")}}  # fmt: skip
+    assert hashes[half] != hashes[quarter]
+    md = cli("report", "tables", "--db", path).out
+    assert f"| task | {half} | {quarter} |" in md
+
+
+def test_labels_name_what_differs_from_the_preset(cli, tmp_path):
+    batch, episodes = MINI.sac.batch_size + 8, MINI.train.eval_episodes + 2
+    two = replace(MINI, sac=replace(MINI.sac, batch_size=batch),
+                  train=replace(MINI.train, eval_episodes=episodes))  # fmt: skip
+    future = MINI.to_dict()
+    future["train"]["future_knob"] = 2  # a field the config dataclasses do not have (yet)
+    path = str(tmp_path / "labels.db")
+    with ResultsDB(path) as store:
+        for config in (MINI, two):
+            _add_run(store, "sal", "manual", "50-50", 0, 1.0, {REACH: [9, 9, 9]}, config=config)
+        for config in (MINI, PRESETS["cpu"]):
+            _add_run(store, "sal", "manual", "high-fk", 0, 1.0, {REACH: [9, 9, 9]}, config=config)
+        for config in (MINI, future):
+            _add_run(store, "sal", "manual", "high-mw", 0, 1.0, {REACH: [9, 9, 9]}, config=config)
+        # One configuration on overlapping task sets: two columns.
+        _add_run(store, "pad-max", "unique", "50-50", 0, 1.0, {REACH: [9, 9, 9], PUSH: [9, 9, 9]},
+                 config=MINI)  # fmt: skip
+        _add_run(store, "pad-max", "unique", "50-50", 0, 1.0, {REACH: [0, 9, 9]}, config=MINI)
+    rows = _long(cli, path)
+    t4 = _index(rows, "table4")
+    pad = "pad-max / unique / 50-50"
+    assert [p for (t, p) in t4 if t == REACH] == [
+        SAL,  # the preset's own configuration: the paper's name alone
+        f"{SAL}, sac.batch_size={batch}, train.eval_episodes={episodes}",  # sorted
+        f"{HFK}, preset=mini",  # each matches its preset: told apart by the preset
+        f"{HFK}, preset=cpu",
+        "High MW",
+        "High MW, train.future_knob=2",
+        f"{pad}, tasks=reach-v3+push-v3",
+        f"{pad}, tasks=reach-v3",
+    ]
+    assert t4[REACH, f"{pad}, tasks=reach-v3"]["value"] == 2.0
+    by_label = {r["procedure"]: r["config_hash"] for r in rows if r["table"] == "table4"}
+    assert by_label[f"{pad}, tasks=reach-v3+push-v3"] == by_label[f"{pad}, tasks=reach-v3"]
+    assert len(set(by_label.values())) == len(by_label) - 1  # only the task sets share one
+    for table in ("table1", "success"):
+        labels = [r["procedure"] for r in rows if r["table"] == table and r["task"] == REACH]
+        assert len(labels) == len(set(labels)) > 1
+
+
+def test_single_domain_runs_share_a_column(cli, tmp_path):
+    path = str(tmp_path / "single.db")
+    longer = replace(MINI, train=replace(MINI.train, epochs=5))
+    with ResultsDB(path) as store:
+        for seed in (0, 1):
+            _add_run(store, "single", "manual", "50-50", seed, 1.0,
+                     {REACH: [9, 9, 9], PUSH: [0, 9, 9]}, config=MINI)  # fmt: skip
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {MICRO: [0, 0, 9]}, config=MINI)
+        # Disjoint tasks but another configuration: not merged.
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {MICRO: [9, 9, 9]}, config=longer)
+    rows = _long(cli, path)
+    t4, t5, t1 = (_index(rows, t) for t in ("table4", "table5", "table1"))
+    assert {p for _, p in t4} == {SD}
+    assert (t4[REACH, SD]["seeds"], t4[PUSH, SD]["value"]) == (2, 2.0)
+    assert {p for _, p in t5} == {SD, f"{SD}, train.epochs=5"}
+    assert (t5[MICRO, SD]["value"], t5[MICRO, SD]["seeds"]) == (3.0, 1)
+    assert t5[MICRO, f"{SD}, train.epochs=5"]["value"] == 1.0
+    assert t1["total", "Single env"]["value"] == 1.0 + 2.0 + 3.0
+    assert t1["total", "Single env"]["tasks"] == 3
+    shared = {t4[REACH, SD]["config_hash"], t5[MICRO, SD]["config_hash"]}
+    assert shared == {_hash_of(MINI, "single", "manual", "50-50")}
 
 
 @pytest.mark.parametrize(

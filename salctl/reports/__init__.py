@@ -1,4 +1,4 @@
-"""Reports rebuilt from the results database alone (issue 4).
+"""Reports rebuilt from the results database alone.
 
 - `salctl.reports.tables`: which runs form which procedure (column) and the paper's Tables 1, 4
   and 5 (millions of a task's samples consumed by gradient updates up to the first evaluation

@@ -1,11 +1,13 @@
 """The paper's Tables 1, 4 and 5 and the final-success table, from the results database.
 
-A *procedure* is what a table column stands for: runs with the same arch, alignment, ratio,
-preset and task set are one procedure, its seeds the runs. Runs that differ only in a task set
-that does not overlap (the single-domain baseline is trained once per domain) share a column,
-each task's value coming from the runs that trained it. Only finished epochs are in the
-database, so runs of any status count, with the epochs they finished; a run with none is left
-out.
+A *procedure* is what a table column stands for: a configuration, its seeds the runs. Runs
+whose stored configurations differ in any field but ``seed`` are different procedures, except
+runs that differ only in a task set that does not overlap (the single-domain baseline is trained
+once per domain), which share a column, each task's value coming from the runs that trained it.
+A column is labelled with the paper's name, followed by the fields that differ from its preset
+(``High FK, train.ratio_ramp=0.5``); `salctl.reports.selection` has the rules. Only finished
+epochs are in the database, so runs of any status count, with the epochs they finished; a run
+with none is left out.
 
 A task's value under one run is the millions of that task's samples consumed by gradient
 updates (``samples_updated``, cumulative) at the first evaluation epoch with
@@ -14,16 +16,22 @@ the paper's tables", paper appendix D). A cell is the mean over the runs that re
 threshold, shown with how many did (n/N); 0 when none did, as the paper writes it. A total row
 sums each column.
 
-JSON (long form, for scripts) is one list of objects. Tables ``table1``, ``table4`` and
-``table5`` have ``{"table", "task", "procedure", "arch", "alignment", "ratio", "seeds",
-"seeds_reached", "value"}`` with ``task`` a task key or ``total`` and ``value`` in millions
-(null where the procedure did not train the task); a total row's ``seeds`` is the number of
-runs in the column, its ``seeds_reached`` null, and it adds ``tasks`` and ``tasks_reached``
-(tasks with a nonzero value). Table ``success`` rows have ``value`` = mean over runs of the last
-finished epoch's success rate, ``seeds_reached`` = runs whose final success is >= the threshold,
-and ``std`` (population), ``min``, ``max``; its aggregate rows have ``task`` = ``iqm:mw``,
-``iqm:fk`` or ``iqm:all``, ``value`` the IQM over (run, task) final successes, ``ci_low`` and
-``ci_high`` its 95% stratified-bootstrap interval and ``tasks`` the tasks pooled.
+JSON (long form, for scripts) is one list of objects. Every row, in every table, names its
+column: ``procedure`` (the column's label), ``config_hash``, ``arch``, ``alignment`` and
+``ratio``. ``config_hash`` is the hash of the configuration the column's runs share, the stored
+config without ``seed`` and ``tasks``, hashed as `salctl.config.RunConfig.config_hash` hashes a
+config (`salctl.config.config_dict_hash`: 16 hex digits): the same in every row and table of one
+column, and different for columns whose configurations differ (two columns share it only when
+their task sets alone differ, and overlap). Tables ``table1``, ``table4`` and ``table5`` add
+``{"task", "seeds", "seeds_reached", "value"}`` with ``task`` a task key or ``total`` and
+``value`` in millions (null where the procedure did not train the task); a total row's
+``seeds`` is the number of runs in the column, its ``seeds_reached`` null, and it adds
+``tasks`` and ``tasks_reached`` (tasks with a nonzero value). Table ``success`` rows have
+``value`` = mean over runs of the last finished epoch's success rate, ``seeds_reached`` = runs
+whose final success is >= the threshold, and ``std`` (population), ``min``, ``max``; its
+aggregate rows have ``task`` = ``iqm:mw``, ``iqm:fk`` or ``iqm:all``, ``value`` the IQM over
+(run, task) final successes, ``ci_low`` and ``ci_high`` its 95% stratified-bootstrap interval
+and ``tasks`` the tasks pooled.
 """
 
 from __future__ import annotations
@@ -31,12 +39,19 @@ from __future__ import annotations
 import csv
 import io
 import json
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from salctl.errors import SalctlError
+from salctl.reports.selection import (
+    Column,
+    RunInfo,
+    Selection,
+    alignment_short,
+    procedure_label,
+    select,
+)
 
 __all__ = [
     "FORMATS",
@@ -53,192 +68,23 @@ __all__ = [
 FORMATS = ("md", "csv", "latex", "json")
 TABLES = ("table1", "table4", "table5", "success")
 DOMAIN_NAMES = {"mw": "Meta-World", "fk": "Franka Kitchen"}
-_ALIGNMENT_SHORT = {"manual": "MTA"}  # the paper's "manual task alignment" (Table 1)
-_RATIO_LABELS = {"high-fk": "High FK", "high-mw": "High MW"}
 
 
-# -- which runs, which procedures ------------------------------------------------------------
+# -- Table 1's headers -----------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class RunInfo:
-    """One run that finished at least one epoch."""
-
-    run_id: str
-    seed: int
-    status: str
-    tasks: tuple[str, ...]
-
-
-@dataclass
-class Column:
-    """One procedure as a table column: its config and its runs (seeds)."""
-
-    label: str
-    arch: str
-    alignment: str
-    ratio: str
-    preset: str
-    runs: list[RunInfo] = field(default_factory=list)
-
-    @property
-    def tasks(self) -> list[str]:
-        seen: dict[str, None] = {}
-        for r in self.runs:
-            seen.update(dict.fromkeys(r.tasks))
-        return list(seen)
-
-    def runs_with(self, task: str) -> list[RunInfo]:
-        return [r for r in self.runs if task in r.tasks]
-
-
-def alignment_short(alignment: str) -> str:
-    """``manual`` -> ``MTA`` (the paper's name); a YAML path -> its file stem; others as is."""
-    if alignment in _ALIGNMENT_SHORT:
-        return _ALIGNMENT_SHORT[alignment]
-    if "/" in alignment or alignment.endswith((".yaml", ".yml")):
-        return Path(alignment).stem
-    return alignment
-
-
-def procedure_label(arch: str, alignment: str, ratio: str, *, show_alignment: bool = False) -> str:
-    """A column label like the paper's, from a procedure's config.
-
-    ``single`` -> "Single domain"; ``sal`` with ratio 50-50 -> "FK&MW(50/50)", high-fk ->
-    "High FK", high-mw -> "High MW", each followed by the alignment in parentheses when
-    ``show_alignment`` (more than one alignment among the sal runs shown, e.g. "FK&MW(50/50)
-    (MTA)"); anything else "arch / alignment / ratio", e.g. "pad-max / unique / 50-50".
-    """
-    if arch == "single":
-        return "Single domain"
-    if arch == "sal":
-        base = "FK&MW(50/50)" if ratio == "50-50" else _RATIO_LABELS.get(ratio)
-        if base is not None:
-            return f"{base} ({alignment_short(alignment)})" if show_alignment else base
-    return f"{arch} / {alignment_short(alignment)} / {ratio}"
-
-
-def table1_label(col: Column, show_alignment: bool) -> str:
-    """Table 1's headers: "Single env", "SAL (MTA)" for sal at 50-50, High FK, High MW."""
+def table1_label(col: Column) -> str:
+    """Table 1's headers: "Single env", "SAL (MTA)" for sal at 50-50 (its alignment always
+    named, once), High FK, High MW; what a column's label adds after the name is kept."""
     if col.arch == "single":
         return "Single env" + col.label[len("Single domain"):]
-    if col.arch == "sal" and col.ratio == "50-50" and col.label.startswith("FK&MW(50/50)"):
-        rest = col.label[len("FK&MW(50/50)"):]
-        if show_alignment:  # the alignment is already in the label's suffix
-            return "SAL" + rest
-        return f"SAL ({alignment_short(col.alignment)})" + rest
+    name = "FK&MW(50/50)"
+    if col.arch == "sal" and col.ratio == "50-50" and col.label.startswith(name):
+        rest = col.label[len(name):]
+        alignment = f" ({alignment_short(col.alignment)})"
+        rest = rest.removeprefix(alignment)  # already named when the report has several
+        return "SAL" + alignment + rest
     return col.label
-
-
-def _columns(runs: Sequence[dict[str, Any]]) -> list[Column]:
-    """Group runs into procedures, merge disjoint task sets, and give unique labels."""
-    groups: dict[tuple[str, str, str, str], list[list[RunInfo]]] = {}
-    by_procedure: dict[tuple, list[RunInfo]] = {}
-    for r in runs:
-        info = RunInfo(r["run_id"], int(r["seed"]), r["status"], tuple(r["tasks"]))
-        key = (r["arch"], r["alignment"], r["ratio"], r["preset"], frozenset(info.tasks))
-        by_procedure.setdefault(key, []).append(info)
-    for (arch, alignment, ratio, preset, tasks), infos in by_procedure.items():
-        # Same config, disjoint tasks (one single-domain baseline per domain): one column.
-        slots = groups.setdefault((arch, alignment, ratio, preset), [])
-        for slot in slots:
-            if not tasks & {t for i in slot for t in i.tasks}:
-                slot.extend(infos)
-                break
-        else:
-            slots.append(list(infos))
-    sal_alignments = {k[1] for k in groups if k[0] == "sal"}
-    show = len(sal_alignments) > 1
-    cols = [
-        Column(procedure_label(a, al, ra, show_alignment=show), a, al, ra, pr, sorted(slot, key=lambda i: (i.seed, i.run_id)))
-        for (a, al, ra, pr), slots in groups.items()
-        for slot in slots
-    ]
-    # Labels that still collide: add what differs (alignment, ratio, preset), then the tasks.
-    for _ in range(2):
-        by_label: dict[str, list[Column]] = {}
-        for c in cols:
-            by_label.setdefault(c.label, []).append(c)
-        for same in by_label.values():
-            if len(same) < 2:
-                continue
-            differ = [f for f in ("alignment", "ratio", "preset") if len({getattr(c, f) for c in same}) > 1]
-            for c in same:
-                if differ:
-                    c.label += " [" + ", ".join(str(getattr(c, f)) for f in differ) + "]"
-                else:
-                    c.label += " {" + ",".join(t.split("/", 1)[-1] for t in c.tasks) + "}"
-    return cols
-
-
-@dataclass
-class Selection:
-    """The runs a report is made of: their columns and one row per (run, epoch, task)."""
-
-    db: str
-    columns: list[Column]
-    frame: Any  # pandas.DataFrame from ResultsDB.task_epochs_frame
-    tasks: list[str]
-    """Every task key of the selected runs, in run (registry) order, Meta-World first."""
-
-    def domain_tasks(self, domain: str) -> list[str]:
-        return [t for t in self.tasks if t.split("/", 1)[0] == domain]
-
-
-def _split(value: str | None) -> list[str] | None:
-    if value is None:
-        return None
-    items = [v.strip() for v in value.split(",") if v.strip()]
-    return items or None
-
-
-def select(
-    db: str,
-    *,
-    runs: str | Iterable[str] | None = None,
-    arch: str | None = None,
-    alignment: str | None = None,
-    ratio: str | None = None,
-) -> Selection:
-    """Open ``db`` and pick the runs to report (filters: comma-separated values or lists).
-
-    Raises `SalctlError` for a missing or empty database, an unknown run id, a filter that
-    matches no run, or runs that have no finished epoch yet.
-    """
-    from salctl.db import ResultsDB
-
-    empty = f"no runs in {db}; train some with salctl train"
-    if "://" not in db and not Path(db).expanduser().exists():
-        raise SalctlError(empty)  # never create a stray empty database just to report on it
-    run_ids = _split(runs) if isinstance(runs, str) else (list(runs) if runs is not None else None)
-    filters = {"arch": _split(arch), "alignment": _split(alignment), "ratio": _split(ratio)}
-    with ResultsDB(db) as store:
-        every = store.list_runs()
-        if not every:
-            raise SalctlError(empty)
-        known = {r["run_id"] for r in every}
-        for rid in run_ids or ():
-            if rid not in known:
-                raise SalctlError(f"no run {rid!r} in {db}; `salctl runs list` lists the runs")
-        chosen = store.list_runs(run_ids=run_ids, **filters)
-        asked = ", ".join(
-            f"--{k} {','.join(v)}" for k, v in {"runs": run_ids, **filters}.items() if v
-        )
-        if not chosen:
-            raise SalctlError(f"no runs in {db} match {asked}")
-        done = [r for r in chosen if r["epochs_done"] > 0]
-        if not done:
-            raise SalctlError(
-                f"the {len(chosen)} matching run(s) in {db} have no finished epoch yet"
-            )
-        details = [store.get_run(r["run_id"]) for r in done]
-        frame = store.task_epochs_frame([r["run_id"] for r in done])
-    tasks: dict[str, None] = {}
-    for d in details:
-        tasks.update(dict.fromkeys(d["tasks"]))
-    domain_rank = {"mw": 0, "fk": 1}
-    ordered = sorted(tasks, key=lambda t: domain_rank.get(t.split("/", 1)[0], 2))
-    return Selection(db=db, columns=_columns(details), frame=frame, tasks=ordered)
 
 
 # -- the tables ------------------------------------------------------------------------------
@@ -376,8 +222,7 @@ def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
     sal = sal or [c for c in sel.columns if c.arch == "sal"]
     cols = singles + sal
     if cols:
-        show = len({c.alignment for c in sal}) > 1
-        headers = [table1_label(c, show) for c in cols]
+        headers = [table1_label(c) for c in cols]
         title = (
             f"Millions of each task's samples consumed by gradient updates up to the first "
             f"evaluation with success >= {pct} (n/N seeds); bold: fewer than the "
@@ -513,8 +358,8 @@ def long_form(table: Table) -> list[dict[str, Any]]:
     """The table as JSON-ready objects (module docstring)."""
     rows: list[dict[str, Any]] = []
     for col, head in zip(table.columns, table.headers, strict=True):
-        base = {"table": table.name, "procedure": head, "arch": col.arch,
-                "alignment": col.alignment, "ratio": col.ratio}
+        base = {"table": table.name, "procedure": head, "config_hash": col.config_hash,
+                "arch": col.arch, "alignment": col.alignment, "ratio": col.ratio}
         if table.name == "success":
             for task in table.tasks:
                 s = table.success.get((task, head))
