@@ -1,7 +1,7 @@
 -- salctl results database, schema version 1.
 --
 -- Plain DDL that SQLite and PostgreSQL both accept. salctl creates the same schema from its
--- SQLAlchemy models (salctl/db.py); tests/test_db.py proves the two agree, table by table.
+-- SQLAlchemy models (salctl/db/schema.py); tests/test_db.py proves the two agree, table by table.
 --
 -- Conventions:
 --   * Timestamps are UTC ISO-8601 text with microseconds and offset, e.g.

@@ -3,8 +3,7 @@ against subprocess vectorisation. A measurement, printed; not a test.
 
     .venv/bin/python bench/envs.py [--steps 2000] [--json]
 
-Target (issue "Package, CI, and the two real domains"): our wrappers cost at most 10% over the
-raw environments.
+Target: our wrappers cost at most 10% over the raw environments.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ stable-baselines3's SAC update, in one run on this machine's CPU (or --device cu
 Both: actor and critic of three 400-unit layers, twin Q, learned temperature, Adam, batch 1280
 of a 49-d input (MT10's 39-d observation with a 10-task one-hot) and 4-d actions. salctl's actor
 has per-task output slices and per-task temperatures (MT-SAC), SB3's a single head.
-Target (issue "SAL training"): at least 1.0x stable-baselines3.
+Target: at least 1.0x stable-baselines3's updates per second.
 """
 
 from __future__ import annotations

@@ -4,7 +4,9 @@ One `ReplayBuffer` holds one domain's tasks: ``[n_tasks, capacity_per_task, dim]
 preallocated, each task a ring of its own. A vector env step adds one transition of every task; a
 sample asks for a number of transitions of each task, drawn uniformly within that task, so the
 caller fixes every task's share of a gradient step. ``terminated`` is the true-termination flag
-only: a time-limit truncation is not stored as an end, so targets bootstrap through it (STYLE.md).
+only: a time-limit truncation is not stored as an end, so targets bootstrap through it (the time
+limit is not part of the observed state, and in both domains every episode ends by truncation
+alone; docs/domains.md).
 
 The buffer owns a seeded numpy ``Generator`` whose state is part of `ReplayBuffer.state_dict`,
 so a restored buffer draws the same next sample.

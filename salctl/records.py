@@ -25,7 +25,9 @@ class TaskEpoch:
     """Cumulative training env steps taken in this task."""
     samples_updated: int
     """Cumulative number of this task's samples consumed by gradient updates (the paper's
-    C x GS x BS in its general form, DOMAIN.md "Reading the paper's tables")."""
+    C x GS x BS in its general form: counted, not multiplied, so it stays exact when a ratio
+    schedule changes BS every step; docs/protocol.md, "Evaluation cadence and the tables'
+    C x GS x BS")."""
 
     @property
     def success_rate(self) -> float:

@@ -16,7 +16,7 @@ from sqlalchemy.dialects import postgresql
 from sqlalchemy.schema import CreateIndex, CreateTable
 
 from salctl.config import RunConfig
-from salctl.db import SCHEMA_VERSION, ResultsDB, metadata
+from salctl.db import SCHEMA_VERSION, STATUSES, ResultsDB, RunStatus, metadata
 from salctl.errors import SalctlError
 from salctl.records import EpochRecord, TaskEpoch
 
@@ -369,6 +369,58 @@ def test_stale_heartbeat_force_and_status_rules(tmp_path):
         assert db.get_run(run_id)["status"] == "completed"
         with pytest.raises(SalctlError, match="completed or failed"):
             db.finish_run(run_id, "running")
+
+
+def _runs_in_every_state(db: ResultsDB, path: Path) -> dict[str, str]:
+    """One run per state (two running: fresh and stale heartbeat), keyed by a label."""
+    ids = {label: _create(db, seed=i) for i, label in enumerate(
+        ("pending", "fresh", "stale", "failed", "completed"))}  # fmt: skip
+    for label in ("fresh", "stale", "failed", "completed"):
+        assert db.claim_run(ids[label], "a")
+    _age_heartbeat(path, ids["stale"], 900)
+    db.finish_run(ids["failed"], RunStatus.FAILED, error="boom")
+    db.finish_run(ids["completed"], RunStatus.COMPLETED)
+    return ids
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "expected"),
+    [
+        ({}, {"pending"}),
+        ({"stale_after_s": 600}, {"pending", "stale"}),
+        ({"stale_after_s": 600, "retry_failed": True}, {"pending", "stale", "failed"}),
+        ({"retry_failed": True}, {"pending", "failed"}),
+        ({"force": True}, {"pending", "fresh", "stale", "failed"}),
+        ({"force": True, "stale_after_s": 0, "retry_failed": True},
+         {"pending", "fresh", "stale", "failed"}),
+    ],
+)  # fmt: skip
+def test_claimable_runs_are_the_runs_claim_run_takes(tmp_path, kwargs, expected):
+    path = tmp_path / "r.db"
+    with ResultsDB(str(path)) as db:
+        ids = _runs_in_every_state(db, path)
+        claimable = db.claimable_runs(**kwargs)
+        assert claimable == [ids[k] for k in ids if k in expected]  # creation order
+        assert db.claimable_runs([ids["pending"], ids["completed"]], **kwargs) == [ids["pending"]]
+        assert db.claimable_runs([], **kwargs) == []
+        won = {label for label, r in ids.items() if db.claim_run(r, "b", **kwargs)}
+        assert won == expected
+
+
+def test_statuses_are_stored_as_plain_strings(tmp_path):
+    assert STATUSES == tuple(RunStatus) == ("pending", "running", "completed", "failed")
+    path = tmp_path / "r.db"
+    with ResultsDB(str(path)) as db:
+        ids = _runs_in_every_state(db, path)
+        assert db.list_runs(status=RunStatus.FAILED)[0]["run_id"] == ids["failed"]
+    con = sqlite3.connect(path)
+    stored = dict(con.execute("SELECT run_id, status FROM runs").fetchall())
+    con.close()
+    assert [stored[r] for r in ids.values()] == [
+        "pending", "running", "running", "failed", "completed",
+    ]  # fmt: skip
+    with ResultsDB(str(path)) as db:
+        assert {type(r["status"]) for r in db.list_runs()} == {str}
 
 
 # -- four processes, one file ---------------------------------------------------------------------

@@ -8,7 +8,7 @@ import pytest
 import sqlalchemy as sa
 from test_db import TASKS, _create, _record
 
-from salctl.db import SCHEMA_VERSION, ResultsDB
+from salctl.db import SCHEMA_VERSION, ResultsDB, RunStatus
 from salctl.errors import SalctlError
 
 
@@ -31,6 +31,21 @@ def test_round_trip_and_resume_cleanup(fresh_postgres):
         assert (row["status"], row["error"], row["epochs_done"]) == ("failed", "boom", 1)
         assert db.get_run(run_id)["tasks"] == list(TASKS)
         assert [r["run_id"] for r in db.list_runs(status="failed")] == [run_id]
+        assert [r["run_id"] for r in db.list_runs(status=RunStatus.FAILED)] == [run_id]
+
+
+def test_claimable_runs_are_the_runs_claim_run_takes(fresh_postgres):
+    with ResultsDB(fresh_postgres) as db:
+        pending, fresh, failed, completed = (_create(db, seed=i) for i in range(4))
+        for r in (fresh, failed, completed):
+            assert db.claim_run(r, "a")
+        db.finish_run(failed, RunStatus.FAILED, error="boom")
+        db.finish_run(completed, RunStatus.COMPLETED)
+        assert db.claimable_runs(stale_after_s=600) == [pending]
+        assert db.claimable_runs(stale_after_s=0, retry_failed=True) == [pending, fresh, failed]
+        assert db.claimable_runs([completed, failed], force=True) == [failed]
+        won = [r for r in (pending, fresh, failed, completed) if db.claim_run(r, "b", stale_after_s=0)]
+        assert won == [pending, fresh]
 
 
 def test_concurrent_claims_have_one_winner(fresh_postgres):

@@ -29,7 +29,6 @@ app.add_typer(report.app, name="report")
 app.command("tsne")(tsne.tsne)
 app.command("sweep")(sweep.sweep)
 app.command("worker")(sweep.worker)
-runs.app.command("resume")(sweep.resume)
 
 
 def main() -> None:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import typer
 
+from salctl.cli._options import DB_OPTION
 from salctl.cli._out import print_json
-from salctl.cli.train import DB_OPTION
 
 app = typer.Typer(help="Tables 1, 4 and 5 and success curves from the results database.", no_args_is_help=True)
 

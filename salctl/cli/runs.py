@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import typer
 
+from salctl.cli._options import DB_OPTION, DEVICE_OPTION, STALE_OPTION
 from salctl.cli._out import console, print_json
-from salctl.cli.train import DB_OPTION
+from salctl.status import RunStatus
 
 app = typer.Typer(help="List and inspect runs in the results database.", no_args_is_help=True)
 
@@ -17,7 +18,7 @@ def _fmt(x: float | None) -> str:
 @app.command("list")
 def list_runs(
     db: str = DB_OPTION,
-    status: str | None = typer.Option(None, "--status", help="Only runs with this status (pending, running, completed, failed)."),
+    status: str | None = typer.Option(None, "--status", help=f"Only runs with this status ({', '.join(RunStatus)})."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON list of run summaries."),
 ) -> None:
     """One line per run: status, configuration, epochs done and the last mean success."""
@@ -84,3 +85,26 @@ def show(
             _fmt(sum(rates) / len(rates)), *[f"{r:.2f}" for r in rates],
         )
     out.print(table)
+
+
+@app.command("resume")
+def resume(
+    run_id: str = typer.Argument(..., help="The run to resume (see `salctl runs list`)."),
+    db: str = DB_OPTION,
+    device: str = DEVICE_OPTION,
+    stale_after: float = STALE_OPTION,
+    force: bool = typer.Option(False, "--force", help="Do not wait for a stale heartbeat: take the run now."),
+    json_out: bool = typer.Option(False, "--json", help="Print {run_id, status, final} as JSON."),
+) -> None:
+    """Resume a failed or abandoned run from its last checkpoint, in this process."""
+    from salctl.cli._progress import TrainProgress
+    from salctl.db import ResultsDB
+    from salctl.launch import execute_run
+
+    with ResultsDB(db) as store, TrainProgress(run_id) as progress:
+        result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
+                             on_progress=progress.update, on_notice=progress.notice)
+    if json_out:
+        print_json(result)
+    else:
+        console().print(f"run [bold]{run_id}[/] {result['status']}")

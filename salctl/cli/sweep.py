@@ -8,13 +8,14 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._out import console, print_json
-from salctl.cli.train import DB_OPTION, DEVICE_OPTION
-
-STALE_OPTION = typer.Option(
-    60.0, "--stale-after", min=0.0,
-    help="Seconds without a heartbeat after which a running run counts as abandoned by its worker.",
+from salctl.cli._options import (
+    DB_OPTION,
+    DEVICE_OPTION,
+    STALE_OPTION,
+    device_option,
+    runs_dir_option,
 )
+from salctl.cli._out import console, print_json
 
 
 def sweep(
@@ -25,8 +26,8 @@ def sweep(
     address: str | None = typer.Option(None, "--address", help="Ray backend: cluster address (e.g. ray://head:10001); a local Ray when omitted."),
     cpus_per_run: float = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray backend: CPUs each run declares."),
     gpus_per_run: float = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares."),
-    device: str = typer.Option("auto", "--device", help="auto, cpu or cuda, for every run."),
-    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories go. (default: runs/ beside a SQLite file)"),
+    device: str = device_option("auto, cpu or cuda, for every run."),
+    runs_dir: Path | None = runs_dir_option(),
     stale_after: float = STALE_OPTION,
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Also restart runs that failed."),
     json_out: bool = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout."),
@@ -36,12 +37,13 @@ def sweep(
     from salctl.db import ResultsDB
     from salctl.errors import SalctlError
     from salctl.launch import default_runs_dir
+    from salctl.status import RunStatus
 
     if backend not in sw.BACKENDS:
         raise SalctlError(f"unknown backend {backend!r}; valid: {', '.join(sw.BACKENDS)}")
-    cfgs = sw.plan(sw.read_spec(spec), str(spec), device)
+    plans = sw.plan(sw.read_spec(spec), str(spec), device)
     with ResultsDB(db) as store:
-        run_ids, created = sw.ensure_runs(store, cfgs, runs_dir or default_runs_dir(db), device)
+        run_ids, created = sw.ensure_runs(store, plans, runs_dir or default_runs_dir(db))
         todo = sw.runnable(store, run_ids, stale_after, retry_failed)
         err = console(stderr=True)
         err.print(f"sweep {spec}: {len(run_ids)} runs ({created} new), {len(todo)} to run on {backend}",
@@ -65,7 +67,7 @@ def sweep(
     if json_out:
         print_json(outcome)
     else:
-        err.print(f"sweep done: {sum(o['status'] == 'completed' for o in outcome)}/{len(outcome)} completed, "
+        err.print(f"sweep done: {sum(o['status'] == RunStatus.COMPLETED for o in outcome)}/{len(outcome)} completed, "
                   f"{len(failed)} worker(s) failed", soft_wrap=True)
     if failed:
         raise typer.Exit(1)
@@ -135,25 +137,3 @@ def worker(
             print(f"salctl: run {run_id} failed: {type(e).__name__}: {e}", file=sys.stderr)
             raise typer.Exit(1) from None
     print_json(result)
-
-
-def resume(
-    run_id: str = typer.Argument(..., help="The run to resume (see `salctl runs list`)."),
-    db: str = DB_OPTION,
-    device: str = DEVICE_OPTION,
-    stale_after: float = STALE_OPTION,
-    force: bool = typer.Option(False, "--force", help="Do not wait for a stale heartbeat: take the run now."),
-    json_out: bool = typer.Option(False, "--json", help="Print {run_id, status, final} as JSON."),
-) -> None:
-    """Resume a failed or abandoned run from its last checkpoint, in this process."""
-    from salctl.cli._progress import TrainProgress
-    from salctl.db import ResultsDB
-    from salctl.launch import execute_run
-
-    with ResultsDB(db) as store, TrainProgress(run_id) as progress:
-        result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
-                             on_progress=progress.update, on_notice=progress.notice)
-    if json_out:
-        print_json(result)
-    else:
-        console().print(f"run [bold]{run_id}[/] {result['status']}")

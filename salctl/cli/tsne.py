@@ -6,8 +6,8 @@ from pathlib import Path
 
 import typer
 
+from salctl.cli._options import DB_OPTION
 from salctl.cli._out import console, print_json
-from salctl.cli.train import DB_OPTION
 
 
 def tsne(

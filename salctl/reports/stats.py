@@ -4,8 +4,10 @@ The same estimators as rliable (Agarwal et al. 2021, ``rliable/library.py`` and
 ``rliable/metrics.py``): the IQM is the 25% trimmed mean of every (run, task) score pooled, as
 ``scipy.stats.trim_mean(scores, 0.25, axis=None)``; the interval is the percentile interval of
 the statistic over bootstrap replicates that resample runs with replacement within each task
-(stratified by task, tasks kept fixed). rliable itself is not a dependency (DOMAIN.md: it breaks
-with pandas 3); ``tests/test_reports.py`` compares these functions with it when it is installed.
+(stratified by task, tasks kept fixed). rliable itself is only a test dependency: rliable 1.2.0
+fails to import with pandas 3 (its dependency arch 7.2 breaks on it; docs/protocol.md,
+"Aggregates over tasks"). ``tests/test_reports.py`` compares these functions with it when it is
+installed.
 
 Scores come either as a ``(runs, tasks)`` matrix, rliable's layout, or as one 1-D array of run
 scores per task, for tasks that were run a different number of times.

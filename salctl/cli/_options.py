@@ -1,0 +1,34 @@
+"""Options that several commands share, defined once so every command shows the same flag,
+default and help text.
+
+Only typer is imported here: command modules import this at ``salctl --help`` time.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import typer
+
+DB_OPTION = typer.Option(
+    "results.db", "--db", envvar="SALCTL_DB",
+    help="Results database: a SQLite path or any SQLAlchemy URL (also $SALCTL_DB).",
+)
+
+STALE_OPTION = typer.Option(
+    60.0, "--stale-after", min=0.0,
+    help="Seconds without a heartbeat after which a running run counts as abandoned by its worker.",
+)
+
+
+def device_option(help: str = "auto (CUDA when visible), cpu or cuda.") -> Any:
+    """`--device` (default auto); a command may word the help for its own case."""
+    return typer.Option("auto", "--device", help=help)
+
+
+def runs_dir_option(help: str = "Where run directories go. (default: runs/ beside a SQLite file)") -> Any:
+    """`--runs-dir` (default: runs/ beside a SQLite results file); help worded per command."""
+    return typer.Option(None, "--runs-dir", help=help)
+
+
+DEVICE_OPTION = device_option()
