@@ -16,7 +16,7 @@ import torch
 
 from salctl.alignments import load_alignment
 from salctl.archs import ARCHS, default_alignment
-from salctl.envs.registry import ALL_TASK_KEYS, DOMAINS
+from salctl.envs.registry import DOMAINS, all_task_keys
 from salctl.networks import Actor, DomainSpec, TwinQ
 from salctl.presets import load_config
 
@@ -45,7 +45,7 @@ def main() -> None:
     rows = []
     for arch, spec in ARCHS.items():
         task_sets = ([d.task_keys() for d in DOMAINS.values()] if spec.single_domain
-                     else [ALL_TASK_KEYS])
+                     else [all_task_keys()])
         for keys in task_sets:
             domains, n_ids = specs(keys, default_alignment(arch))
             actor = Actor(domains, n_ids, arch, net, torch.Generator().manual_seed(0))

@@ -42,8 +42,8 @@ def evaluate(policy, episodes: int, limit: int, seed: int) -> float:
 
 
 def run_salctl(args) -> dict:
-    from salctl.alignments import load_alignment
     from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
+    from salctl.plan import plan_run
     from salctl.training import Trainer
 
     cfg = RunConfig(
@@ -59,7 +59,7 @@ def run_salctl(args) -> dict:
     curve = []
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = Trainer(cfg, load_alignment("unique"), "cpu", Path(tmp))
+        trainer = Trainer(plan_run(cfg, "cpu"), Path(tmp))
         for rec in trainer.run():
             curve.append({"env_steps": rec.env_steps, "success": rec.tasks[0].success_rate})
     return {"who": "salctl", "wall_s": round(time.perf_counter() - start, 1), "curve": curve,

@@ -1,26 +1,32 @@
 """Task-ID alignments: which tasks of different domains share a task ID (paper sections 4.3-4.4).
 
-An alignment file is YAML with an ``ids`` mapping from every task key of every domain to a
-non-negative integer; tasks that share an ID are aligned and see the same one-hot. The one-hot a
-run feeds its networks has one slot per distinct ID among the run's tasks.
+An alignment file is YAML with an ``ids`` mapping from task keys to non-negative integers; tasks
+that share an ID are aligned and see the same one-hot. A file lists every task of each domain it
+names; the tasks of a registered domain it does not name at all (a third-party domain, say) get
+IDs of their own, after the file's largest. The one-hot a run feeds its networks has one slot
+per distinct ID among the run's tasks.
 
-Shipped files live in the repository's ``alignments/`` folder and are named by their stem
-(``unique``, ``manual``, ``random-0`` ... ``random-4``); any other value is read as a path.
+Shipped files live in the repository's top-level ``alignments/`` folder, installed as the data
+package ``salctl._alignments`` and found with `importlib.resources`; they are named by their
+stem (``unique``, ``manual``, ``random-0`` ... ``random-4``); any other value is read as a path.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib.resources import files
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from salctl.envs.registry import ALL_TASK_KEYS, DOMAINS
+from salctl.envs.registry import DOMAINS, all_task_keys
 from salctl.errors import SalctlError
 
-ALIGNMENTS_DIR = Path(__file__).resolve().parent.parent / "alignments"
+ALIGNMENTS_DIR: Traversable = files("salctl._alignments")
+"""The shipped alignment files (the repository's ``alignments/`` folder, in a wheel too)."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +41,7 @@ class Alignment:
     def groups(self) -> dict[int, list[str]]:
         """ID -> the task keys that share it, in registry order."""
         out: dict[int, list[str]] = {}
-        for k in ALL_TASK_KEYS:
+        for k in all_task_keys():
             out.setdefault(self.ids[k], []).append(k)
         return dict(sorted(out.items()))
 
@@ -47,17 +53,19 @@ class Alignment:
 
 
 def shipped_names() -> list[str]:
-    return sorted(p.stem for p in ALIGNMENTS_DIR.glob("*.yaml"))
+    """Names of the shipped alignments."""
+    return sorted(p.name[:-5] for p in ALIGNMENTS_DIR.iterdir() if p.name.endswith(".yaml"))
 
 
-def resolve_path(name_or_path: str) -> Path:
+def resolve_path(name_or_path: str) -> Path | Traversable:
+    """The file of a shipped alignment name, or ``name_or_path`` as a path."""
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") or p.exists():
         if not p.exists():
             raise SalctlError(f"{p}: alignment file not found")
         return p
     shipped = ALIGNMENTS_DIR / f"{name_or_path}.yaml"
-    if shipped.exists():
+    if shipped.is_file():
         return shipped
     raise SalctlError(
         f"unknown alignment {name_or_path!r}; shipped: {', '.join(shipped_names())} (or give a path)"
@@ -78,23 +86,37 @@ def parse_alignment(text: str, source: str, name: str) -> Alignment:
     if unknown_top:
         raise SalctlError(f"{source}: unknown top-level key {sorted(unknown_top)[0]!r}")
     ids: dict[str, int] = {}
+    known = all_task_keys()
     for key, value in data["ids"].items():
-        if key not in ALL_TASK_KEYS:
+        if key not in known:
             raise SalctlError(f"{source}: unknown task {key!r} (task keys look like mw/reach-v3)")
         if isinstance(value, bool) or not isinstance(value, int):
             raise SalctlError(f"{source}: {key}: ID {value!r} is not an integer")
         if value < 0:
             raise SalctlError(f"{source}: {key}: ID {value} is negative")
         ids[key] = value
-    missing = [k for k in ALL_TASK_KEYS if k not in ids]
+    named = {k.split("/", 1)[0] for k in ids}
+    missing = [k for d in DOMAINS.values() if d.name in named for k in d.task_keys()
+               if k not in ids]
     if missing:
         raise SalctlError(f"{source}: missing task {missing[0]!r} ({len(missing)} missing in all)")
+    ids = _fill_unique(ids)
     return Alignment(
         name=str(data.get("name") or name),
         path=source,
-        ids={k: ids[k] for k in ALL_TASK_KEYS},
+        ids={k: ids[k] for k in all_task_keys()},
         description=str(data.get("description") or "").strip(),
     )
+
+
+def _fill_unique(ids: dict[str, int]) -> dict[str, int]:
+    """``ids`` with every registered task it lacks given an ID of its own, after its largest."""
+    out = dict(ids)
+    nxt = max(out.values(), default=-1) + 1
+    for k in all_task_keys():
+        if k not in out:
+            out[k], nxt = nxt, nxt + 1
+    return out
 
 
 def load_alignment(name_or_path: str) -> Alignment:
@@ -104,22 +126,30 @@ def load_alignment(name_or_path: str) -> Alignment:
         text = path.read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise SalctlError(f"{path}: cannot read alignment file: {e}") from None
-    return parse_alignment(text, str(path), path.stem)
+    return parse_alignment(text, str(path), path.name.rsplit(".", 1)[0])
 
 
-def random_alignment(seed: int, first: str = "mw", second: str = "fk") -> dict[str, int]:
-    """A seeded random one-to-one pairing of ``first``'s and ``second``'s tasks (paper 4.3).
+def random_alignment(
+    seed: int, first: str | None = None, second: str | None = None
+) -> dict[str, int]:
+    """A seeded random one-to-one pairing of ``first``'s and ``second``'s tasks (paper 4.3);
+    by default the first two registered domains (Meta-World and the kitchen).
 
     Task ``i`` of ``first`` keeps ID ``i``; a seeded permutation of ``second``'s tasks takes the
-    same IDs, so every task of one domain is aligned with exactly one task of the other.
+    same IDs, so every task of one domain is aligned with exactly one task of the other. The
+    tasks of any other registered domain get IDs of their own.
     """
+    names = list(DOMAINS)
+    first = names[0] if first is None else first
+    second = names[1] if second is None else second
     a, b = DOMAINS[first], DOMAINS[second]
     if len(a.tasks) != len(b.tasks):
         raise SalctlError(f"a one-to-one pairing needs equal task counts ({first}, {second})")
     perm = np.random.default_rng(seed).permutation(len(b.tasks))
     ids = {f"{first}/{t}": i for i, t in enumerate(a.tasks)}
     ids.update({f"{second}/{b.tasks[j]}": i for i, j in enumerate(perm)})
-    return {k: ids[k] for k in ALL_TASK_KEYS}
+    ids = _fill_unique(ids)
+    return {k: ids[k] for k in all_task_keys()}
 
 
 def dump_alignment(name: str, description: str, ids: dict[str, int]) -> str:

@@ -7,7 +7,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ARCHS", "ArchSpec", "default_alignment"]
+__all__ = ["ACTOR_UPDATES", "ARCHS", "ArchSpec", "default_alignment"]
+
+ACTOR_UPDATES = ("per-domain", "joint")
+"""How one gradient step updates the actor (``SACConfig.actor_update``, `salctl.sac`)."""
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True, kw_only=True)
 class NetConfig:
-    """Network widths and depths (DOMAIN.md: the prototype's 400-unit layers)."""
+    """Network widths and depths (the prototype's 400-unit layers; docs/protocol.md, "The paper
+    preset")."""
 
     translation_hidden: tuple[int, ...] = (400, 400)
     """Hidden layers of each domain's translation layer, before the latent layer."""
@@ -116,7 +117,7 @@ class RunConfig:
     (`salctl.archs.default_alignment`: ``unique`` for ``single``, ``manual`` otherwise), filled
     in by `salctl.presets.make_config` and `salctl.launch.create_run`."""
     ratio: str = "50-50"
-    """Data ratio schedule (`salctl.ratio.RATIOS`)."""
+    """Data ratio schedule (`salctl.ratio.ratios`)."""
     tasks: tuple[str, ...] = ()
     """Task keys of the run, in registry order."""
     seed: int = 0

@@ -1,6 +1,8 @@
 """Creating and executing runs: the glue between a configuration, the database and the loop.
 
-`create_run` validates everything and adds a pending run row; `execute_run` claims a run,
+`create_run` adds a pending run row for a checked `salctl.plan.RunPlan` (planning it from a
+config when given one); `execute_run` claims a run, plans it from its stored configuration and
+alignment IDs,
 resumes it from its newest readable checkpoint, trains it while the database records each
 epoch (the loop's callback), and ends it completed, or failed with its error. `salctl train` and
 `salctl worker` both go through these two functions.
@@ -13,14 +15,14 @@ import os
 import socket
 import threading
 import traceback
-import uuid
 from collections.abc import Callable
 from pathlib import Path
 
-from salctl.alignments import Alignment, load_alignment
 from salctl.config import RunConfig
-from salctl.db import ResultsDB
+from salctl.db import ResultsDB, new_run_id
 from salctl.errors import SalctlError
+from salctl.plan import RunPlan, check_device, plan_run
+from salctl.status import RunStatus
 
 
 def default_runs_dir(db_url: str) -> Path:
@@ -32,22 +34,23 @@ def default_runs_dir(db_url: str) -> Path:
 
 
 def create_run(
-    db: ResultsDB, cfg: RunConfig, runs_dir: Path, device: str
+    db: ResultsDB, run: RunConfig | RunPlan, runs_dir: Path, device: str | None = None
 ) -> str:
-    """Validate ``cfg`` (alignment, arch, ratio, tasks, device) and add a pending run row."""
-    from salctl import training
-
-    cfg = cfg.with_defaults()
-    alignment = load_alignment(cfg.alignment)
-    training.validate(cfg, alignment)
-    training.resolve_device(device)
-    run_id = uuid.uuid4().hex[:12]
+    """Add a pending run row for ``run``: a plan (`salctl.plan.plan_run`, whose device is
+    used), or a config, planned here on ``device``. Nothing is written unless it plans."""
+    if isinstance(run, RunPlan):
+        plan = run  # checked where it was planned, its device included (`salctl.sweep.plan`)
+    else:
+        plan = plan_run(run, device or "auto")
+        check_device(plan.device)
+    cfg = plan.config
+    run_id = new_run_id()
     run_dir = Path(runs_dir).resolve() / run_id
     db.create_run(
         cfg,
-        alignment_ids={k: alignment.ids[k] for k in cfg.tasks},
+        alignment_ids=dict(plan.alignment_ids),
         run_dir=str(run_dir),
-        device=device,
+        device=plan.device,
         versions=versions(),
         epochs_planned=cfg.train.epochs,
         run_id=run_id,
@@ -103,7 +106,7 @@ def execute_run(
 
     notice = on_notice or (lambda _msg: None)
     row = db.get_run(run_id)
-    if row["status"] == "completed":
+    if row["status"] == RunStatus.COMPLETED:
         raise SalctlError(f"run {run_id} is already completed")
     if not db.claim_run(run_id, worker_name(), stale_after_s=stale_after_s, force=force, retry_failed=True):
         raise SalctlError(
@@ -111,11 +114,11 @@ def execute_run(
             "wait for its heartbeat to go stale or pass --force"
         )
     try:
-        cfg = RunConfig.from_dict(row["config"])
         # The IDs recorded at creation, not the file: a worker on another machine, or after the
         # file changed, trains exactly what was planned.
-        alignment = Alignment(cfg.alignment, "database", dict(row["alignment_ids"]))
-        trainer = Trainer(cfg, alignment, device or row["device"], Path(row["run_dir"]))
+        plan = plan_run(RunConfig.from_dict(row["config"]), device or row["device"],
+                        alignment_ids=row["alignment_ids"])
+        trainer = Trainer(plan, Path(row["run_dir"]))
         ckpt = trainer.resume(notice)
         if ckpt is not None:
             notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")
@@ -138,11 +141,11 @@ def execute_run(
         msg = str(e) if isinstance(e, SalctlError) else f"{type(e).__name__}: {e}"
         if isinstance(e, KeyboardInterrupt):
             msg = "interrupted"
-        db.finish_run(run_id, "failed", error=msg or type(e).__name__)
+        db.finish_run(run_id, RunStatus.FAILED, error=msg or type(e).__name__)
         if not isinstance(e, SalctlError | KeyboardInterrupt):
             notice("".join(traceback.format_exception(e)).rstrip())
         raise
-    db.finish_run(run_id, "completed")
+    db.finish_run(run_id, RunStatus.COMPLETED)
     return summary(db, run_id)
 
 

@@ -3,9 +3,10 @@
 Inputs. A task's network input is its raw observation with the one-hot of its alignment ID
 appended (``num_ids`` wide, the same for every domain; tasks of different domains may share an
 ID, paper section 4.3). Padded architectures instead lay every domain's observation out in one
-``pad_dim = max obs_dim`` vector (paper section 4.1, DOMAIN.md "Padding baseline layout"): the
-observation body (all but the goal) at the start, zeros, the goal in the last ``goal_dim`` slots,
-then the one-hot. The layout is computed from `DomainSpec` alone, never from a domain's name.
+``pad_dim = max obs_dim`` vector (paper section 4.1; docs/domains.md, "The padded baselines'
+input layout"): the observation body (all but the goal) at the start, zeros, the goal in the
+last ``goal_dim`` slots, then the one-hot. The layout is computed from `DomainSpec` alone, never
+from a domain's name.
 
 Actors (`ARCHS`; widths and depths from `salctl.config.NetConfig`):
 
@@ -24,15 +25,16 @@ Actors (`ARCHS`; widths and depths from `salctl.config.NetConfig`):
 
 Every layer is Linear + ReLU. A head ends in one wide Linear with a ``2 * action_dim`` slice per
 task (mean, then log-std), and each sample takes its task's slice with a gather: the prototype's
-multi-head layer (STYLE.md), never a Python loop over tasks. The log-std is clipped to
-``[log_std_min, log_std_max]``; the policy is tanh-Gaussian and its deterministic action is
-``tanh(mean)``.
+multi-head layer, never a Python loop over tasks, so a forward pass costs the same few kernels
+however many tasks a run has. The log-std is clipped to ``[log_std_min, log_std_max]``; the
+policy is tanh-Gaussian and its deterministic action is ``tanh(mean)``.
 
-Critic (the same for every architecture, as in the prototype, DOMAIN.md): one `TwinQ` per domain
-on ``[raw observation, one-hot, action]`` with ``critic_hidden`` layers and one output per task of
-that domain (sliced by task); no translation or shared layers, so a domain's critic only ever sees
-its own data. The two Q networks are stored stacked (weights ``[2, in, out]``) and evaluated with
-one batched matmul per layer. Target copies are updated by Polyak averaging in `salctl.sac`.
+Critic (the same for every architecture, as in the prototype; docs/protocol.md,
+``net.critic_hidden``): one `TwinQ` per domain on ``[raw observation, one-hot, action]`` with
+``critic_hidden`` layers and one output per task of that domain (sliced by task); no translation
+or shared layers, so a domain's critic only ever sees its own data. The two Q networks are stored
+stacked (weights ``[2, in, out]``) and evaluated with one batched matmul per layer. Target
+copies are updated by Polyak averaging in `salctl.sac`.
 
 All parameters are initialised from an explicit ``torch.Generator`` (PyTorch's default Linear
 initialisation, U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights and biases), never the global RNG.
@@ -42,7 +44,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import torch
 from torch import nn
@@ -50,6 +51,7 @@ from torch.nn import functional as F
 
 from salctl.archs import ARCHS, ArchSpec
 from salctl.config import NetConfig
+from salctl.plan import DomainSpec
 
 __all__ = [
     "ARCHS",
@@ -62,43 +64,6 @@ __all__ = [
 
 LOG_2PI = math.log(2.0 * math.pi)
 LOG_2 = math.log(2.0)
-
-
-@dataclass(frozen=True)
-class DomainSpec:
-    """One domain of a run: its sizes and its tasks in the run, in order."""
-
-    name: str
-    """Short domain name, e.g. ``mw``."""
-    obs_dim: int
-    """Size of the raw observation (goal included)."""
-    action_dim: int
-    """Size of the action; actions lie in [-1, 1]."""
-    goal_dim: int
-    """The last ``goal_dim`` observation entries are the goal."""
-    task_keys: tuple[str, ...]
-    """This domain's tasks in the run, e.g. ``("mw/reach-v3", ...)``; local task index = position."""
-    task_ids: tuple[int, ...]
-    """Alignment ID (one-hot index) of each task; tasks of different domains may share an ID."""
-
-    def __post_init__(self) -> None:
-        if len(self.task_keys) != len(self.task_ids):
-            raise ValueError(
-                f"domain {self.name!r}: {len(self.task_keys)} task keys but "
-                f"{len(self.task_ids)} task IDs"
-            )
-        if not self.task_keys:
-            raise ValueError(f"domain {self.name!r} has no tasks")
-        if not 0 <= self.goal_dim <= self.obs_dim:
-            raise ValueError(
-                f"domain {self.name!r}: goal_dim {self.goal_dim} outside [0, obs_dim={self.obs_dim}]"
-            )
-        if self.action_dim < 1:
-            raise ValueError(f"domain {self.name!r}: action_dim must be positive")
-
-    @property
-    def n_tasks(self) -> int:
-        return len(self.task_keys)
 
 
 def _init_linear(layer: nn.Linear, gen: torch.Generator) -> nn.Linear:
@@ -258,6 +223,10 @@ class Actor(nn.Module):
                 }
             )
 
+    def one_hot(self, domain: str, task: torch.Tensor) -> torch.Tensor:
+        """``[n, num_ids]`` one-hot of each sample's task (local index ``task`` ``[n]``)."""
+        return getattr(self, f"onehot_{domain}")[task]
+
     def domain_parameters(self, name: str) -> list[nn.Parameter]:
         """The parameters a step on domain ``name``'s samples can move: its translation layer
         (if any), the shared trunk, and its action head (or the shared largest-action head)."""
@@ -282,7 +251,7 @@ class Actor(nn.Module):
         d = self._domain(domain)
         if obs.shape[1] != d.obs_dim:
             raise ValueError(f"domain {domain!r}: obs has {obs.shape[1]} entries, not {d.obs_dim}")
-        onehot = getattr(self, f"onehot_{domain}")[task]
+        onehot = self.one_hot(domain, task)
         if self.translation is not None:
             return self.translation[domain](torch.cat([obs, onehot], dim=1))
         x = obs.new_zeros(obs.shape[0], self.pad_dim + self.num_ids)

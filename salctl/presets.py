@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
-from salctl.envs.registry import ALL_TASK_KEYS
+from salctl.envs.registry import all_task_keys
 from salctl.errors import SalctlError
 
 PRESETS: dict[str, RunConfig] = {
@@ -165,5 +165,5 @@ def make_config(base: RunConfig, **overrides) -> RunConfig:
     if overrides.get("epochs") is not None:
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=overrides["epochs"]))
     if not cfg.tasks:
-        cfg = dataclasses.replace(cfg, tasks=ALL_TASK_KEYS)
+        cfg = dataclasses.replace(cfg, tasks=all_task_keys())
     return cfg.with_defaults()

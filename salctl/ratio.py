@@ -1,7 +1,9 @@
 """Data-ratio schedules (paper section 4.5): each gradient step's share of every domain.
 
-``50-50`` keeps equal shares. ``high-<domain>`` starts with 90% of the batch from that domain and
-moves linearly to equal shares over the first ``ramp`` fraction of the run, then stays there.
+``50-50`` keeps equal shares (with N domains, 1/N each). ``high-<domain>`` starts with 90% of the
+batch from that domain (the rest split evenly over the others) and moves linearly to equal shares
+over the first ``ramp`` fraction of the run, then stays there. There is one ``high-*`` schedule
+per registered domain.
 Shares are split into per-task sample counts by `split_batch`; `batch_counts` does both for one
 gradient step, with the batch size counted per domain (``SACConfig.batch_size``).
 """
@@ -18,14 +20,20 @@ from salctl.errors import SalctlError
 HIGH_START = 0.9
 """Share of the favoured domain at the start of a ``high-*`` schedule (paper 4.5: 90/10)."""
 
-RATIOS: tuple[str, ...] = ("50-50", *(f"high-{d}" for d in DOMAINS))
+EQUAL = "50-50"
+"""Equal shares of every domain of the run."""
+
+
+def ratios() -> tuple[str, ...]:
+    """Every ratio name: ``50-50`` and one ``high-<domain>`` per registered domain."""
+    return (EQUAL, *(f"high-{d}" for d in DOMAINS))
 
 
 def check_ratio(ratio: str, domains: Sequence[str]) -> None:
     """Refuse an unknown ratio, or a ``high-*`` ratio for a domain the run does not have."""
-    if ratio not in RATIOS:
-        raise SalctlError(f"unknown ratio {ratio!r}; valid ratios: {', '.join(RATIOS)}")
-    if ratio != "50-50":
+    if ratio not in ratios():
+        raise SalctlError(f"unknown ratio {ratio!r}; valid ratios: {', '.join(ratios())}")
+    if ratio != EQUAL:
         favoured = ratio.removeprefix("high-")
         if len(domains) < 2 or favoured not in domains:
             raise SalctlError(
@@ -38,7 +46,7 @@ def shares(ratio: str, domains: Sequence[str], progress: float, ramp: float = 1.
     """Share of each domain's samples in a batch at ``progress`` in [0, 1] of the run."""
     n = len(domains)
     even = 1.0 / n
-    if ratio == "50-50" or n == 1:
+    if ratio == EQUAL or n == 1:
         return {d: even for d in domains}
     favoured = ratio.removeprefix("high-")
     frac = 1.0 if ramp <= 0 else min(1.0, max(0.0, progress) / ramp)

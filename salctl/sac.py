@@ -52,14 +52,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from salctl.archs import ACTOR_UPDATES
 from salctl.buffers import Batch
 from salctl.config import NetConfig, SACConfig
-from salctl.networks import Actor, DomainSpec, TwinQ, one_hot_table
+from salctl.networks import Actor, DomainSpec, TwinQ
 
 __all__ = ["ACTOR_UPDATES", "MultiTaskSAC"]
-
-ACTOR_UPDATES = ("per-domain", "joint")
-"""How one gradient step updates the actor; see the module docstring."""
 
 
 class MultiTaskSAC:
@@ -109,7 +107,6 @@ class MultiTaskSAC:
             [-sac.target_entropy_scale * d.action_dim for d in domains for _ in d.task_keys],
             device=self.device,
         )
-        self._onehot = {d.name: one_hot_table(d.task_ids, num_ids).to(self.device) for d in domains}
 
         self._actor_params = list(self.actor.parameters())
         self._critic_params = list(self.critics.parameters())
@@ -271,7 +268,7 @@ class MultiTaskSAC:
             act = self._float(b.action, (n, d.action_dim), name, "action")
             rew = self._float(b.reward, (n,), name, "reward")
             term = self._float(b.terminated, (n,), name, "terminated")
-            onehot = self._onehot[name][task]
+            onehot = self.actor.one_hot(name, task)  # the critics see the actor's one table
             counts = np.bincount(
                 np.asarray(b.task_idx).reshape(-1) + self.offsets[name],
                 minlength=len(self.task_keys),

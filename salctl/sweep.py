@@ -33,8 +33,8 @@ from typing import Any
 
 import yaml
 
-from salctl.config import RunConfig
 from salctl.errors import SalctlError
+from salctl.plan import RunPlan
 
 SPEC_KEYS = ("config", "arch", "alignment", "ratio", "seed", "tasks", "epochs")
 """Keys a sweep spec may have, in the order the grid is expanded."""
@@ -66,16 +66,16 @@ def read_spec(path: str | Path) -> dict[str, list]:
     return spec
 
 
-def plan(spec: dict[str, list], source: str, device: str = "auto") -> list[RunConfig]:
-    """Every combination of ``spec`` as a validated `RunConfig`, before anything is created."""
-    from salctl.alignments import load_alignment
+def plan(spec: dict[str, list], source: str, device: str = "auto") -> list[RunPlan]:
+    """Every combination of ``spec`` as a checked `salctl.plan.RunPlan`, before anything is
+    created."""
     from salctl.envs.registry import parse_task_keys
+    from salctl.plan import check_device, plan_run
     from salctl.presets import load_config, make_config
-    from salctl.training import resolve_device, validate
 
-    resolve_device(device)
+    check_device(device)
     keys = list(spec)
-    cfgs: list[RunConfig] = []
+    plans: list[RunPlan] = []
     for combo in itertools.product(*(spec[k] for k in keys)):
         values: dict[str, Any] = dict(zip(keys, combo, strict=True))
         where = ", ".join(f"{k}={v}" for k, v in values.items())
@@ -92,45 +92,36 @@ def plan(spec: dict[str, list], source: str, device: str = "auto") -> list[RunCo
                 ratio=values.get("ratio"), seed=values.get("seed"), epochs=values.get("epochs"),
                 tasks=parse_task_keys(tasks) if tasks else None,
             )
-            validate(cfg, load_alignment(cfg.alignment))
+            plans.append(plan_run(cfg, device))
         except SalctlError as e:
             raise SalctlError(f"{source}: {where}: {e}") from None
-        cfgs.append(cfg)
-    hashes = [c.config_hash() for c in cfgs]
+    hashes = [p.config.config_hash() for p in plans]
     if len(set(hashes)) != len(hashes):
         raise SalctlError(f"{source}: two combinations give the same run configuration")
-    return cfgs
+    return plans
 
 
-def ensure_runs(db, cfgs: Sequence[RunConfig], runs_dir: Path, device: str) -> tuple[list[str], int]:
-    """Run ids of ``cfgs``, creating pending runs for the ones not yet in ``db``; returns the ids
-    and how many were created."""
+def ensure_runs(db, plans: Sequence[RunPlan], runs_dir: Path) -> tuple[list[str], int]:
+    """Run ids of ``plans``, creating pending runs for the ones not yet in ``db``; returns the
+    ids and how many were created."""
     from salctl.launch import create_run
 
     ids, created = [], 0
-    for cfg in cfgs:
-        found = db.find_runs_by_hash(cfg.config_hash())
+    for p in plans:
+        found = db.find_runs_by_hash(p.config.config_hash())
         if found:
             ids.append(found[-1]["run_id"])
         else:
-            ids.append(create_run(db, cfg, runs_dir, device))
+            ids.append(create_run(db, p, runs_dir))
             created += 1
     return ids, created
 
 
 def runnable(db, run_ids: Sequence[str], stale_after_s: float, retry_failed: bool) -> list[str]:
     """The runs a sweep should start: pending ones, running ones whose heartbeat is stale (their
-    worker died), and failed ones with ``retry_failed``."""
-    from datetime import UTC, datetime, timedelta
-
-    cutoff = datetime.now(UTC) - timedelta(seconds=stale_after_s)
-    out = []
-    for row in db.list_runs(run_ids=list(run_ids)):
-        status = row["status"]
-        beat = row["heartbeat_at"]
-        stale = beat is None or datetime.fromisoformat(str(beat)) < cutoff
-        if status == "pending" or (status == "running" and stale) or (status == "failed" and retry_failed):
-            out.append(row["run_id"])
+    worker died), and failed ones with ``retry_failed``: those a worker may claim now, by the
+    database's one claim rule (`salctl.db.claims.claimable`)."""
+    out = db.claimable_runs(list(run_ids), stale_after_s=stale_after_s, retry_failed=retry_failed)
     order = {r: i for i, r in enumerate(run_ids)}
     return sorted(out, key=order.__getitem__)
 

@@ -29,17 +29,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from salctl.alignments import Alignment
-from salctl.archs import ARCHS
 from salctl.buffers import ReplayBuffer
-from salctl.config import RunConfig
-from salctl.envs.registry import DOMAINS, split_key
-from salctl.envs.vector import VECTOR_MODES, TaskVectorEnv
+from salctl.envs.vector import TaskVectorEnv
 from salctl.errors import SalctlError
-from salctl.networks import DomainSpec
-from salctl.ratio import batch_counts, check_ratio, shares
+from salctl.plan import RunPlan
+from salctl.ratio import batch_counts, shares
 from salctl.records import EpochRecord, TaskEpoch
-from salctl.sac import ACTOR_UPDATES, MultiTaskSAC
+from salctl.sac import MultiTaskSAC
 
 log = logging.getLogger(__name__)
 
@@ -65,101 +61,27 @@ class Progress:
     phase: str
 
 
-def resolve_device(device: str) -> str:
-    """``auto`` -> ``cuda`` when a GPU is visible, else ``cpu``."""
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if device not in ("cpu", "cuda") and not device.startswith("cuda:"):
-        raise SalctlError(f"unknown device {device!r}; valid: auto, cpu, cuda")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise SalctlError(f"device {device!r} asked for, but no CUDA GPU is visible")
-    return device
-
-
-def validate(cfg: RunConfig, alignment: Alignment) -> dict[str, list[str]]:
-    """Check ``cfg`` before anything is created; return domain -> its task keys in the run."""
-    if cfg.arch not in ARCHS:
-        raise SalctlError(f"unknown arch {cfg.arch!r}; valid: {', '.join(ARCHS)}")
-    if not cfg.tasks:
-        raise SalctlError("a run needs at least one task")
-    by_domain: dict[str, list[str]] = {}
-    for key in cfg.tasks:
-        domain, _ = split_key(key)
-        by_domain.setdefault(domain, []).append(key)
-    check_ratio(cfg.ratio, list(by_domain))
-    if ARCHS[cfg.arch].single_domain and len(by_domain) != 1:
-        raise SalctlError(
-            f"arch {cfg.arch!r} trains one domain; --tasks spans {', '.join(by_domain)}"
-        )
-    t = cfg.train
-    for name in (
-        "epochs", "steps_per_epoch", "updates_per_step", "eval_episodes", "max_episode_steps",
-        "buffer_capacity", "latent_states",
-    ):
-        if getattr(t, name) < 1:
-            raise SalctlError(f"train.{name} must be at least 1")
-    if t.warmup_steps < 0 or t.ratio_ramp < 0:
-        raise SalctlError("train.warmup_steps and train.ratio_ramp must not be negative")
-    if t.eval_goals not in EVAL_GOALS:
-        raise SalctlError(f"unknown train.eval_goals {t.eval_goals!r}; valid: {', '.join(EVAL_GOALS)}")
-    if t.vector not in VECTOR_MODES:
-        raise SalctlError(f"unknown train.vector {t.vector!r}; valid: {', '.join(VECTOR_MODES)}")
-    if cfg.sac.batch_size < 1:
-        raise SalctlError("sac.batch_size must be at least 1")
-    if cfg.sac.actor_update not in ACTOR_UPDATES:
-        raise SalctlError(
-            f"unknown sac.actor_update {cfg.sac.actor_update!r}; valid: {', '.join(ACTOR_UPDATES)}"
-        )
-    missing = [k for k in cfg.tasks if k not in alignment.ids]
-    if missing:
-        raise SalctlError(f"alignment {alignment.name} has no ID for {missing[0]}")
-    if ARCHS[cfg.arch].single_domain:
-        slots = alignment.one_hot_index(cfg.tasks)
-        shared = [k for k in cfg.tasks if list(slots.values()).count(slots[k]) > 1]
-        if shared:
-            raise SalctlError(
-                f"arch {cfg.arch!r} gives every task its own one-hot slot (paper appendix D), "
-                f"but alignment {alignment.name} gives {', '.join(shared)} one slot; "
-                "use --alignment unique"
-            )
-    return by_domain
-
-
-EVAL_GOALS = ("cycle", "random")
-"""Values of ``train.eval_goals``."""
-
-
 def _seed_of(*parts: int) -> int:
     """A 31-bit seed that depends only on ``parts``."""
     return int(np.random.SeedSequence(list(parts)).generate_state(1)[0] & 0x7FFFFFFF)
 
 
 class Trainer:
-    """A run in memory: environments, buffers, learner and counters.
+    """A run in memory: environments, buffers, learner and counters, built from a checked
+    `salctl.plan.RunPlan` (the loop checks nothing itself).
 
     ``run_dir`` receives checkpoints (``checkpoint-EEEE.pt``) and latent artifacts.
     """
 
-    def __init__(self, cfg: RunConfig, alignment: Alignment, device: str, run_dir: Path):
-        self.cfg = cfg
-        self.by_domain = validate(cfg, alignment)
-        self.device = resolve_device(device)
+    def __init__(self, plan: RunPlan, run_dir: Path):
+        self.plan = plan
+        self.cfg = cfg = plan.config
+        self.device = plan.torch_device()
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        slots = alignment.one_hot_index(cfg.tasks)
-        self.num_ids = len(set(slots.values()))
-        self.specs = [
-            DomainSpec(
-                name=d,
-                obs_dim=DOMAINS[d].obs_dim,
-                action_dim=DOMAINS[d].action_dim,
-                goal_dim=DOMAINS[d].goal_dim,
-                task_keys=tuple(keys),
-                task_ids=tuple(slots[k] for k in keys),
-            )
-            for d, keys in self.by_domain.items()
-        ]
-        self.task_keys = tuple(k for s in self.specs for k in s.task_keys)
+        self.num_ids = plan.num_ids
+        self.specs = list(plan.domains)
+        self.task_keys = plan.task_keys
         self.learner = MultiTaskSAC(
             self.specs, self.num_ids, cfg.arch, cfg.net, cfg.sac, self.device, cfg.seed
         )
@@ -186,7 +108,7 @@ class Trainer:
             return
         t = self.cfg.train
         for s in self.specs:
-            tasks = [split_key(k)[1] for k in s.task_keys]
+            tasks = list(s.tasks)
             self._envs[s.name] = TaskVectorEnv(
                 s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
             )

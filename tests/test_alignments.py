@@ -10,7 +10,7 @@ from salctl.alignments import (
     parse_alignment,
     random_alignment,
 )
-from salctl.envs import ALL_TASK_KEYS
+from salctl.envs import all_task_keys
 from salctl.errors import SalctlError
 
 
@@ -32,7 +32,7 @@ def test_manual_follows_the_table3_caption():
     shared = {i for i, keys in al.groups().items() if len(keys) > 1}
     assert len(shared) == 4 and len(al.groups()) == 14
     # One-hot slots of a run are compact, aligned tasks share one.
-    slots = al.one_hot_index(ALL_TASK_KEYS)
+    slots = al.one_hot_index(all_task_keys())
     assert sorted(set(slots.values())) == list(range(14))
     assert slots["fk/kettle"] == slots["mw/pick-place-v3"]
 
@@ -89,6 +89,6 @@ def test_dump_round_trips():
 
 
 def test_shipped_files_exist():
-    assert {p.stem for p in ALIGNMENTS_DIR.glob("*.yaml")} == {
+    assert {p.name[:-5] for p in ALIGNMENTS_DIR.iterdir() if p.name.endswith(".yaml")} == {
         "unique", "manual", *(f"random-{i}" for i in range(5))
     }

@@ -1,7 +1,9 @@
 import pytest
 
-from salctl.envs import ALL_TASK_KEYS, DOMAINS, parse_task_keys, split_key
+from salctl.envs import DOMAINS, all_task_keys, parse_task_keys, split_key
 from salctl.errors import SalctlError
+
+ALL_TASK_KEYS = all_task_keys()
 
 
 def test_two_domains_of_ten_tasks():
@@ -32,3 +34,15 @@ def test_unknown_names_list_the_valid_ones(key, message):
         split_key(key)
     assert message in str(e.value)
     assert "\n" not in str(e.value)
+
+
+def test_every_subpackage_is_in_the_wheel():
+    """pyproject lists the packages explicitly (the alignments data package is mapped from the
+    top-level folder): a new subpackage missing from the list would be missing from a wheel."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "salctl").rglob("__init__.py")}
+    assert found | {"salctl._alignments"} == listed

@@ -12,6 +12,7 @@ import toy_domain
 from salctl.alignments import Alignment
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
 from salctl.envs.registry import DOMAINS
+from salctl.plan import plan_run
 from salctl.training import Trainer, TrainingDiverged, checkpoints
 
 TOY_KEYS = tuple(f"toy/{t}" for t in toy_domain.TASKS)
@@ -38,7 +39,7 @@ ALIGN = Alignment("toy", "mem", {"toy/left": 0, "toy/right": 1, "toy/up": 1})
 
 
 def run(cfg, tmp_path, name, **kw):
-    trainer = Trainer(cfg, ALIGN, "cpu", tmp_path / name)
+    trainer = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / name)
     trainer.resume()
     records, artifacts = [], []
     trainer.run(on_epoch=records.append, on_artifact=lambda *a: artifacts.append(a), **kw)
@@ -90,10 +91,10 @@ def test_resume_equals_an_uninterrupted_run(tmp_path):
             raise Stop
 
     first = []
-    trainer = Trainer(cfg, ALIGN, "cpu", tmp_path / "cut")
+    trainer = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "cut")
     with pytest.raises(Stop):
         trainer.run(on_epoch=stop_after_first)
-    resumed = Trainer(cfg, ALIGN, "cpu", tmp_path / "cut")
+    resumed = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "cut")
     assert resumed.resume().name == "checkpoint-0001.pt"
     rest = []
     resumed.run(on_epoch=rest.append)
@@ -105,7 +106,7 @@ def test_truncated_checkpoint_falls_back_to_the_previous_one(tmp_path, caplog):
     trainer, records, _ = run(toy_config(), tmp_path, "a")
     newest = checkpoints(tmp_path / "a")[-1]
     newest.write_bytes(newest.read_bytes()[:100])
-    again = Trainer(toy_config(), ALIGN, "cpu", tmp_path / "a")
+    again = Trainer(plan_run(toy_config(), "cpu", ALIGN.ids), tmp_path / "a")
     assert again.resume().name == "checkpoint-0002.pt" and again.epoch == 2
     assert "checkpoint-0003.pt is unreadable" in caplog.text
 
@@ -123,7 +124,7 @@ def test_nan_in_training_stops_with_a_clear_error(tmp_path, monkeypatch):
 
     monkeypatch.setattr(MultiTaskSAC, "update", poisoned)
     records = []
-    trainer = Trainer(toy_config(), ALIGN, "cpu", tmp_path / "a")
+    trainer = Trainer(plan_run(toy_config(), "cpu", ALIGN.ids), tmp_path / "a")
     with pytest.raises(TrainingDiverged, match=r"training diverged at epoch 2, gradient step 11: critic_loss is nan"):
         trainer.run(on_epoch=records.append)
     assert [r.epoch for r in records] == [1]

@@ -1,7 +1,9 @@
 """A fake third domain for fast loop tests: a point mass that must reach a goal.
 
 It plugs into the registry like the real domains (``make_task_env`` and ``TASK_TABLE``), which
-also shows that a new domain needs no change in the learner or the loop.
+also shows that a new domain needs no change in the learner or the loop. It is also a
+third-party plugin: ``tests/plugin_site/`` holds the installed metadata of a package that
+registers ``toy_domain:DOMAIN`` in the ``salctl.domains`` entry-point group (tests/test_plugins.py).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ GOALS = {"left": (-0.5, 0.0), "right": (0.5, 0.0), "up": (0.0, 0.5)}
 TASK_TABLE = {t: {"reward": "negative distance", "success": "within 0.1 of the goal"} for t in TASKS}
 DOMAIN = Domain(
     name="toy", title="Toy point mass", tasks=TASKS, obs_dim=5, action_dim=3, goal_dim=2,
-    module="toy_domain",
+    module="toy_domain", label="Toy point mass", short="TOY", marker="D", colormap="Greens",
 )
 
 

@@ -18,6 +18,7 @@ def show(
 ) -> None:
     """Print the ID table of an alignment, tasks that share an ID side by side."""
     from salctl.alignments import load_alignment
+    from salctl.envs.registry import DOMAINS
 
     al = load_alignment(name)
     if json_out:
@@ -27,12 +28,12 @@ def show(
 
     table = Table(title=f"alignment {al.name} ({len(al.groups())} distinct IDs)", caption=al.path)
     table.add_column("ID", justify="right")
-    table.add_column("Meta-World (mw)")
-    table.add_column("Franka Kitchen (fk)")
+    for d in DOMAINS.values():
+        table.add_column(f"{d.label} ({d.name})")
     for i, keys in al.groups().items():
-        mw = ", ".join(k.split("/", 1)[1] for k in keys if k.startswith("mw/"))
-        fk = ", ".join(k.split("/", 1)[1] for k in keys if k.startswith("fk/"))
-        table.add_row(str(i), mw, fk)
+        cells = [", ".join(k.split("/", 1)[1] for k in keys if k.split("/", 1)[0] == d.name)
+                 for d in DOMAINS.values()]
+        table.add_row(str(i), *cells)
     out = console()
     out.print(table)
     if al.description:
@@ -44,14 +45,16 @@ def random(
     seed: int = typer.Option(..., "--seed", help="Seed of the permutation."),
     out: Path | None = typer.Option(None, "--out", help="Write the YAML here instead of stdout."),
 ) -> None:
-    """Make a seeded random one-to-one pairing of MW and FK tasks (paper 4.3, appendix G)."""
+    """Make a seeded random one-to-one pairing of the first two domains' tasks, Meta-World's and the kitchen's (paper 4.3, appendix G)."""
     from salctl.alignments import dump_alignment, random_alignment
+    from salctl.envs.registry import DOMAINS
 
+    first, second = list(DOMAINS.values())[:2]
     text = dump_alignment(
         f"random-{seed}",
-        f"Seeded random one-to-one pairing of Meta-World and Franka Kitchen tasks "
+        f"Seeded random one-to-one pairing of {first.label} and {second.label} tasks "
         f"(salctl alignment random --seed {seed}).",
-        random_alignment(seed),
+        random_alignment(seed, first.name, second.name),
     )
     if out is None:
         typer.echo(text, nl=False)

@@ -6,13 +6,8 @@ from pathlib import Path
 
 import typer
 
+from salctl.cli._options import DB_OPTION, DEVICE_OPTION, runs_dir_option
 from salctl.cli._out import print_json
-
-DB_OPTION = typer.Option(
-    "results.db", "--db", envvar="SALCTL_DB",
-    help="Results database: a SQLite path or any SQLAlchemy URL (also $SALCTL_DB).",
-)
-DEVICE_OPTION = typer.Option("auto", "--device", help="auto (CUDA when visible), cpu or cuda.")
 
 
 def train(
@@ -26,7 +21,7 @@ def train(
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
     resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),
-    runs_dir: Path | None = typer.Option(None, "--runs-dir", help="Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
+    runs_dir: Path | None = runs_dir_option("Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
     json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout; progress goes to stderr."),
 ) -> None:
     """Train one SAL (or baseline) agent and write every epoch to the results database.

@@ -13,13 +13,14 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from salctl.envs.registry import (
-    ALL_TASK_KEYS,
     DOMAINS,
     Domain,
+    all_task_keys,
     check_task,
     describe_tasks,
     get_domain,
     parse_task_keys,
+    register_domain,
     split_key,
 )
 
@@ -27,14 +28,15 @@ if TYPE_CHECKING:
     import gymnasium as gym
 
 __all__ = [
-    "ALL_TASK_KEYS",
     "DOMAINS",
     "Domain",
+    "all_task_keys",
     "check_task",
     "describe_tasks",
     "get_domain",
     "make_env",
     "parse_task_keys",
+    "register_domain",
     "scripted_policy",
     "split_key",
 ]

@@ -1,9 +1,16 @@
 """The domain registry: everything that differs between domains lives here.
 
 A domain is a fixed, ordered list of tasks with one observation and action size. Task keys are
-written ``domain/task`` (``mw/reach-v3``, ``fk/microwave``). Adding a third domain means adding one
-`Domain` entry and one module with a ``make_task_env(task, seed, max_episode_steps)`` function and a
-``TASK_TABLE`` dict; nothing in the learner changes.
+written ``domain/task`` (``mw/reach-v3``, ``fk/microwave``). A domain is one `Domain` record
+and one module with a ``make_task_env(task, seed, max_episode_steps)`` function and a
+``TASK_TABLE`` dict (each task's ``reward``, ``success`` and ``proof`` texts); nothing in the
+learner, the loop or the reports names a domain. The record also carries what reports need: a
+label ("Meta-World"), a short name ("MW", as in the paper's "High MW"), a plot marker, a colour
+map and the name of its per-domain table.
+
+Third-party domains: a package registers one through the ``salctl.domains`` entry-point group
+(its value a `Domain`, loaded when this module is imported), or a program calls
+`register_domain`. docs/domains.md shows a plugin.
 
 This module imports nothing heavy: the environment modules are imported only when an environment
 is built or described.
@@ -12,10 +19,17 @@ is built or described.
 from __future__ import annotations
 
 import importlib
+import re
+import warnings
 from dataclasses import dataclass
 from types import ModuleType
 
 from salctl.errors import SalctlError
+
+PLUGIN_GROUP = "salctl.domains"
+"""Entry-point group of third-party domains."""
+VECTOR_MODES = ("sync", "async")
+"""How a domain's tasks step together (`salctl.envs.vector.TaskVectorEnv`)."""
 
 
 @dataclass(frozen=True)
@@ -38,6 +52,33 @@ class Domain:
     """Module holding ``make_task_env`` and ``TASK_TABLE``; imported lazily."""
     max_episode_steps: int = 500
     """Default episode length (truncation), both domains 500 as in the prototype."""
+    label: str = ""
+    """Name in report titles, e.g. ``Meta-World`` (default: ``title``)."""
+    short: str = ""
+    """Abbreviation in column labels, e.g. ``MW`` in "High MW" (default: ``name`` upper-cased)."""
+    marker: str = "s"
+    """Matplotlib marker of the domain's points in t-SNE plots."""
+    colormap: str = "Greys"
+    """Matplotlib colour map of the domain's curves when each task is drawn."""
+    table: str = ""
+    """Name of the domain's own table in ``salctl report tables`` (the paper's ``table4`` and
+    ``table5``; default ``table-<name>``)."""
+
+    def __post_init__(self) -> None:
+        if not re.fullmatch(r"[a-z][a-z0-9_-]*", self.name or ""):
+            raise SalctlError(
+                f"domain name {self.name!r} must be lower-case letters, digits, '-' or '_'"
+            )
+        if not self.tasks or len(set(self.tasks)) != len(self.tasks):
+            raise SalctlError(f"domain {self.name!r} needs distinct task names")
+        if min(self.obs_dim, self.action_dim, self.max_episode_steps) < 1:
+            raise SalctlError(f"domain {self.name!r}: sizes and episode length must be positive")
+        if not 0 <= self.goal_dim <= self.obs_dim:
+            raise SalctlError(f"domain {self.name!r}: goal_dim must lie in [0, obs_dim]")
+        for field, value in (("label", self.title), ("short", self.name.upper()),
+                             ("table", f"table-{self.name}")):
+            if not getattr(self, field):
+                object.__setattr__(self, field, value)
 
     def task_keys(self) -> tuple[str, ...]:
         return tuple(f"{self.name}/{t}" for t in self.tasks)
@@ -81,6 +122,11 @@ DOMAINS: dict[str, Domain] = {
         action_dim=4,
         goal_dim=3,
         module="salctl.envs.mw",
+        label="Meta-World",
+        short="MW",
+        marker="o",
+        colormap="Blues",
+        table="table4",
     ),
     "fk": Domain(
         name="fk",
@@ -90,10 +136,53 @@ DOMAINS: dict[str, Domain] = {
         action_dim=9,
         goal_dim=3,
         module="salctl.envs.fk",
+        label="Franka Kitchen",
+        short="FK",
+        marker="^",
+        colormap="Oranges",
+        table="table5",
     ),
 }
+"""Every registered domain, built-in ones first, in registration order (the registry order)."""
 
-ALL_TASK_KEYS: tuple[str, ...] = tuple(k for d in DOMAINS.values() for k in d.task_keys())
+
+def register_domain(domain: Domain) -> Domain:
+    """Add ``domain`` to the registry; refused when its name, short name or table is taken."""
+    if not isinstance(domain, Domain):
+        raise SalctlError(f"register_domain needs a salctl.envs.registry.Domain, got {domain!r}")
+    for other in DOMAINS.values():
+        for field in ("name", "short", "table"):
+            if getattr(other, field) == getattr(domain, field):
+                raise SalctlError(
+                    f"domain {domain.name!r}: {field} {getattr(domain, field)!r} is already "
+                    f"used by domain {other.name!r}"
+                )
+    DOMAINS[domain.name] = domain
+    return domain
+
+
+def _load_plugins() -> None:
+    """Register the domains of the ``salctl.domains`` entry points; a broken one is skipped
+    with a one-line warning naming it."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=PLUGIN_GROUP):
+        try:
+            value = ep.load()
+            register_domain(value() if callable(value) and not isinstance(value, Domain)
+                            else value)
+        except Exception as e:  # a third party's code: any failure is reported, not raised
+            warnings.warn(
+                f"salctl: domain plugin {ep.name!r} ({ep.value}) not loaded: {e}", stacklevel=2
+            )
+
+
+_load_plugins()
+
+
+def all_task_keys() -> tuple[str, ...]:
+    """Every registered task key, in registry order."""
+    return tuple(k for d in DOMAINS.values() for k in d.task_keys())
 
 
 def get_domain(name: str) -> Domain:
@@ -130,7 +219,7 @@ def split_key(key: str) -> tuple[str, str]:
 def parse_task_keys(text: str | None) -> tuple[str, ...]:
     """A comma-separated list of task keys, validated and in registry order; None means all."""
     if text is None or not text.strip():
-        return ALL_TASK_KEYS
+        return all_task_keys()
     keys = [k.strip() for k in text.split(",") if k.strip()]
     for k in keys:
         split_key(k)
@@ -138,7 +227,7 @@ def parse_task_keys(text: str | None) -> tuple[str, ...]:
     if dup:
         raise SalctlError(f"task keys given twice: {', '.join(dup)}")
     wanted = set(keys)
-    return tuple(k for k in ALL_TASK_KEYS if k in wanted)
+    return tuple(k for k in all_task_keys() if k in wanted)
 
 
 def describe_tasks() -> list[dict]:
@@ -157,7 +246,7 @@ def describe_tasks() -> list[dict]:
                     "max_episode_steps": d.max_episode_steps,
                     "reward": table[t]["reward"],
                     "success": table[t]["success"],
-                    "proof": table[t]["proof"],
+                    "proof": table[t].get("proof", ""),
                 }
             )
     return rows

@@ -17,9 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 from salctl.envs import check_task, make_env
+from salctl.envs.registry import VECTOR_MODES
 from salctl.errors import SalctlError
-
-VECTOR_MODES = ("sync", "async")
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
-from salctl.reports.tables import DOMAIN_NAMES, Column, Selection
+from salctl.reports.tables import Column, Selection
 
 __all__ = ["BANDS", "Curve", "curves", "plot_curves"]
 
@@ -110,9 +111,9 @@ def _figure(lines: list[Curve], title: str, band: str):
 
 
 def plot_curves(sel: Selection, out: Path, band: str = "range") -> list[Path]:
-    """Write ``curves_<mw|fk|all>.png`` and ``.pdf`` under ``out``; returns the paths written.
-
-    The combined figure (``all``) is drawn when the runs span both domains.
+    """Write ``curves_<domain>.png`` and ``.pdf`` under ``out`` for each domain the runs
+    trained (``curves_mw``, ``curves_fk``, ...) and ``curves_all`` when they span several;
+    returns the paths written.
     """
     import matplotlib
 
@@ -120,9 +121,10 @@ def plot_curves(sel: Selection, out: Path, band: str = "range") -> list[Path]:
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
-    figures = [(d, sel.domain_tasks(d), DOMAIN_NAMES[d]) for d in DOMAIN_NAMES if sel.domain_tasks(d)]
+    figures = [(d.name, sel.domain_tasks(d.name), d.label) for d in DOMAINS.values()
+               if sel.domain_tasks(d.name)]
     if len(figures) > 1:
-        figures.append(("all", list(sel.tasks), " + ".join(DOMAIN_NAMES.values())))
+        figures.append(("all", list(sel.tasks), " + ".join(title for _, _, title in figures)))
     paths: list[Path] = []
     style = {
         "font.size": FONT_PT, "axes.titlesize": FONT_PT, "axes.labelsize": FONT_PT,

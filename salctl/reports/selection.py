@@ -34,7 +34,9 @@ from pathlib import Path
 from typing import Any
 
 from salctl.config import config_dict_hash
+from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
+from salctl.reports.names import METHOD, alignment_short, procedure_label
 
 __all__ = [
     "Column",
@@ -46,8 +48,6 @@ __all__ = [
     "select",
 ]
 
-_ALIGNMENT_SHORT = {"manual": "MTA"}  # the paper's "manual task alignment" (Table 1)
-_RATIO_LABELS = {"high-fk": "High FK", "high-mw": "High MW"}
 _PER_RUN = ("seed", "tasks")
 """Config fields that are not part of a procedure: runs of one column differ in them."""
 _NAMED = frozenset({"arch", "alignment", "ratio", "seed", "tasks", "preset"})
@@ -90,32 +90,6 @@ class Column:
 
     def runs_with(self, task: str) -> list[RunInfo]:
         return [r for r in self.runs if task in r.tasks]
-
-
-def alignment_short(alignment: str) -> str:
-    """``manual`` -> ``MTA`` (the paper's name); a YAML path -> its file stem; others as is."""
-    if alignment in _ALIGNMENT_SHORT:
-        return _ALIGNMENT_SHORT[alignment]
-    if "/" in alignment or alignment.endswith((".yaml", ".yml")):
-        return Path(alignment).stem
-    return alignment
-
-
-def procedure_label(arch: str, alignment: str, ratio: str, *, show_alignment: bool = False) -> str:
-    """A column label like the paper's, from a procedure's config.
-
-    ``single`` -> "Single domain"; ``sal`` with ratio 50-50 -> "FK&MW(50/50)", high-fk ->
-    "High FK", high-mw -> "High MW", each followed by the alignment in parentheses when
-    ``show_alignment`` (more than one alignment among the sal runs shown, e.g. "FK&MW(50/50)
-    (MTA)"); anything else "arch / alignment / ratio", e.g. "pad-max / unique / 50-50".
-    """
-    if arch == "single":
-        return "Single domain"
-    if arch == "sal":
-        base = "FK&MW(50/50)" if ratio == "50-50" else _RATIO_LABELS.get(ratio)
-        if base is not None:
-            return f"{base} ({alignment_short(alignment)})" if show_alignment else base
-    return f"{arch} / {alignment_short(alignment)} / {ratio}"
 
 
 def procedure_config(config: Mapping[str, Any]) -> dict[str, Any]:
@@ -214,11 +188,14 @@ def _columns(details: Iterable[Mapping[str, Any]]) -> list[Column]:
                 break
         else:
             same.append(list(infos))
-    show = len({c["alignment"] for c in configs.values() if c["arch"] == "sal"}) > 1
+    show = len({c["alignment"] for c in configs.values() if c["arch"] == METHOD}) > 1
     cols = []
     for key, same in slots.items():
         cfg = configs[key]
-        name = procedure_label(cfg["arch"], cfg["alignment"], cfg["ratio"], show_alignment=show)
+        trained = {t.split("/", 1)[0] for slot in same for i in slot for t in i.tasks}
+        domains = [d for d in DOMAINS if d in trained]
+        name = procedure_label(cfg["arch"], cfg["alignment"], cfg["ratio"], domains,
+                               show_alignment=show)
         label = ", ".join([name, *_preset_changes(cfg)])
         for slot in same:
             runs = sorted(slot, key=lambda i: (i.seed, i.run_id))
@@ -293,6 +270,6 @@ def select(
     tasks: dict[str, None] = {}
     for d in details:
         tasks.update(dict.fromkeys(d["tasks"]))
-    domain_rank = {"mw": 0, "fk": 1}
-    ordered = sorted(tasks, key=lambda t: domain_rank.get(t.split("/", 1)[0], 2))
+    rank = {d: i for i, d in enumerate(DOMAINS)}
+    ordered = sorted(tasks, key=lambda t: rank.get(t.split("/", 1)[0], len(rank)))
     return Selection(db=db, columns=_columns(details), frame=frame, tasks=ordered)

@@ -11,8 +11,8 @@ with none is left out.
 
 A task's value under one run is the millions of that task's samples consumed by gradient
 updates (``samples_updated``, cumulative) at the first evaluation epoch with
-``success_rate >= threshold``: the paper's C x GS x BS in its general form (DOMAIN.md "Reading
-the paper's tables", paper appendix D). A cell is the mean over the runs that reached the
+``success_rate >= threshold``: the paper's C x GS x BS in its general form (paper appendix D;
+docs/protocol.md, "Evaluation cadence and the tables' C x GS x BS"). A cell is the mean over the runs that reached the
 threshold, shown with how many did (n/N); 0 when none did, as the paper writes it. A total row
 sums each column.
 
@@ -22,14 +22,15 @@ column: ``procedure`` (the column's label), ``config_hash``, ``arch``, ``alignme
 config without ``seed`` and ``tasks``, hashed as `salctl.config.RunConfig.config_hash` hashes a
 config (`salctl.config.config_dict_hash`: 16 hex digits): the same in every row and table of one
 column, and different for columns whose configurations differ (two columns share it only when
-their task sets alone differ, and overlap). Tables ``table1``, ``table4`` and ``table5`` add
+their task sets alone differ, and overlap). Table ``table1`` and each domain's table
+(``table4`` Meta-World, ``table5`` Franka Kitchen, ``table-<name>`` a plugin domain's) add
 ``{"task", "seeds", "seeds_reached", "value"}`` with ``task`` a task key or ``total`` and
 ``value`` in millions (null where the procedure did not train the task); a total row's
 ``seeds`` is the number of runs in the column, its ``seeds_reached`` null, and it adds
 ``tasks`` and ``tasks_reached`` (tasks with a nonzero value). Table ``success`` rows have
 ``value`` = mean over runs of the last finished epoch's success rate, ``seeds_reached`` = runs
 whose final success is >= the threshold, and ``std`` (population), ``min``, ``max``; its
-aggregate rows have ``task`` = ``iqm:mw``, ``iqm:fk`` or ``iqm:all``, ``value`` the IQM over
+aggregate rows have ``task`` = ``iqm:<domain>`` (``iqm:mw``, ``iqm:fk``, ...) or ``iqm:all``, ``value`` the IQM over
 (run, task) final successes, ``ci_low`` and ``ci_high`` its 95% stratified-bootstrap interval
 and ``tasks`` the tasks pooled.
 """
@@ -43,19 +44,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from salctl.archs import ARCHS
+from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
-from salctl.reports.selection import (
-    Column,
-    RunInfo,
-    Selection,
-    alignment_short,
-    procedure_label,
-    select,
-)
+from salctl.reports.names import MANUAL, METHOD, procedure_label, table1_label
+from salctl.reports.selection import Column, RunInfo, Selection, select
 
 __all__ = [
     "FORMATS",
-    "TABLES",
     "Column",
     "RunInfo",
     "Selection",
@@ -63,28 +59,18 @@ __all__ = [
     "procedure_label",
     "render",
     "select",
+    "table_names",
 ]
 
 FORMATS = ("md", "csv", "latex", "json")
-TABLES = ("table1", "table4", "table5", "success")
-DOMAIN_NAMES = {"mw": "Meta-World", "fk": "Franka Kitchen"}
+
+
+def table_names() -> tuple[str, ...]:
+    """Table 1, one table per registered domain (the paper's Tables 4 and 5), success."""
+    return ("table1", *(d.table for d in DOMAINS.values()), "success")
 
 
 # -- Table 1's headers -----------------------------------------------------------------------
-
-
-def table1_label(col: Column) -> str:
-    """Table 1's headers: "Single env", "SAL (MTA)" for sal at 50-50 (its alignment always
-    named, once), High FK, High MW; what a column's label adds after the name is kept."""
-    if col.arch == "single":
-        return "Single env" + col.label[len("Single domain"):]
-    name = "FK&MW(50/50)"
-    if col.arch == "sal" and col.ratio == "50-50" and col.label.startswith(name):
-        rest = col.label[len(name):]
-        alignment = f" ({alignment_short(col.alignment)})"
-        rest = rest.removeprefix(alignment)  # already named when the report has several
-        return "SAL" + alignment + rest
-    return col.label
 
 
 # -- the tables ------------------------------------------------------------------------------
@@ -182,8 +168,9 @@ def _success_table(sel: Selection, threshold: float) -> Table:
                 "max": float(x.max()), "seeds": int(x.size),
                 "seeds_reached": int((x >= threshold).sum()),
             }
-        for domain in ("mw", "fk", "all"):
-            scores = [v for t, v in per_task.items() if domain == "all" or t.startswith(f"{domain}/")]
+        for domain in (*DOMAINS, "all"):
+            scores = [v for t, v in per_task.items()
+                      if domain == "all" or t.split("/", 1)[0] == domain]
             if not scores or (domain == "all" and len({t.split('/')[0] for t in per_task}) < 2):
                 continue
             ci = stratified_bootstrap(scores)
@@ -199,30 +186,31 @@ def _success_table(sel: Selection, threshold: float) -> Table:
 
 
 def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
-    """Tables 4 (Meta-World), 5 (Franka Kitchen), 1 (both, against the single-domain
-    baseline) and the final-success table, each present only when it has rows and columns."""
+    """One table per domain (Tables 4, Meta-World, and 5, Franka Kitchen), Table 1 (every
+    domain, against the single-domain baseline) and the final-success table, each present only
+    when it has rows and columns."""
     if not 0.0 < threshold <= 1.0:
         raise SalctlError(f"--threshold must be in (0, 1], not {threshold}")
     reach = _first_reach(sel.frame, threshold)
     pct = f"{threshold * 100:g}%"
     out: dict[str, Table] = {}
-    for name, domain in (("table4", "mw"), ("table5", "fk")):
-        tasks = sel.domain_tasks(domain)
+    for domain in DOMAINS.values():
+        name, tasks = domain.table, sel.domain_tasks(domain.name)
         cols = [c for c in sel.columns if set(c.tasks) & set(tasks)]
         if tasks and cols:
             title = (
-                f"Millions of {DOMAIN_NAMES[domain]} task samples consumed by gradient updates "
+                f"Millions of {domain.label} task samples consumed by gradient updates "
                 f"up to the first evaluation with success >= {pct}: mean over the seeds that "
                 f"reached it (n/N seeds); 0 where none did"
             )
             out[name] = _threshold_table(name, title, tasks, cols, [c.label for c in cols], reach)
     # Table 1: the single-domain baseline beside SAL with the manual alignment (paper Table 1).
-    singles = [c for c in sel.columns if c.arch == "single"]
-    sal = [c for c in sel.columns if c.arch == "sal" and c.alignment == "manual"]
-    sal = sal or [c for c in sel.columns if c.arch == "sal"]
+    singles = [c for c in sel.columns if c.arch in ARCHS and ARCHS[c.arch].single_domain]
+    sal = [c for c in sel.columns if c.arch == METHOD and c.alignment == MANUAL]
+    sal = sal or [c for c in sel.columns if c.arch == METHOD]
     cols = singles + sal
     if cols:
-        headers = [table1_label(c) for c in cols]
+        headers = [table1_label(c.label, c.arch, c.alignment, c.ratio, _domains(c)) for c in cols]
         title = (
             f"Millions of each task's samples consumed by gradient updates up to the first "
             f"evaluation with success >= {pct} (n/N seeds); bold: fewer than the "
@@ -233,7 +221,18 @@ def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
             _mark_beats(table, headers[0])
         out["table1"] = table
     out["success"] = _success_table(sel, threshold)
-    return {k: out[k] for k in TABLES if k in out}
+    return {k: out[k] for k in table_names() if k in out}
+
+
+def _aggregate_rows() -> list[str]:
+    """The success table's IQM rows: one per registered domain, then all tasks."""
+    return [*(f"iqm:{d}" for d in DOMAINS), "iqm:all"]
+
+
+def _domains(col: Column) -> list[str]:
+    """The registered domains whose tasks ``col``'s runs trained, in registry order."""
+    trained = {t.split("/", 1)[0] for t in col.tasks}
+    return [d for d in DOMAINS if d in trained]
 
 
 # -- rendering -------------------------------------------------------------------------------
@@ -258,7 +257,7 @@ def _display_rows(table: Table, bold: tuple[str, str]) -> list[list[str]]:
                 s = table.success.get((task, head))
                 row.append("-" if s is None else f"{s['mean']:.2f} ({s['min']:.2f}-{s['max']:.2f}, n={s['seeds']})")
             rows.append(row)
-        for agg in ("iqm:mw", "iqm:fk", "iqm:all"):
+        for agg in _aggregate_rows():
             if not any((agg, h) in table.aggregates for h in table.headers):
                 continue
             row = [f"IQM {agg.split(':')[1]}"]
@@ -335,7 +334,7 @@ def _csv(table: Table) -> str:
                 s = table.success.get((task, h))
                 row += ["", "", "", ""] if s is None else [repr(s["mean"]), repr(s["min"]), repr(s["max"]), s["seeds"]]
             w.writerow(row)
-        for agg in ("iqm:mw", "iqm:fk", "iqm:all"):
+        for agg in _aggregate_rows():
             if any((agg, h) in table.aggregates for h in table.headers):
                 row = [agg]
                 for h in table.headers:
@@ -367,7 +366,7 @@ def long_form(table: Table) -> list[dict[str, Any]]:
                     rows.append({**base, "task": task, "seeds": s["seeds"],
                                  "seeds_reached": s["seeds_reached"], "value": s["mean"],
                                  "std": s["std"], "min": s["min"], "max": s["max"]})
-            for agg in ("iqm:mw", "iqm:fk", "iqm:all"):
+            for agg in _aggregate_rows():
                 a = table.aggregates.get((agg, head))
                 if a is not None:
                     rows.append({**base, "task": agg, "seeds": a["seeds"], "seeds_reached": None,

@@ -17,9 +17,6 @@ import numpy as np
 
 from salctl.errors import SalctlError
 
-MARKERS = {"mw": "o", "fk": "^"}
-"""Marker of each domain; a domain not listed here gets a square."""
-
 
 @dataclass(frozen=True)
 class TsneParams:
@@ -105,7 +102,7 @@ def draw(db, run_id: str, out_dir: Path, params: TsneParams) -> list[Path]:
             m = labels == t
             if m.any():
                 dom = domains[m][0]
-                ax.scatter(xy[m, 0], xy[m, 1], s=9, color=colours[t], marker=MARKERS.get(dom, "s"),
+                ax.scatter(xy[m, 0], xy[m, 1], s=9, color=colours[t], marker=_marker(dom),
                            linewidths=0, label=t)
         ax.set_title(f"{title}, epoch {epoch}", fontsize=8)
         ax.set_xticks([])
@@ -135,3 +132,11 @@ def draw(db, run_id: str, out_dir: Path, params: TsneParams) -> list[Path]:
         "latents": [str(first), str(last)],
     }, indent=2))
     return [*paths, meta]
+
+
+def _marker(domain: str) -> str:
+    """The registry's marker of ``domain`` (a square for a domain no longer registered)."""
+    from salctl.envs.registry import DOMAINS
+
+    d = DOMAINS.get(domain)
+    return d.marker if d is not None else "s"

@@ -1,0 +1,205 @@
+"""A run planned once: a `RunConfig` checked at the boundary and turned into a frozen `RunPlan`.
+
+Every entry point plans a run here and hands the plan inward: `salctl.launch.create_run` (and
+so `salctl train` and each run of a sweep) before it writes a run row, `salctl.launch.
+execute_run` from the stored configuration and alignment IDs, and the training loop, which
+checks nothing itself. A plan holds the configuration with its defaults filled in, the run's
+tasks by domain in registry order, each task's one-hot slot (the alignment restricted to the
+run's tasks), the ratio, and the device asked for.
+
+Planning imports neither torch nor gymnasium: architecture, vector-mode, actor-update and
+evaluation names are checked against the light tables here, in `salctl.archs` and in the
+registry. Whether a CUDA device exists is a question for torch: `check_device` asks it only
+when a CUDA device is named, and `RunPlan.torch_device` resolves ``auto`` when training starts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from salctl.archs import ACTOR_UPDATES, ARCHS
+from salctl.config import RunConfig
+from salctl.envs.registry import DOMAINS, VECTOR_MODES, split_key
+from salctl.errors import SalctlError
+from salctl.ratio import check_ratio
+
+__all__ = ["DEVICES", "EVAL_GOALS", "DomainSpec", "RunPlan", "check_device", "plan_run"]
+
+EVAL_GOALS = ("cycle", "random")
+"""Values of ``train.eval_goals``."""
+DEVICES = ("auto", "cpu", "cuda")
+"""Device names (``cuda:N`` too)."""
+
+
+@dataclass(frozen=True)
+class DomainSpec:
+    """One domain of a run: its sizes and its tasks in the run, in order."""
+
+    name: str
+    """Short domain name, e.g. ``mw``."""
+    obs_dim: int
+    """Size of the raw observation (goal included)."""
+    action_dim: int
+    """Size of the action; actions lie in [-1, 1]."""
+    goal_dim: int
+    """The last ``goal_dim`` observation entries are the goal."""
+    task_keys: tuple[str, ...]
+    """This domain's tasks in the run, e.g. ``("mw/reach-v3", ...)``; local task index = position."""
+    task_ids: tuple[int, ...]
+    """One-hot slot of each task; tasks of different domains may share one (alignment)."""
+
+    def __post_init__(self) -> None:
+        if len(self.task_keys) != len(self.task_ids):
+            raise ValueError(
+                f"domain {self.name!r}: {len(self.task_keys)} task keys but "
+                f"{len(self.task_ids)} task IDs"
+            )
+        if not self.task_keys:
+            raise ValueError(f"domain {self.name!r} has no tasks")
+        if not 0 <= self.goal_dim <= self.obs_dim:
+            raise ValueError(
+                f"domain {self.name!r}: goal_dim {self.goal_dim} outside [0, obs_dim={self.obs_dim}]"
+            )
+        if self.action_dim < 1:
+            raise ValueError(f"domain {self.name!r}: action_dim must be positive")
+
+    @property
+    def n_tasks(self) -> int:
+        return len(self.task_keys)
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """Task names without the domain prefix."""
+        return tuple(k.split("/", 1)[1] for k in self.task_keys)
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """A checked run, immutable; see the module docstring."""
+
+    config: RunConfig
+    """The configuration, ``alignment`` filled in (`RunConfig.with_defaults`)."""
+    alignment_ids: Mapping[str, int]
+    """Alignment ID of each run task (as recorded on the run row)."""
+    domains: tuple[DomainSpec, ...]
+    """The run's domains in registry order, each with its tasks and one-hot slots."""
+    num_ids: int
+    """Width of the task one-hot: distinct IDs among the run's tasks."""
+    device: str
+    """The device asked for: ``auto``, ``cpu``, ``cuda`` or ``cuda:N``."""
+
+    @property
+    def task_keys(self) -> tuple[str, ...]:
+        """Every run task, domain by domain (the learner's global task order)."""
+        return tuple(k for d in self.domains for k in d.task_keys)
+
+    def torch_device(self) -> str:
+        """The device to train on: ``auto`` becomes ``cuda`` when a GPU is visible, else
+        ``cpu``. Imports torch."""
+        import torch
+
+        if self.device == "auto":
+            return "cuda" if torch.cuda.is_available() else "cpu"
+        check_device(self.device)
+        return self.device
+
+
+def check_device(device: str) -> None:
+    """Refuse an unknown device name, or a CUDA device where none is visible (torch is
+    imported only then)."""
+    if device not in DEVICES and not device.startswith("cuda:"):
+        raise SalctlError(f"unknown device {device!r}; valid: {', '.join(DEVICES)}")
+    if device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise SalctlError(f"device {device!r} asked for, but no CUDA GPU is visible")
+
+
+def _check_settings(cfg: RunConfig) -> None:
+    t = cfg.train
+    for name in (
+        "epochs", "steps_per_epoch", "updates_per_step", "eval_episodes", "max_episode_steps",
+        "buffer_capacity", "latent_states",
+    ):
+        if getattr(t, name) < 1:
+            raise SalctlError(f"train.{name} must be at least 1")
+    if t.warmup_steps < 0 or t.ratio_ramp < 0:
+        raise SalctlError("train.warmup_steps and train.ratio_ramp must not be negative")
+    if t.eval_goals not in EVAL_GOALS:
+        raise SalctlError(
+            f"unknown train.eval_goals {t.eval_goals!r}; valid: {', '.join(EVAL_GOALS)}"
+        )
+    if t.vector not in VECTOR_MODES:
+        raise SalctlError(f"unknown train.vector {t.vector!r}; valid: {', '.join(VECTOR_MODES)}")
+    if cfg.sac.batch_size < 1:
+        raise SalctlError("sac.batch_size must be at least 1")
+    if cfg.sac.actor_update not in ACTOR_UPDATES:
+        raise SalctlError(
+            f"unknown sac.actor_update {cfg.sac.actor_update!r}; valid: {', '.join(ACTOR_UPDATES)}"
+        )
+
+
+def plan_run(
+    cfg: RunConfig, device: str = "auto", alignment_ids: Mapping[str, int] | None = None
+) -> RunPlan:
+    """Check ``cfg`` and plan it; nothing is created. ``alignment_ids`` (task -> ID) default
+    to the configuration's alignment file; a stored run passes the IDs recorded for it, so a
+    worker trains exactly what was planned even where the file differs."""
+    cfg = cfg.with_defaults()
+    if cfg.arch not in ARCHS:
+        raise SalctlError(f"unknown arch {cfg.arch!r}; valid: {', '.join(ARCHS)}")
+    if not cfg.tasks:
+        raise SalctlError("a run needs at least one task")
+    by_domain: dict[str, list[str]] = {}
+    for key in cfg.tasks:
+        domain, _ = split_key(key)
+        by_domain.setdefault(domain, []).append(key)
+    if len(set(cfg.tasks)) != len(cfg.tasks):
+        raise SalctlError("a run lists a task twice")
+    check_ratio(cfg.ratio, list(by_domain))
+    spec = ARCHS[cfg.arch]
+    if spec.single_domain and len(by_domain) != 1:
+        raise SalctlError(
+            f"arch {cfg.arch!r} trains one domain; --tasks spans {', '.join(by_domain)}"
+        )
+    _check_settings(cfg)
+    if device not in DEVICES and not device.startswith("cuda:"):
+        raise SalctlError(f"unknown device {device!r}; valid: {', '.join(DEVICES)}")
+    if alignment_ids is None:
+        from salctl.alignments import load_alignment
+
+        alignment = load_alignment(cfg.alignment)
+        missing = [k for k in cfg.tasks if k not in alignment.ids]
+        if missing:
+            raise SalctlError(f"alignment {alignment.name} has no ID for {missing[0]}")
+        alignment_ids = {k: alignment.ids[k] for k in cfg.tasks}
+    else:
+        missing = [k for k in cfg.tasks if k not in alignment_ids]
+        if missing:
+            raise SalctlError(f"the run's recorded alignment has no ID for {missing[0]}")
+        alignment_ids = {k: int(alignment_ids[k]) for k in cfg.tasks}
+    distinct = sorted(set(alignment_ids.values()))
+    slot = {v: i for i, v in enumerate(distinct)}
+    if spec.single_domain and len(distinct) != len(cfg.tasks):
+        shared = [k for k in cfg.tasks
+                  if list(alignment_ids.values()).count(alignment_ids[k]) > 1]
+        raise SalctlError(
+            f"arch {cfg.arch!r} gives every task its own one-hot slot (paper appendix D), "
+            f"but alignment {cfg.alignment} gives {', '.join(shared)} one slot; "
+            "use --alignment unique"
+        )
+    domains = tuple(
+        DomainSpec(
+            name=d,
+            obs_dim=DOMAINS[d].obs_dim,
+            action_dim=DOMAINS[d].action_dim,
+            goal_dim=DOMAINS[d].goal_dim,
+            task_keys=tuple(keys),
+            task_ids=tuple(slot[alignment_ids[k]] for k in keys),
+        )
+        for d in DOMAINS
+        if (keys := [k for k in cfg.tasks if split_key(k)[0] == d])
+    )
+    return RunPlan(cfg, dict(alignment_ids), domains, len(distinct), device)

@@ -1,0 +1,118 @@
+"""A third domain added without editing salctl: a package that registers it through the
+``salctl.domains`` entry point, then envs, train, report and tsne work with it unchanged.
+
+The plugin is ``tests/toy_domain.py`` (a point mass with its own observation and action sizes)
+and the installed metadata in ``tests/plugin_site/``, put on the path of a subprocess only, so
+the rest of the suite sees the two built-in domains.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+from salctl.envs.registry import DOMAINS, Domain, register_domain
+from salctl.errors import SalctlError
+
+TESTS = Path(__file__).resolve().parent
+SITE = TESTS / "plugin_site"
+
+
+def salctl(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SITE), str(TESTS)])}
+    return subprocess.run(
+        [sys.executable, "-m", "salctl", *args], capture_output=True, text=True, env=env,
+        cwd=cwd, timeout=600,
+    )
+
+
+@pytest.mark.slow
+def test_a_plugin_domain_trains_with_sal_on_three_domains_and_appears_in_every_report(tmp_path):
+    envs = salctl("envs", "--json", cwd=tmp_path)
+    assert envs.returncode == 0, envs.stderr
+    toy = [r for r in json.loads(envs.stdout) if r["domain"] == "toy"]
+    assert [(r["task"], r["obs_dim"], r["action_dim"]) for r in toy] == [
+        ("left", 5, 3), ("right", 5, 3), ("up", 5, 3)
+    ]
+
+    db = str(tmp_path / "r.db")
+    tasks = "mw/reach-v3,fk/microwave,toy/left,toy/up"
+    train = salctl("train", "--config", "mini", "--tasks", tasks, "--alignment", "unique",
+                   "--db", db, "--device", "cpu", "--json", cwd=tmp_path)
+    assert train.returncode == 0, train.stderr
+    run_id = json.loads(train.stdout)["run_id"]
+    assert set(json.loads(train.stdout)["final"]) == set(tasks.split(","))
+
+    show = json.loads(salctl("runs", "show", run_id, "--db", db, "--json", cwd=tmp_path).stdout)
+    # 50-50 generalised to three domains: a third of each gradient step's samples each.
+    shares = show["epochs"][-1]["shares"]
+    assert shares == pytest.approx({"mw": 1 / 3, "fk": 1 / 3, "toy": 1 / 3})
+    assert show["epochs"][-1]["tasks"]["toy/up"]["samples_updated"] > 0
+
+    tables = salctl("report", "tables", "--db", db, "--format", "json", cwd=tmp_path)
+    assert tables.returncode == 0, tables.stderr
+    rows = json.loads(tables.stdout)
+    assert {"table1", "table4", "table5", "table-toy", "success"} <= {r["table"] for r in rows}
+    assert {r["task"] for r in rows if r["table"] == "table-toy"} >= {"toy/left", "toy/up"}
+    assert "iqm:toy" in {r["task"] for r in rows if r["table"] == "success"}
+    labels = {r["procedure"] for r in rows if r["table"] == "table-toy"}
+    assert labels == {"TOY&FK&MW(33.3/33.3/33.3)"}
+
+    out = tmp_path / "fig"
+    curves = salctl("report", "curves", "--db", db, "--out", str(out), cwd=tmp_path)
+    assert curves.returncode == 0, curves.stderr
+    assert (out / "curves_toy.png").stat().st_size > 0 and (out / "curves_all.png").exists()
+
+    tsne = salctl("tsne", "--run", run_id, "--db", db, "--out", str(out), "--perplexity", "5",
+                  "--json", cwd=tmp_path)
+    assert tsne.returncode == 0, tsne.stderr
+    written = [Path(p) for p in json.loads(tsne.stdout)]
+    assert any(p.suffix == ".png" and p.stat().st_size > 0 for p in written)
+    meta = json.loads(next(p for p in written if p.suffix == ".json").read_text())
+    import numpy as np
+
+    for latents in meta["latents"]:  # the states the figure embeds, each with its domain
+        assert "toy" in set(np.load(latents)["domain"].astype(str))
+
+
+def test_register_domain_refuses_a_taken_name_or_bad_record():
+    with pytest.raises(SalctlError, match="name 'mw' is already used by domain 'mw'"):
+        register_domain(Domain(name="mw", title="x", tasks=("a",), obs_dim=2, action_dim=1,
+                               goal_dim=0, module="x", short="X", table="t-x"))
+    with pytest.raises(SalctlError, match="short 'MW' is already used"):
+        register_domain(Domain(name="other", title="x", tasks=("a",), obs_dim=2, action_dim=1,
+                               goal_dim=0, module="x", short="MW"))
+    with pytest.raises(SalctlError, match="needs distinct task names"):
+        Domain(name="dup", title="x", tasks=("a", "a"), obs_dim=2, action_dim=1, goal_dim=0,
+               module="x")
+    with pytest.raises(SalctlError, match="must be lower-case"):
+        Domain(name="Bad Name", title="x", tasks=("a",), obs_dim=2, action_dim=1, goal_dim=0,
+               module="x")
+    assert list(DOMAINS) == ["mw", "fk"]
+
+
+def test_a_broken_plugin_is_skipped_with_a_one_line_warning(tmp_path, monkeypatch):
+    from importlib import metadata
+
+    import salctl.envs.registry as registry
+
+    class Broken:
+        name, value = "broken", "nowhere:DOMAIN"
+
+        def load(self):
+            raise ModuleNotFoundError("No module named 'nowhere'")
+
+    monkeypatch.setattr(metadata, "entry_points", lambda group: [Broken()])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        registry._load_plugins()
+    assert [str(w.message) for w in caught] == [
+        "salctl: domain plugin 'broken' (nowhere:DOMAIN) not loaded: No module named 'nowhere'"
+    ]
+    assert list(DOMAINS) == ["mw", "fk"]
