@@ -21,7 +21,7 @@ from pathlib import Path
 from salctl.config import RunConfig
 from salctl.db import ResultsDB, new_run_id
 from salctl.errors import SalctlError
-from salctl.plan import RunPlan, check_device, plan_run
+from salctl.plan import RunPlan, check_device, check_memory, plan_run
 from salctl.status import RunStatus
 
 
@@ -34,15 +34,18 @@ def default_runs_dir(db_url: str) -> Path:
 
 
 def create_run(
-    db: ResultsDB, run: RunConfig | RunPlan, runs_dir: Path, device: str | None = None
+    db: ResultsDB, run: RunConfig | RunPlan, runs_dir: Path, device: str | None = None,
+    *, allow_oversize: bool = False,
 ) -> str:
     """Add a pending run row for ``run``: a plan (`salctl.plan.plan_run`, whose device is
-    used), or a config, planned here on ``device``. Nothing is written unless it plans."""
+    used), or a config, planned here on ``device``. Nothing is written unless it plans and,
+    without ``allow_oversize``, its full replay buffers fit in this machine's memory."""
     if isinstance(run, RunPlan):
         plan = run  # checked where it was planned, its device included (`salctl.sweep.plan`)
     else:
         plan = plan_run(run, device or "auto")
         check_device(plan.device)
+        check_memory(plan, allow_oversize)
     cfg = plan.config
     run_id = new_run_id()
     run_dir = Path(runs_dir).resolve() / run_id

@@ -24,7 +24,10 @@ from salctl.envs.registry import DOMAINS, VECTOR_MODES, split_key
 from salctl.errors import SalctlError
 from salctl.ratio import check_ratio
 
-__all__ = ["DEVICES", "EVAL_GOALS", "DomainSpec", "RunPlan", "check_device", "plan_run"]
+__all__ = [
+    "DEVICES", "EVAL_GOALS", "DomainSpec", "RunPlan", "check_device", "check_memory",
+    "machine_memory", "plan_run", "transition_bytes",
+]
 
 EVAL_GOALS = ("cycle", "random")
 """Values of ``train.eval_goals``."""
@@ -94,6 +97,12 @@ class RunPlan:
         """Every run task, domain by domain (the learner's global task order)."""
         return tuple(k for d in self.domains for k in d.task_keys)
 
+    def replay_bytes(self) -> int:
+        """Bytes of the run's replay buffers when full (``buffer_capacity`` per task)."""
+        cap = self.config.train.buffer_capacity
+        return sum(d.n_tasks * cap * transition_bytes(d.obs_dim, d.action_dim)
+                   for d in self.domains)
+
     def torch_device(self) -> str:
         """The device to train on: ``auto`` becomes ``cuda`` when a GPU is visible, else
         ``cpu``. Imports torch."""
@@ -103,6 +112,34 @@ class RunPlan:
             return "cuda" if torch.cuda.is_available() else "cpu"
         check_device(self.device)
         return self.device
+
+
+def transition_bytes(obs_dim: int, action_dim: int) -> int:
+    """Bytes of one stored transition: `salctl.buffers.ReplayBuffer` keeps float32 obs,
+    next_obs, action, reward and terminated (Meta-World 336, the kitchen 540)."""
+    return 4 * (2 * obs_dim + action_dim + 2)
+
+
+def machine_memory() -> int:
+    """Physical memory of this machine in bytes (0 where the OS does not say)."""
+    import os
+
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return 0
+
+
+def check_memory(plan: RunPlan, allow_oversize: bool = False) -> None:
+    """Refuse a run whose full replay buffers would not fit in this machine's memory, unless
+    ``allow_oversize`` (the buffers fill as the run goes, so a run may still be started to be
+    cut short, or moved to a bigger machine by a sweep)."""
+    need, have = plan.replay_bytes(), machine_memory()
+    if have and need > have and not allow_oversize:
+        raise SalctlError(
+            f"the run's replay buffers need {need / 2**30:.1f} GiB when full and this machine "
+            f"has {have / 2**30:.1f} GiB; lower train.buffer_capacity or pass --allow-oversize"
+        )
 
 
 def check_device(device: str) -> None:

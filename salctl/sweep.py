@@ -66,11 +66,13 @@ def read_spec(path: str | Path) -> dict[str, list]:
     return spec
 
 
-def plan(spec: dict[str, list], source: str, device: str = "auto") -> list[RunPlan]:
+def plan(
+    spec: dict[str, list], source: str, device: str = "auto", allow_oversize: bool = False
+) -> list[RunPlan]:
     """Every combination of ``spec`` as a checked `salctl.plan.RunPlan`, before anything is
-    created."""
+    created (its replay buffers within this machine's memory unless ``allow_oversize``)."""
     from salctl.envs.registry import parse_task_keys
-    from salctl.plan import check_device, plan_run
+    from salctl.plan import check_device, check_memory, plan_run
     from salctl.presets import load_config, make_config
 
     check_device(device)
@@ -92,7 +94,9 @@ def plan(spec: dict[str, list], source: str, device: str = "auto") -> list[RunPl
                 ratio=values.get("ratio"), seed=values.get("seed"), epochs=values.get("epochs"),
                 tasks=parse_task_keys(tasks) if tasks else None,
             )
-            plans.append(plan_run(cfg, device))
+            planned = plan_run(cfg, device)
+            check_memory(planned, allow_oversize)
+            plans.append(planned)
         except SalctlError as e:
             raise SalctlError(f"{source}: {where}: {e}") from None
     hashes = [p.config.config_hash() for p in plans]

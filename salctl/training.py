@@ -39,6 +39,12 @@ from salctl.sac import MultiTaskSAC
 
 log = logging.getLogger(__name__)
 
+PHASES = ("env", "act", "replay_add", "replay_sample", "update", "evaluation", "latents",
+          "database", "checkpoint")
+"""Where an epoch's wall time goes (`Trainer.epoch_timings`): stepping the training
+simulators, acting, replay writes and samples, gradient steps, evaluation, the t-SNE latents,
+the ``on_epoch`` callback (the results database) and the checkpoint."""
+
 CHECKPOINT_KEEP = 2
 """Checkpoints kept in a run directory: the newest, and one to fall back on if it is cut short."""
 
@@ -100,6 +106,9 @@ class Trainer:
         """Env steps per task so far (every task steps together)."""
         self._envs: dict[str, TaskVectorEnv] = {}
         self._eval_envs: dict[str, TaskVectorEnv] = {}
+        self.epoch_timings: list[dict[str, float]] = []
+        """Seconds each epoch of this process spent in each of `PHASES` (measurements only:
+        not checkpointed)."""
 
     # ---------------------------------------------------------------- environments
 
@@ -188,9 +197,14 @@ class Trainer:
         try:
             while self.epoch < self.cfg.train.epochs:
                 rec = self._train_epoch(on_artifact, on_progress)
+                tm = self.epoch_timings[-1]
+                t0 = time.perf_counter()
                 if on_epoch is not None:
                     on_epoch(rec)
+                t1 = time.perf_counter()
                 self.save_checkpoint()
+                tm["database"] += t1 - t0
+                tm["checkpoint"] += time.perf_counter() - t1
                 records.append(rec)
         finally:
             self.close()
@@ -208,6 +222,9 @@ class Trainer:
             for i, (d, env) in enumerate(self._envs.items())
         }
         task_idx = {s.name: np.arange(s.n_tasks) for s in self.specs}
+        clock = time.perf_counter
+        tm = dict.fromkeys(PHASES, 0.0)
+        self.epoch_timings.append(tm)
         stat_sums: dict[str, float] = {}
         share_sums = dict.fromkeys(domains, 0.0)
         n_updates = 0
@@ -216,13 +233,20 @@ class Trainer:
             warm = self.env_steps < t.warmup_steps
             for s in self.specs:
                 d = s.name
+                t0 = clock()
                 if warm:
                     act = self._rng.uniform(-1.0, 1.0, (s.n_tasks, s.action_dim)).astype(np.float32)
                 else:
                     act = self.learner.act(d, obs[d], task_idx[d], deterministic=False)
+                t1 = clock()
                 st = self._envs[d].step(act)
+                t2 = clock()
                 self.buffers[d].add(obs[d], act, st.reward, st.next_obs, st.terminated)
                 obs[d] = st.obs
+                t3 = clock()
+                tm["act"] += t1 - t0
+                tm["env"] += t2 - t1
+                tm["replay_add"] += t3 - t2
             self.env_steps += 1
             if self.env_steps >= t.warmup_steps:
                 progress = self.env_steps / total_steps
@@ -232,10 +256,15 @@ class Trainer:
                         cfg.sac.batch_size, cfg.ratio, n_tasks, progress, t.ratio_ramp,
                         self.learner.updates,
                     )
+                    t0 = clock()
                     batches = {
                         d: self.buffers[d].sample(c) for d, c in counts.items() if c.sum() > 0
                     }
+                    t1 = clock()
                     stats = self.learner.update(batches)
+                    t2 = clock()
+                    tm["replay_sample"] += t1 - t0
+                    tm["update"] += t2 - t1
                     for k, v in stats.items():
                         stat_sums[k] = stat_sums.get(k, 0.0) + v
                     for d in domains:
@@ -256,11 +285,15 @@ class Trainer:
         if on_progress is not None:
             on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, None, "eval"))
         capture = epoch == 1 or epoch == t.epochs
+        t0 = clock()
         evals, states = self._evaluate(epoch, capture)
+        t1 = clock()
         self.epoch = epoch
         if capture and on_artifact is not None:
             path, meta = self._save_latents(epoch, states)
             on_artifact(epoch, "latents", path, meta)
+        tm["evaluation"] += t1 - t0
+        tm["latents"] += clock() - t1
         samples = dict(zip(self.learner.task_keys, self.learner.samples.tolist(), strict=True))
         tasks = tuple(
             TaskEpoch(

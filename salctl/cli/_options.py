@@ -32,3 +32,8 @@ def runs_dir_option(help: str = "Where run directories go. (default: runs/ besid
 
 
 DEVICE_OPTION = device_option()
+
+OVERSIZE_OPTION = typer.Option(
+    False, "--allow-oversize",
+    help="Start runs whose full replay buffers exceed this machine's memory (refused otherwise).",
+)

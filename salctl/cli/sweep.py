@@ -12,6 +12,7 @@ from salctl.cli._options import (
     DB_OPTION,
     DEVICE_OPTION,
     STALE_OPTION,
+    OVERSIZE_OPTION,
     device_option,
     runs_dir_option,
 )
@@ -30,6 +31,7 @@ def sweep(
     runs_dir: Path | None = runs_dir_option(),
     stale_after: float = STALE_OPTION,
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Also restart runs that failed."),
+    allow_oversize: bool = OVERSIZE_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout."),
 ) -> None:
     """Create the spec's runs that are not in the database yet, then run every unfinished one."""
@@ -41,7 +43,7 @@ def sweep(
 
     if backend not in sw.BACKENDS:
         raise SalctlError(f"unknown backend {backend!r}; valid: {', '.join(sw.BACKENDS)}")
-    plans = sw.plan(sw.read_spec(spec), str(spec), device)
+    plans = sw.plan(sw.read_spec(spec), str(spec), device, allow_oversize)
     with ResultsDB(db) as store:
         run_ids, created = sw.ensure_runs(store, plans, runs_dir or default_runs_dir(db))
         todo = sw.runnable(store, run_ids, stale_after, retry_failed)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION, DEVICE_OPTION, runs_dir_option
+from salctl.cli._options import DB_OPTION, DEVICE_OPTION, OVERSIZE_OPTION, runs_dir_option
 from salctl.cli._out import print_json
 
 
@@ -22,7 +22,9 @@ def train(
     device: str = DEVICE_OPTION,
     resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),
     runs_dir: Path | None = runs_dir_option("Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
-    json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout; progress goes to stderr."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print what the run would need (tasks, parameters, replay memory, checkpoint disk, evaluation episodes, estimated wall time from a few seconds of calibration here) and write nothing."),
+    allow_oversize: bool = OVERSIZE_OPTION,
+    json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout (with --dry-run: the estimate); progress goes to stderr."),
 ) -> None:
     """Train one SAL (or baseline) agent and write every epoch to the results database.
 
@@ -34,14 +36,29 @@ def train(
     from salctl.launch import create_run, default_runs_dir, execute_run
     from salctl.presets import load_config, make_config
 
+    from salctl.plan import check_device, check_memory, plan_run
+
+    plan = None
+    if resume is None:
+        cfg = make_config(
+            load_config(config), alignment=alignment, ratio=ratio, arch=arch, seed=seed,
+            epochs=epochs, tasks=parse_task_keys(tasks) if tasks else None,
+        )
+        plan = plan_run(cfg, device)
+        check_device(device)
+        if dry_run:
+            from salctl.estimate import estimate
+
+            _show_estimate(estimate(plan), json_out)
+            return
+        check_memory(plan, allow_oversize)
+    elif dry_run:
+        from salctl.errors import SalctlError
+
+        raise SalctlError("--dry-run plans a new run; it does not take --resume")
     with ResultsDB(db) as store:
-        if resume is None:
-            base = load_config(config)
-            cfg = make_config(
-                base, alignment=alignment, ratio=ratio, arch=arch, seed=seed, epochs=epochs,
-                tasks=parse_task_keys(tasks) if tasks else None,
-            )
-            run_id = create_run(store, cfg, runs_dir or default_runs_dir(db), device)
+        if plan is not None:
+            run_id = create_run(store, plan, runs_dir or default_runs_dir(db))
         else:
             run_id = resume
         with TrainProgress(run_id) as progress:
@@ -59,3 +76,35 @@ def train(
         final = result["final"]
         mean = sum(final.values()) / len(final) if final else 0.0
         console().print(f"run [bold]{run_id}[/] {result['status']}: mean final success {mean:.3f} over {len(final)} tasks")
+
+
+def _show_estimate(est: dict, json_out: bool) -> None:
+    """The dry run's estimate: JSON, or a table for people."""
+    if json_out:
+        print_json(est)
+        return
+    from rich.table import Table
+
+    from salctl.cli._out import console
+
+    def size(n: float) -> str:
+        return f"{n / 2**30:.2f} GiB" if n >= 2**30 else f"{n / 2**20:.1f} MiB"
+
+    def hours(s: float) -> str:
+        return f"{s / 3600:.1f} h" if s >= 3600 else f"{s / 60:.1f} min"
+
+    t = Table(title="salctl train --dry-run: what the run needs (nothing written)", show_header=False)
+    t.add_column(style="bold")
+    t.add_column()
+    domains = ", ".join(f"{d['name']} ({d['tasks']} tasks)" for d in est["domains"])
+    t.add_row("tasks", f"{est['tasks']}: {domains}")
+    t.add_row("parameters", f"actor {est['actor_parameters']:,}, critics {est['critic_parameters']:,}")
+    t.add_row("replay memory", f"{size(est['replay_bytes'])} when full (machine: {size(est['machine_memory'])})")
+    t.add_row("checkpoint disk", f"about {size(est['checkpoint_disk_bytes'])} (replay and learner state)")
+    t.add_row("gradient steps", f"{est['gradient_steps']:,}")
+    t.add_row("evaluation episodes", f"{est['eval_episodes_per_task']:,} per task, {est['eval_episodes']:,} in all")
+    c = est["calibration"]
+    t.add_row("measured here", f"vector step {c['vector_step_s'] * 1e3:.1f} ms, acting {c['act_s'] * 1e3:.1f} ms, gradient step {c['update_s'] * 1e3:.1f} ms on {est['device']}")
+    w = est["wall_time_s"]
+    t.add_row("estimated wall time", f"{hours(w['total'])}: training {hours(w['training'])}, evaluation at most {hours(w['evaluation'])} (no early success)")
+    console().print(t)
