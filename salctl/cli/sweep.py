@@ -11,8 +11,8 @@ import typer
 from salctl.cli._options import (
     DB_OPTION,
     DEVICE_OPTION,
-    STALE_OPTION,
     OVERSIZE_OPTION,
+    STALE_OPTION,
     device_option,
     runs_dir_option,
 )

@@ -34,9 +34,8 @@ def train(
     from salctl.db import ResultsDB
     from salctl.envs.registry import parse_task_keys
     from salctl.launch import create_run, default_runs_dir, execute_run
-    from salctl.presets import load_config, make_config
-
     from salctl.plan import check_device, check_memory, plan_run
+    from salctl.presets import load_config, make_config
 
     plan = None
     if resume is None:
