@@ -7,10 +7,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["ACTOR_UPDATES", "ARCHS", "ArchSpec", "default_alignment"]
+__all__ = ["ACTOR_UPDATES", "ARCHS", "COMPILE_SETTINGS", "ArchSpec", "default_alignment"]
 
 ACTOR_UPDATES = ("per-domain", "joint")
 """How one gradient step updates the actor (``SACConfig.actor_update``, `salctl.sac`)."""
+COMPILE_SETTINGS = ("auto", "on", "off")
+"""Whether the learner's hot paths run through ``torch.compile`` (``SACConfig.compile``,
+`salctl.sac`): ``auto`` on a CUDA device only, ``on``, ``off``."""
 
 
 @dataclass(frozen=True)

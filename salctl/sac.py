@@ -39,12 +39,26 @@ All randomness comes from generators seeded from ``seed``: parameter initialisat
 generator, so CPU and CUDA runs start from the same weights), exploration noise in `act` and the
 policy samples of `update` (two generators on the device, so acting does not shift the update's
 noise). `state_dict` holds them all for an exact resume.
+
+Compilation (``SACConfig.compile``; on by default on CUDA only). The hot paths are pure tensor
+functions of the modules and their inputs: the acting forward pass (`_act_pure`), and the
+critic, actor and temperature losses of a step with their forward passes (`_critic_loss`,
+`_actor_loss`, `_alpha_loss`), whose backward passes compile with them. With compilation on,
+each goes through ``torch.compile`` (``max-autotune-no-cudagraphs`` on CUDA, the default mode on
+the CPU); off, the very same functions run eagerly. The Python-side bookkeeping, the gradient
+routing of `_step`, the clipping, the optimizer steps and the Polyak averaging stay outside. So
+does every random draw: the Gaussian noise of a step is drawn from the learner's generators
+before the losses, in the order the eager learner draws it, and passed in, so a compiled and an
+eager learner of one seed see the same noise and keep the same generator states. They agree to
+float tolerance (compiled kernels may sum in another order; tests/test_compile.py), and their
+`state_dict` is the same in content, so either resumes the other's state.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 
@@ -52,12 +66,35 @@ import numpy as np
 import torch
 from torch import nn
 
-from salctl.archs import ACTOR_UPDATES
+from salctl.archs import ACTOR_UPDATES, COMPILE_SETTINGS
 from salctl.buffers import Batch
 from salctl.config import NetConfig, SACConfig
-from salctl.networks import Actor, DomainSpec, TwinQ
+from salctl.networks import Actor, DomainSpec, TwinQ, tanh_gaussian_log_prob
 
-__all__ = ["ACTOR_UPDATES", "MultiTaskSAC"]
+__all__ = ["ACTOR_UPDATES", "COMPILE_SETTINGS", "MultiTaskSAC", "compile_mode"]
+
+_TENSORS = ("task", "gidx", "obs", "nobs", "x", "nx", "act", "rew", "term")
+"""The keys of a `MultiTaskSAC._groups` entry that the loss functions read."""
+
+
+def compile_mode(setting: str, device: torch.device) -> str | None:
+    """The ``torch.compile`` mode of ``SACConfig.compile`` ``setting`` on ``device``, ``None``
+    where the learner runs eagerly. CUDA: inductor with autotuned kernels but no CUDA graphs
+    (the batch sizes of a ratio schedule change over a run; a graph is recorded per size);
+    CPU: inductor's default mode."""
+    if setting not in COMPILE_SETTINGS:
+        raise ValueError(f"unknown compile {setting!r}; valid: {', '.join(COMPILE_SETTINGS)}")
+    if setting == "off" or (setting == "auto" and device.type != "cuda"):
+        return None
+    return "max-autotune-no-cudagraphs" if device.type == "cuda" else "default"
+
+
+def _squash(
+    mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`Actor.sample` for given standard-normal noise ``eps``: ``(action, log_prob)``."""
+    u = mean + log_std.exp() * eps
+    return torch.tanh(u), tanh_gaussian_log_prob(eps, log_std, u)
 
 
 class MultiTaskSAC:
@@ -132,6 +169,15 @@ class MultiTaskSAC:
         self._act_gen = torch.Generator(device=self.device).manual_seed(int(act_seed))
         self._update_gen = torch.Generator(device=self.device).manual_seed(int(update_seed))
 
+        mode = compile_mode(sac.compile, self.device)
+        self.compiled = mode is not None
+        """Whether the hot paths run compiled (``SACConfig.compile``; module docstring)."""
+        wrap = functools.partial(torch.compile, mode=mode) if self.compiled else (lambda f: f)
+        self._act_fn = wrap(self._act_pure)
+        self._critic_fn = wrap(self._critic_loss)
+        self._actor_fn = wrap(self._actor_loss)
+        self._alpha_fn = wrap(self._alpha_loss)
+
         self.updates = 0
         """Gradient steps taken."""
         self.samples = np.zeros(n_total, np.int64)
@@ -190,13 +236,22 @@ class MultiTaskSAC:
         drawn with the learner's own exploration generator.
         """
         obs_t, task_t = self._obs_task(domain, obs, task_idx)
+        eps = None if deterministic else self._noise(domain, obs_t.shape[0], self._act_gen)
         with torch.no_grad():
-            ((mean, log_std),) = self.actor([(domain, obs_t, task_t)])
-            if deterministic:
-                a = torch.tanh(mean)
-            else:
-                a, _ = Actor.sample(mean, log_std, self._act_gen)
+            a = self._act_fn(domain, obs_t, task_t, eps)
         return a.cpu().numpy().astype(np.float32, copy=False)
+
+    def _act_pure(
+        self, domain: str, obs: torch.Tensor, task: torch.Tensor, eps: torch.Tensor | None
+    ) -> torch.Tensor:
+        """``tanh(mean)`` where ``eps`` is None, else the tanh-Gaussian action of noise ``eps``."""
+        ((mean, log_std),) = self.actor([(domain, obs, task)])
+        return torch.tanh(mean) if eps is None else _squash(mean, log_std, eps)[0]
+
+    def _noise(self, domain: str, n: int, gen: torch.Generator) -> torch.Tensor:
+        """Standard-normal ``[n, action_dim]`` from ``gen``: `Actor.sample`'s draw."""
+        shape = (n, self.domains[domain].action_dim)
+        return torch.randn(shape, generator=gen, device=self.device, dtype=torch.float32)
 
     def latents(self, domain: str, obs: np.ndarray, task_idx: np.ndarray) -> dict[str, np.ndarray]:
         """Latent vectors for t-SNE (paper section 4.6), each ``[n, width]`` float32.
@@ -298,46 +353,28 @@ class MultiTaskSAC:
         actor stepped by ``self.actor_opts[actor_opt]``. Losses are means over the groups'
         rows; returns them (detached) with the row count and the sums behind the stats."""
         n_total = float(sum(g["obs"].shape[0] for g in groups))
-        cfg = self.cfg
-        log_alpha = torch.stack(self._alpha_params)
-        alpha = log_alpha.detach().exp()
+        names = tuple(g["name"] for g in groups)
+        gs = [{k: g[k] for k in _TENSORS} for g in groups]
+        alpha = torch.stack(self._alpha_params).detach().exp()
+        # The noise of the policy samples, in the order of the eager draws (every next-state
+        # sample, then every current-state one), outside any compiled code.
+        gen = self._update_gen
+        next_eps = [self._noise(g["name"], g["obs"].shape[0], gen) for g in groups]
+        eps = [self._noise(g["name"], g["obs"].shape[0], gen) for g in groups]
 
-        # Critic step. Targets need no graph.
-        with torch.no_grad():
-            next_out = self.actor([(g["name"], g["nobs"], g["task"]) for g in groups])
-            for g, (mean, log_std) in zip(groups, next_out, strict=True):
-                a2, logp2 = Actor.sample(mean, log_std, self._update_gen)
-                q_targ = self.critic_targets[g["name"]](
-                    torch.cat([g["nx"], a2], dim=1), g["task"]
-                ).amin(0)
-                soft = q_targ - alpha[g["gidx"]] * logp2
-                g["y"] = g["rew"] + cfg.gamma * (1.0 - g["term"]) * soft
-        critic_sum = 0.0
-        q_sum = 0.0
-        for g in groups:
-            q = self.critics[g["name"]](torch.cat([g["x"], g["act"]], dim=1), g["task"])
-            critic_sum = critic_sum + (q - g["y"]).pow(2).sum()
-            q_sum = q_sum + q.detach().sum()
-        critic_loss = critic_sum / n_total
+        critic_loss, q_sum = self._critic_fn(names, gs, next_eps, alpha)
         self._step(self.critic_opt, self._critic_params, critic_loss)
-
-        # Actor step, through the just-updated critics. Gradients are taken for the actor's
-        # parameters only: the critics' weight gradients would be discarded anyway.
-        outs = self.actor([(g["name"], g["obs"], g["task"]) for g in groups])
-        actor_sum = 0.0
-        logps = []
-        for g, (mean, log_std) in zip(groups, outs, strict=True):
-            a, logp = Actor.sample(mean, log_std, self._update_gen)
-            q_pi = self.critics[g["name"]](torch.cat([g["x"], a], dim=1), g["task"]).amin(0)
-            actor_sum = actor_sum + (alpha[g["gidx"]] * logp - q_pi).sum()
-            logps.append(logp.detach())
-        actor_loss = actor_sum / n_total
+        # Through the just-updated critics, their weights frozen: the actor's gradients are the
+        # only ones taken, and a compiled backward pass so computes no critic weight gradients.
+        self.critics.requires_grad_(False)
+        try:
+            actor_loss, logp_all = self._actor_fn(names, gs, eps, alpha)
+        finally:
+            self.critics.requires_grad_(True)
         self._step(self.actor_opts[actor_opt], self._actor_groups[actor_opt], actor_loss)
-
-        # Temperature step, per task, unclipped; tasks without rows keep a None gradient.
+        # Per task, unclipped; tasks without rows keep a None gradient.
         gidx = torch.cat([g["gidx"] for g in groups])
-        logp_all = torch.cat(logps)
-        alpha_loss = -(log_alpha[gidx] * (logp_all + self.target_entropy[gidx])).sum() / n_total
+        alpha_loss = self._alpha_fn(gidx, logp_all)
         keep = sum(g["counts"] for g in groups) > 0
         self._step(self.alpha_opt, self._alpha_params, alpha_loss, keep=keep, clip=False)
         return {
@@ -348,6 +385,61 @@ class MultiTaskSAC:
             "logp_sum": logp_all.sum(),
             "q_sum": q_sum,
         }
+
+    def _critic_loss(
+        self,
+        names: tuple[str, ...],
+        gs: list[dict[str, torch.Tensor]],
+        next_eps: list[torch.Tensor],
+        alpha: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The critic loss (mean over the groups' rows) and the sum of both Q values, for the
+        groups of domains ``names``, next-state policy noise ``next_eps`` and the temperatures
+        ``alpha`` (detached). Targets need no graph."""
+        n = sum(g["obs"].shape[0] for g in gs)
+        gamma = self.cfg.gamma
+        with torch.no_grad():
+            pairs = zip(names, gs, strict=True)
+            next_out = self.actor([(nm, g["nobs"], g["task"]) for nm, g in pairs])
+            ys = []
+            for nm, g, (mean, log_std), e in zip(names, gs, next_out, next_eps, strict=True):
+                a2, logp2 = _squash(mean, log_std, e)
+                q_targ = self.critic_targets[nm](torch.cat([g["nx"], a2], dim=1), g["task"])
+                soft = q_targ.amin(0) - alpha[g["gidx"]] * logp2
+                ys.append(g["rew"] + gamma * (1.0 - g["term"]) * soft)
+        critic_sum = 0.0
+        q_sum = 0.0
+        for nm, g, y in zip(names, gs, ys, strict=True):
+            q = self.critics[nm](torch.cat([g["x"], g["act"]], dim=1), g["task"])
+            critic_sum = critic_sum + (q - y).pow(2).sum()
+            q_sum = q_sum + q.detach().sum()
+        return critic_sum / n, q_sum
+
+    def _actor_loss(
+        self,
+        names: tuple[str, ...],
+        gs: list[dict[str, torch.Tensor]],
+        eps: list[torch.Tensor],
+        alpha: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor loss (mean over the rows) and the samples' log-probabilities (detached,
+        the groups' rows in order)."""
+        n = sum(g["obs"].shape[0] for g in gs)
+        outs = self.actor([(nm, g["obs"], g["task"]) for nm, g in zip(names, gs, strict=True)])
+        actor_sum = 0.0
+        logps = []
+        for nm, g, (mean, log_std), e in zip(names, gs, outs, eps, strict=True):
+            a, logp = _squash(mean, log_std, e)
+            q_pi = self.critics[nm](torch.cat([g["x"], a], dim=1), g["task"]).amin(0)
+            actor_sum = actor_sum + (alpha[g["gidx"]] * logp - q_pi).sum()
+            logps.append(logp.detach())
+        return actor_sum / n, torch.cat(logps)
+
+    def _alpha_loss(self, gidx: torch.Tensor, logp: torch.Tensor) -> torch.Tensor:
+        """The temperature loss (paper eq. 2, mean over the rows) of samples of global tasks
+        ``gidx`` with log-probabilities ``logp``."""
+        log_alpha = torch.stack(self._alpha_params)
+        return -(log_alpha[gidx] * (logp + self.target_entropy[gidx])).sum() / gidx.shape[0]
 
     def _step(
         self,
