@@ -9,7 +9,10 @@ limit is not part of the observed state, and in both domains every episode ends 
 alone; docs/domains.md).
 
 The buffer owns a seeded numpy ``Generator`` whose state is part of `ReplayBuffer.state_dict`,
-so a restored buffer draws the same next sample.
+so a restored buffer draws the same next sample. It also counts the transitions ever added to each
+task (`ReplayBuffer.added`): add ``k`` of a task lives in slot ``k % capacity`` until add
+``k + capacity`` overwrites it, which is what lets a checkpoint write only the transitions added
+since the previous one (`salctl.checkpoints`).
 """
 
 from __future__ import annotations
@@ -18,9 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Batch", "ReplayBuffer"]
+__all__ = ["FIELDS", "Batch", "ReplayBuffer"]
 
-_FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+"""The stored arrays of a `ReplayBuffer`, each ``[n_tasks, capacity_per_task, ...]`` float32."""
 
 
 @dataclass
@@ -65,6 +69,7 @@ class ReplayBuffer:
         self.terminated = np.zeros(shape, np.float32)
         self._pos = np.zeros(n_tasks, np.int64)
         self._size = np.zeros(n_tasks, np.int64)
+        self._added = np.zeros(n_tasks, np.int64)
         self._tasks = np.arange(n_tasks)
         self._rng = np.random.default_rng(seed)
 
@@ -82,6 +87,7 @@ class ReplayBuffer:
         self.terminated[t, p] = self._check(terminated, (self.n_tasks,), "terminated")
         self._pos = (p + 1) % self.capacity
         self._size = np.minimum(self._size + 1, self.capacity)
+        self._added += 1
 
     @staticmethod
     def _check(x, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -93,6 +99,11 @@ class ReplayBuffer:
     def sizes(self) -> np.ndarray:
         """Stored transitions of each task, ``[n_tasks]`` int64."""
         return self._size.copy()
+
+    def added(self) -> np.ndarray:
+        """Transitions ever added to each task, ``[n_tasks]`` int64: the next add of task ``i``
+        is add number ``added()[i]`` and goes to slot ``added()[i] % capacity``."""
+        return self._added.copy()
 
     def sample(self, counts: np.ndarray) -> Batch:
         """``counts[i]`` transitions of task ``i``, uniform (with replacement) within task ``i``."""
@@ -120,10 +131,12 @@ class ReplayBuffer:
             task_idx=task.astype(np.int64),
         )
 
-    def state_dict(self) -> dict:
-        """Copies of the filled part of the storage, ring positions, sizes and generator state."""
+    def state_dict(self, storage: bool = True) -> dict:
+        """Ring positions, sizes, add counters and generator state, and with ``storage`` copies
+        of the filled part of the storage. Without it the state is a few numbers per task; the
+        storage is then saved elsewhere (`salctl.checkpoints` writes it as chunk files)."""
         n = int(self._size.max())
-        d = {f: getattr(self, f)[:, :n].copy() for f in _FIELDS}
+        d = {f: getattr(self, f)[:, :n].copy() for f in FIELDS} if storage else {}
         d.update(
             n_tasks=self.n_tasks,
             obs_dim=self.obs_dim,
@@ -131,12 +144,15 @@ class ReplayBuffer:
             capacity=self.capacity,
             pos=self._pos.copy(),
             size=self._size.copy(),
+            added=self._added.copy(),
             rng=self._rng.bit_generator.state,
         )
         return d
 
-    def load_state_dict(self, d: dict) -> None:
-        """Restore a `state_dict` taken from a buffer of the same shape."""
+    def load_state_dict(self, d: dict, storage: dict[str, np.ndarray] | None = None) -> None:
+        """Restore a `state_dict` taken from a buffer of the same shape. ``storage`` (field ->
+        full ``[n_tasks, capacity, ...]`` array, as `salctl.checkpoints` rebuilds it) is adopted
+        as it is, without a copy, in place of the copies in ``d``."""
         want = (self.n_tasks, self.obs_dim, self.action_dim, self.capacity)
         got = (d["n_tasks"], d["obs_dim"], d["action_dim"], d["capacity"])
         if tuple(int(v) for v in got) != want:
@@ -144,12 +160,31 @@ class ReplayBuffer:
                 "replay buffer state is for (n_tasks, obs_dim, action_dim, capacity) = "
                 f"{got}, this buffer is {want}"
             )
-        n = int(np.max(d["size"]))
-        for f in _FIELDS:
-            # Fresh zeros rather than clearing the tail: untouched pages stay unallocated.
-            arr = np.zeros_like(getattr(self, f))
-            arr[:, :n] = d[f]
-            setattr(self, f, arr)
+        if storage is not None:
+            for f in FIELDS:
+                arr = storage[f]
+                ref = getattr(self, f)
+                if arr.shape != ref.shape or arr.dtype != ref.dtype:
+                    raise ValueError(
+                        f"replay buffer storage {f} is {arr.dtype}{list(arr.shape)}, this buffer "
+                        f"holds {ref.dtype}{list(ref.shape)}"
+                    )
+            for f in FIELDS:
+                setattr(self, f, storage[f])
+        else:
+            n = int(np.max(d["size"]))
+            for f in FIELDS:
+                # Fresh zeros rather than clearing the tail: untouched pages stay unallocated.
+                arr = np.zeros_like(getattr(self, f))
+                arr[:, :n] = d[f]
+                setattr(self, f, arr)
         self._pos = np.asarray(d["pos"], np.int64).copy()
         self._size = np.asarray(d["size"], np.int64).copy()
+        if "added" in d:
+            self._added = np.asarray(d["added"], np.int64).copy()
+        else:
+            # A state written before add counters existed: any count consistent with the ring
+            # (count % capacity == pos, the last ``size`` adds stored) serves.
+            full = self._size >= self.capacity
+            self._added = np.where(full, self.capacity + self._pos, self._size)
         self._rng.bit_generator.state = d["rng"]

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from salctl.buffers import ReplayBuffer
+from salctl.buffers import FIELDS, ReplayBuffer
+from salctl.checkpoints import CHUNK_DIR, ChunkError, ChunkStore, disk_rows_bound
 
 
 def step_arrays(n_tasks, obs_dim, action_dim, step):
@@ -113,3 +114,93 @@ def test_state_dict_of_a_different_shape_is_refused():
     state = filled().state_dict()
     with pytest.raises(ValueError, match="capacity"):
         ReplayBuffer(3, 4, 2, 6, seed=0).load_state_dict(state)
+
+
+# ---------------------------------------------------------------- chunk files (salctl.checkpoints)
+
+
+def same_storage(a: ReplayBuffer, b: ReplayBuffer) -> None:
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+
+
+def restored(run_dir, state, manifest, capacity=5) -> ReplayBuffer:
+    other = ReplayBuffer(3, 4, 2, capacity, seed=1)
+    other.load_state_dict(state, ChunkStore(run_dir).restore("d", other, state, manifest))
+    return other
+
+
+def test_chunks_rebuild_the_buffer_at_every_checkpoint_and_disk_stays_bounded(tmp_path):
+    cap, step = 5, 0
+    buf = ReplayBuffer(3, 4, 2, cap, seed=0)
+    store = ChunkStore(tmp_path)
+    gaps = [3, 1, 4, 0, 7, 2, 12, 5, 5, 1]  # adds between checkpoints; 7 and 12 lap the ring
+    history = []  # (checkpoint, buffer state, manifest) of the kept checkpoints
+    for i, gap in enumerate(gaps):
+        for _ in range(gap):
+            buf.add(**step_arrays(3, 4, 2, step))
+            step += 1
+        new = store.write({"d": buf})
+        # Only the adds since the last checkpoint are written: the last `cap` of them at most.
+        assert [r["stop"][0] - r["start"][0] for r in new] == ([min(gap, cap)] if gap else [])
+        ck = tmp_path / f"checkpoint-{i:04d}.pt"
+        store.remember(ck.name, store.manifest())
+        history = [*history[-1:], (ck, buf.state_dict(storage=False), store.manifest())]
+        store.collect([h[0] for h in history])
+        same_storage(restored(tmp_path, history[-1][1], history[-1][2]), buf)
+        # The previous checkpoint still restores: its chunks are kept while it is.
+        prev = restored(tmp_path, history[0][1], history[0][2])
+        np.testing.assert_array_equal(prev.sizes(), history[0][1]["size"])
+        # Files on disk: those the kept checkpoints list, within the bound.
+        listed = {r["file"]: r for _, _, m in history for r in m["domains"]["d"]}
+        assert {p.name for p in (tmp_path / CHUNK_DIR).iterdir()} == set(listed)
+        rows = sum(r["stop"][0] - r["start"][0] for r in listed.values())
+        assert rows <= disk_rows_bound(cap, max(gaps[max(0, i - 1): i + 1]))
+    # The newest manifest lists no chunk whose every row is overwritten.
+    live_from = buf.added() - buf.sizes()
+    assert all(r["stop"][0] > live_from[0] for r in store.manifest()["domains"]["d"])
+
+
+def test_a_checkpoint_write_copies_no_buffer(tmp_path):
+    import tracemalloc
+
+    buf = ReplayBuffer(3, 40, 4, 20_000, seed=0)
+    rows = step_arrays(3, 40, 4, 1)
+    for _ in range(20_000):
+        buf.add(**rows)
+    store = ChunkStore(tmp_path)
+    store.write({"d": buf})
+    for _ in range(100):
+        buf.add(**rows)
+    total = sum(getattr(buf, f).nbytes for f in FIELDS)
+    tracemalloc.start()
+    store.write({"d": buf})
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < total / 50, (peak, total)
+
+
+def test_a_damaged_or_mismatched_chunk_is_refused(tmp_path):
+    buf = filled(capacity=5, steps=7)
+    store = ChunkStore(tmp_path)
+    store.write({"d": buf})
+    state, manifest = buf.state_dict(storage=False), store.manifest()
+    path = tmp_path / CHUNK_DIR / manifest["domains"]["d"][0]["file"]
+    data = path.read_bytes()
+    cases = [
+        (data[:-1], "is cut short"),
+        (data[:-1] + bytes([data[-1] ^ 0x80]), "fails its SHA-256 check"),
+        (data.replace(b'"seq":1', b'"seq":2'), "does not match its checkpoint: its seq differs"),
+        (b"x" * len(data), "is not a salctl replay chunk"),
+    ]
+    for damaged, message in cases:
+        path.write_bytes(damaged)
+        with pytest.raises(ChunkError, match=message):
+            restored(tmp_path, state, manifest)
+    path.unlink()
+    with pytest.raises(ChunkError, match="is missing"):
+        restored(tmp_path, state, manifest)
+    # A manifest that does not cover the buffer state is refused before anything is read.
+    later = {**state, "added": state["added"] + 1}
+    with pytest.raises(ChunkError, match="ends at add 7 of task 0, its buffer at 8"):
+        restored(tmp_path, later, manifest)

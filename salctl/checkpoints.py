@@ -1,0 +1,345 @@
+"""Incremental checkpoints of the replay buffers: append-only chunk files with checksums.
+
+A checkpoint ``checkpoint-EEEE.pt`` (`salctl.training.Trainer.save_checkpoint`) holds the small
+state: networks, optimisers, generators, counters, each buffer's positions, sizes and add
+counters (`salctl.buffers.ReplayBuffer.state_dict` without its storage) and the manifest of the
+chunk files below. The transitions are under ``replay/`` in the run directory: each checkpoint
+writes, per domain, one chunk holding the transitions added since the previous checkpoint, so a
+checkpoint writes one epoch of transitions however full the buffers are, and never copies a
+buffer in memory (rows go from the buffer's arrays to the file as they lie).
+
+Chunk file ``replay/<domain>-<seq>.chunk`` (``seq``: six or more digits, one per checkpoint
+write, above every ``seq`` the directory and the manifest in memory hold):
+
+* the line ``SALCTL-REPLAY-CHUNK 1``;
+* a JSON header on one line: ``domain``, ``seq``, ``n_tasks``, ``capacity``, ``fields`` (name,
+  numpy dtype string, row shape, in `salctl.buffers.FIELDS` order) and per task ``start`` and
+  ``stop``, padded with spaces so that the data starts at a multiple of 64 bytes;
+* the raw arrays: for each field, for each task, the rows of adds ``start .. stop - 1`` of that
+  task in add order (at most ``capacity`` of them).
+
+Adds are counted per task (`salctl.buffers.ReplayBuffer.added`): add ``k`` lives in slot
+``k % capacity`` until add ``k + capacity`` overwrites it. The manifest lists, per domain and
+oldest first, each chunk's file name, ``seq``, ``start``, ``stop``, byte length and the SHA-256
+of the whole file.
+
+Restore replays a checkpoint's chunks in order onto fresh zeroed storage (a later write of a
+slot overwrites an earlier one) after checking that they cover every stored transition; each
+file's length, header and checksum are checked as it is read. A missing, short or altered chunk
+refuses the checkpoint (`ChunkError`), and the caller falls back to the previous checkpoint.
+
+Pruning: a chunk leaves the manifest once every row it holds has been overwritten (for every
+task, ``stop <= added - size``: none of its adds is among the last ``size`` of that task). A
+file is deleted once no kept checkpoint lists it, so the previous checkpoint's chunks stay for
+as long as it is kept to fall back on. The run directory then holds, per task, about
+``capacity + 2 * steps_per_epoch`` rows (`disk_rows_bound`), one epoch more for the moment
+between writing a chunk and pruning.
+
+Write order, safe against a kill at any point: each chunk to a temp file, fsync, rename, fsync
+of ``replay/``; then the checkpoint (temp file, fsync, rename); only then are old checkpoints
+deleted, then the chunk files no kept checkpoint lists and any temp file a killed write left.
+A chunk written but not yet listed by a renamed checkpoint is an orphan the next write deletes.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import os
+import re
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+
+from salctl.buffers import FIELDS, ReplayBuffer
+from salctl.errors import SalctlError
+
+__all__ = [
+    "CHUNK_DIR", "ChunkError", "ChunkStore", "disk_rows_bound", "fsync_dir", "read_manifest",
+]
+
+CHUNK_DIR = "replay"
+"""The run directory's folder of chunk files."""
+
+MAGIC = b"SALCTL-REPLAY-CHUNK 1\n"
+MANIFEST_VERSION = 1
+_ALIGN = 64
+_SKIP_PIECE = 1 << 24
+_CHUNK = re.compile(r"^(?P<domain>.+)-(?P<seq>\d{6,})\.chunk$")
+_DOMAIN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+_TEMP = re.compile(r"^\.(?P<name>.+-\d{6,}\.chunk)\.tmp$")
+
+
+class ChunkError(SalctlError):
+    """A replay chunk a checkpoint lists is missing, cut short, altered, or does not fit it."""
+
+
+def disk_rows_bound(capacity: int, steps_per_epoch: int) -> int:
+    """Rows per task the chunk files of the two kept checkpoints hold at most, between
+    checkpoints: the newest checkpoint's stored transitions plus up to two epochs' worth of
+    overwritten ones in the chunks that straddle the ring's oldest slot."""
+    return capacity + 2 * min(steps_per_epoch, capacity)
+
+
+def fsync_dir(path: Path) -> None:
+    """Make the renames in directory ``path`` durable (POSIX; elsewhere a no-op)."""
+    if os.name != "posix":
+        return
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_manifest(checkpoint: Path) -> dict | None:
+    """The chunk manifest of a checkpoint file on disk; None when it is unreadable or predates
+    chunk files."""
+    import torch
+
+    try:
+        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    except Exception:  # cut short or corrupt: it lists nothing that must be kept
+        return None
+    return state.get("replay") if isinstance(state, dict) else None
+
+
+def _segments(start: int, stop: int, capacity: int) -> list[tuple[int, int]]:
+    """Slot ranges of adds ``start .. stop - 1`` (at most ``capacity`` of them), in add order."""
+    n = stop - start
+    if n <= 0:
+        return []
+    s = start % capacity
+    first = min(n, capacity - s)
+    return [(s, s + first)] if first == n else [(s, capacity), (0, n - first)]
+
+
+def _bytes(a: np.ndarray) -> memoryview:
+    """``a``'s bytes without a copy (``a`` is a contiguous slice of one task's ring)."""
+    return memoryview(a).cast("B")
+
+
+def _fields(storage: Mapping[str, np.ndarray]) -> list:
+    return [[f, storage[f].dtype.str, list(storage[f].shape[2:])] for f in FIELDS]
+
+
+def _header(domain: str, seq: int, buf: ReplayBuffer, start: list[int], stop: list[int]) -> dict:
+    return {
+        "domain": domain, "seq": seq, "n_tasks": buf.n_tasks, "capacity": buf.capacity,
+        "fields": _fields({f: getattr(buf, f) for f in FIELDS}), "start": start, "stop": stop,
+    }
+
+
+def _encode_header(header: dict) -> bytes:
+    text = json.dumps(header, separators=(",", ":")).encode()
+    pad = -(len(MAGIC) + len(text) + 1) % _ALIGN
+    return MAGIC + text + b" " * pad + b"\n"
+
+
+def write_chunk(path: Path, domain: str, seq: int, buf: ReplayBuffer,
+                start: list[int], stop: list[int]) -> dict:
+    """Write adds ``start[i] .. stop[i] - 1`` of every task ``i`` of ``buf`` to ``path``
+    (temp file, fsync, rename); returns the chunk's manifest record."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    digest = hashlib.sha256()
+    size = 0
+    with open(tmp, "wb") as f:
+
+        def put(data) -> None:
+            nonlocal size
+            digest.update(data)
+            f.write(data)
+            size += len(data)
+
+        put(_encode_header(_header(domain, seq, buf, start, stop)))
+        for name in FIELDS:
+            arr = getattr(buf, name)
+            for t in range(buf.n_tasks):
+                for a, b in _segments(start[t], stop[t], buf.capacity):
+                    put(_bytes(arr[t, a:b]))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return {"file": path.name, "seq": seq, "start": list(start), "stop": list(stop),
+            "bytes": size, "sha256": digest.hexdigest()}
+
+
+def _read_exactly(f, view: memoryview, what: str) -> None:
+    got = 0
+    while got < len(view):
+        n = f.readinto(view[got:])
+        if not n:
+            raise ChunkError(f"{what} is cut short")
+        got += n
+
+
+def read_chunk(path: Path, record: dict, domain: str, storage: Mapping[str, np.ndarray]) -> None:
+    """Replay the chunk ``record`` names onto ``storage`` (field -> ``[n_tasks, capacity, ...]``)
+    after checking its length and header; its checksum is checked at the end, so a refused
+    chunk may have written into ``storage`` (fresh storage, discarded on refusal)."""
+    what = f"replay chunk {CHUNK_DIR}/{record['file']}"
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise ChunkError(f"{what} is missing") from None
+    if size != record["bytes"]:
+        state = "cut short" if size < record["bytes"] else "longer than recorded"
+        raise ChunkError(f"{what} is {state}, {size} of {record['bytes']} bytes")
+    n_tasks, capacity = storage[FIELDS[0]].shape[:2]
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        magic = f.read(len(MAGIC))
+        if magic != MAGIC:
+            raise ChunkError(f"{what} is not a salctl replay chunk: altered or corrupt")
+        line = f.readline(1 << 20)
+        digest.update(magic)
+        digest.update(line)
+        try:
+            header = json.loads(line)
+        except ValueError:
+            raise ChunkError(f"{what} has an unreadable header: altered or corrupt") from None
+        want = {"domain": domain, "seq": record["seq"], "n_tasks": n_tasks, "capacity": capacity,
+                "fields": _fields(storage), "start": record["start"], "stop": record["stop"]}
+        if header != want:
+            bad = next((k for k in want if header.get(k) != want[k]), "header")
+            raise ChunkError(f"{what} does not match its checkpoint: its {bad} differs")
+        for name in FIELDS:
+            arr = storage[name]
+            for t in range(n_tasks):
+                for a, b in _segments(record["start"][t], record["stop"][t], capacity):
+                    view = _bytes(arr[t, a:b])
+                    _read_exactly(f, view, what)
+                    digest.update(view)
+    if digest.hexdigest() != record["sha256"]:
+        raise ChunkError(f"{what} fails its SHA-256 check: altered or corrupt")
+
+
+def _check_cover(domain: str, records: list[dict], state: dict) -> None:
+    """The chunks must hold every stored transition (the last ``size`` adds of each task), in
+    increasing add order, and nothing past the state's add counters."""
+    added = np.asarray(state["added"], np.int64)
+    live = added - np.asarray(state["size"], np.int64)
+    capacity = int(state["capacity"])
+    for t in range(added.shape[0]):
+        cur, prev = int(live[t]), None
+        for r in records:
+            s, e = int(r["start"][t]), int(r["stop"][t])
+            if s >= e:
+                continue
+            if e - s > capacity or e > added[t] or (prev is not None and s < prev):
+                raise ChunkError(f"replay manifest of {domain} is inconsistent at task {t}")
+            if s > cur:
+                raise ChunkError(
+                    f"replay manifest of {domain} misses adds {cur}..{s - 1} of task {t}")
+            cur, prev = max(cur, e), e
+        if cur != added[t]:
+            raise ChunkError(
+                f"replay manifest of {domain} ends at add {cur} of task {t}, its buffer at "
+                f"{int(added[t])}")
+
+
+class ChunkStore:
+    """A run directory's replay chunk files, and the manifest of the buffers in memory."""
+
+    def __init__(self, run_dir: Path):
+        self.dir = Path(run_dir) / CHUNK_DIR
+        self.chunks: dict[str, list[dict]] = {}
+        """Domain -> its chunk records, oldest first: what the buffers in memory are made of."""
+        self._listed: dict[str, dict] = {}
+        """Checkpoint file name -> its manifest, for those written or loaded by this store."""
+
+    def manifest(self) -> dict:
+        """The chunk manifest a checkpoint of the buffers in memory records (a copy)."""
+        return {"version": MANIFEST_VERSION, "checksum": "sha256",
+                "domains": copy.deepcopy(self.chunks)}
+
+    def adopt(self, manifest: dict | None, checkpoint: str | None = None) -> None:
+        """The buffers were restored from ``manifest`` (None: from a checkpoint without chunk
+        files, whose stored transitions the next `write` writes whole)."""
+        self.chunks = copy.deepcopy(manifest["domains"]) if manifest else {}
+        if checkpoint is not None and manifest is not None:
+            self._listed[checkpoint] = copy.deepcopy(manifest)
+
+    def remember(self, checkpoint: str, manifest: dict) -> None:
+        """Checkpoint file ``checkpoint`` was written with ``manifest``."""
+        self._listed[checkpoint] = copy.deepcopy(manifest)
+
+    def write(self, buffers: Mapping[str, ReplayBuffer]) -> list[dict]:
+        """Write, per domain, the transitions added since the last chunk as one chunk file, and
+        drop the chunks all of whose rows are overwritten from the manifest (their files stay
+        until `collect`). Returns the new chunks' records."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        seq = self._next_seq()
+        new = []
+        for d, buf in buffers.items():
+            if not _DOMAIN.fullmatch(d):
+                raise SalctlError(f"domain name {d!r} cannot name a replay chunk file")
+            chunks = self.chunks.setdefault(d, [])
+            added, size = buf.added(), buf.sizes()
+            live = added - size
+            done = np.asarray(chunks[-1]["stop"], np.int64) if chunks else live
+            if (done > added).any():
+                raise SalctlError(
+                    f"replay chunks of {d} run past its buffer (adds {done.tolist()} against "
+                    f"{added.tolist()}): a buffer was restored without its chunk manifest")
+            start = np.maximum(done, live)
+            if (start < added).any():
+                path = self.dir / f"{d}-{seq:06d}.chunk"
+                rec = write_chunk(path, d, seq, buf, start.tolist(), added.tolist())
+                chunks.append(rec)
+                new.append(rec)
+            self.chunks[d] = [
+                r for r in chunks
+                if (np.maximum(np.asarray(r["start"]), live) < np.asarray(r["stop"])).any()
+            ]
+        if new:
+            fsync_dir(self.dir)
+        return new
+
+    def restore(self, domain: str, buf: ReplayBuffer, state: dict,
+                manifest: dict) -> dict[str, np.ndarray]:
+        """Fresh storage for ``buf`` rebuilt from ``manifest``'s chunks of ``domain``, for the
+        buffer state ``state`` (`ReplayBuffer.state_dict` without storage). Raises `ChunkError`
+        when a chunk is missing, cut short or altered, or the chunks do not fit ``state``."""
+        if manifest.get("version") != MANIFEST_VERSION:
+            raise ChunkError(f"replay manifest version {manifest.get('version')} is unknown")
+        records = manifest["domains"].get(domain, [])
+        _check_cover(domain, records, state)
+        # Zeros map pages lazily, as a fresh buffer's do: unfilled slots cost no memory.
+        storage = {f: np.zeros_like(getattr(buf, f)) for f in FIELDS}
+        for r in records:
+            read_chunk(self.dir / r["file"], r, domain, storage)
+        return storage
+
+    def collect(self, kept: Iterable[Path]) -> int:
+        """Delete the chunk files no checkpoint in ``kept`` lists, and temp files of killed
+        writes; returns the bytes freed. A kept checkpoint neither written nor loaded here is
+        read from disk for its manifest."""
+        kept = list(kept)
+        self._listed = {p.name: self._listed[p.name] for p in kept if p.name in self._listed}
+        wanted = set()
+        for p in kept:
+            manifest = self._listed.get(p.name) or read_manifest(p)
+            for records in (manifest or {}).get("domains", {}).values():
+                wanted.update(r["file"] for r in records)
+        freed = 0
+        if not self.dir.is_dir():
+            return freed
+        for entry in self.dir.iterdir():
+            name = entry.name
+            if (_CHUNK.match(name) and name not in wanted) or _TEMP.match(name):
+                freed += entry.stat().st_size
+                entry.unlink(missing_ok=True)
+        return freed
+
+    def _next_seq(self) -> int:
+        seqs = [int(r["seq"]) for rs in self.chunks.values() for r in rs]
+        if self.dir.is_dir():
+            for entry in self.dir.iterdir():
+                temp = _TEMP.match(entry.name)
+                m = _CHUNK.match(temp["name"] if temp else entry.name)
+                if m:
+                    seqs.append(int(m["seq"]))
+        return max(seqs, default=0) + 1
