@@ -68,6 +68,14 @@ class SACConfig:
     order, each on its own batch, with its own Adam optimizer over its translation layer, its
     action head and the shared trunk (paper section 3.3); ``joint``: one step of one optimizer
     on the union of all domains' samples. See docs/protocol.md for how a ratio acts in each."""
+    compile: str = "auto"
+    """Run the learner's hot paths through ``torch.compile``: the acting forward pass and the
+    losses with their forward and backward passes of each update (critic, actor, temperature;
+    `salctl.sac`). ``auto`` (the default) compiles on a CUDA device and not on the CPU; ``on``
+    and ``off`` force it. Results match the eager learner's to float tolerance (the same noise,
+    drawn from the learner's own generators outside the compiled code; the same state for a
+    resume), not bit for bit: compiled kernels may sum in another order. In YAML, quote the
+    value (``compile: "on"``): a bare on or off reads as a boolean."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -101,7 +109,15 @@ class TrainConfig:
     ratio_ramp: float = 1.0
     """Fraction of the run over which a high-* ratio moves linearly to 50/50."""
     vector: str = "sync"
-    """How each domain's tasks are stepped together: ``sync`` or ``async`` (subprocesses)."""
+    """How each domain's tasks are stepped together: ``sync`` or ``async`` (subprocesses);
+    with ``collector: inline`` only."""
+    collector: str = "inline"
+    """``inline``: the loop steps the simulators, then takes its gradient steps; ``parallel``:
+    every task of every domain steps in ``workers`` processes (shared memory) while the learner
+    takes the step's gradient steps on the transitions up to the previous step. Both are
+    deterministic for a seed and resume exactly; they are different runs (docs/protocol.md)."""
+    workers: int = 0
+    """``collector: parallel``: worker processes (0: one per core of this machine)."""
     latent_states: int = 64
     """States per task kept from evaluation for the t-SNE latents (first and last epoch)."""
 

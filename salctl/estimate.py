@@ -1,8 +1,9 @@
 """What a planned run will need, measured before it starts (``salctl train --dry-run``).
 
 Sizes are computed: parameter counts of the actor and critics (built as the run would build
-them), the replay buffers' bytes when full, the checkpoint disk (the replay buffers plus the
-learner state, its Adam moments included) and the evaluation episodes. Times come from a few
+them), the replay buffers' bytes when full, the checkpoint disk at most (the replay chunk files
+of the two kept checkpoints, `salctl.checkpoints.disk_rows_bound`, plus two learner states,
+Adam moments included) and the evaluation episodes. Times come from a few
 seconds of calibration on this machine: vector steps of every domain's tasks with random
 actions, acting on them, and gradient steps of the run's learner at its batch on random data.
 The wall-time estimate is their sum over the run's schedule, run serially as the loop runs
@@ -101,6 +102,12 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
     train_s = vector_steps * (step_s + act_s) + gradient_steps * update_s
     eval_s = t.epochs * t.eval_episodes * t.max_episode_steps * (step_s + act_s)
     replay = plan.replay_bytes()
+    from salctl.checkpoints import disk_rows_bound
+    from salctl.plan import transition_bytes
+
+    rows = disk_rows_bound(t.buffer_capacity, t.steps_per_epoch)
+    chunks = sum(d.n_tasks * rows * transition_bytes(d.obs_dim, d.action_dim)
+                 for d in plan.domains)
     return {
         "tasks": len(plan.task_keys),
         "domains": [{"name": d.name, "tasks": d.n_tasks} for d in plan.domains],
@@ -110,7 +117,7 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
         "replay_bytes": int(replay),
         "machine_memory": machine_memory(),
         "learner_state_bytes": int(state_bytes),
-        "checkpoint_disk_bytes": int(replay + 2 * state_bytes),
+        "checkpoint_disk_bytes": int(chunks + 2 * state_bytes),
         "gradient_steps": int(gradient_steps),
         "eval_episodes_per_task": t.epochs * t.eval_episodes,
         "eval_episodes": t.epochs * t.eval_episodes * len(plan.task_keys),

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from salctl.archs import ACTOR_UPDATES, ARCHS
+from salctl.archs import ACTOR_UPDATES, ARCHS, COMPILE_SETTINGS
 from salctl.config import RunConfig
 from salctl.envs.registry import DOMAINS, VECTOR_MODES, split_key
 from salctl.errors import SalctlError
@@ -31,6 +31,8 @@ __all__ = [
 
 EVAL_GOALS = ("cycle", "random")
 """Values of ``train.eval_goals``."""
+COLLECTORS = ("inline", "parallel")
+"""Values of ``train.collector``."""
 DEVICES = ("auto", "cpu", "cuda")
 """Device names (``cuda:N`` too)."""
 
@@ -168,6 +170,12 @@ def _check_settings(cfg: RunConfig) -> None:
         raise SalctlError(
             f"unknown train.eval_goals {t.eval_goals!r}; valid: {', '.join(EVAL_GOALS)}"
         )
+    if t.collector not in COLLECTORS:
+        raise SalctlError(
+            f"unknown train.collector {t.collector!r}; valid: {', '.join(COLLECTORS)}"
+        )
+    if t.workers < 0:
+        raise SalctlError("train.workers must not be negative (0: one per core)")
     if t.vector not in VECTOR_MODES:
         raise SalctlError(f"unknown train.vector {t.vector!r}; valid: {', '.join(VECTOR_MODES)}")
     if cfg.sac.batch_size < 1:
@@ -175,6 +183,10 @@ def _check_settings(cfg: RunConfig) -> None:
     if cfg.sac.actor_update not in ACTOR_UPDATES:
         raise SalctlError(
             f"unknown sac.actor_update {cfg.sac.actor_update!r}; valid: {', '.join(ACTOR_UPDATES)}"
+        )
+    if cfg.sac.compile not in COMPILE_SETTINGS:
+        raise SalctlError(
+            f"unknown sac.compile {cfg.sac.compile!r}; valid: {', '.join(COMPILE_SETTINGS)}"
         )
 
 

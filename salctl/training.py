@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from salctl.buffers import ReplayBuffer
+from salctl.checkpoints import ChunkError, ChunkStore, fsync_dir
 from salctl.envs.vector import TaskVectorEnv
 from salctl.errors import SalctlError
 from salctl.plan import RunPlan
@@ -106,6 +107,8 @@ class Trainer:
         """Env steps per task so far (every task steps together)."""
         self._envs: dict[str, TaskVectorEnv] = {}
         self._eval_envs: dict[str, TaskVectorEnv] = {}
+        self._collector = None
+        """The ``parallel`` collector's worker processes (`salctl.envs.collector`)."""
         self.epoch_timings: list[dict[str, float]] = []
         """Seconds each epoch of this process spent in each of `PHASES` (measurements only:
         not checkpointed)."""
@@ -113,14 +116,23 @@ class Trainer:
     # ---------------------------------------------------------------- environments
 
     def _open_envs(self) -> None:
-        if self._envs:
+        if self._envs or self._collector is not None:
             return
         t = self.cfg.train
+        if t.collector == "parallel":
+            from salctl.envs.collector import ParallelCollector
+
+            self._collector = ParallelCollector(
+                {s.name: s.tasks for s in self.specs},
+                {s.name: (s.obs_dim, s.action_dim) for s in self.specs},
+                self.cfg.seed, t.max_episode_steps, t.workers or (os.cpu_count() or 1),
+            )
         for s in self.specs:
             tasks = list(s.tasks)
-            self._envs[s.name] = TaskVectorEnv(
-                s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
-            )
+            if self._collector is None:
+                self._envs[s.name] = TaskVectorEnv(
+                    s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
+                )
             # Same construction seed (Meta-World: the same 50 goals per task, built once per
             # process); every evaluation episode is reset with a seed of its own.
             self._eval_envs[s.name] = TaskVectorEnv(
@@ -128,6 +140,9 @@ class Trainer:
             )
 
     def close(self) -> None:
+        if self._collector is not None:
+            self._collector.close()
+            self._collector = None
         for env in [*self._envs.values(), *self._eval_envs.values()]:
             env.close()
         self._envs.clear()
@@ -135,43 +150,81 @@ class Trainer:
 
     # ---------------------------------------------------------------- checkpoints
 
+    def _replay_store(self) -> ChunkStore:
+        """The run directory's replay chunk files (`salctl.checkpoints`), opened on first use."""
+        if "_replay" not in vars(self):
+            self._replay = ChunkStore(self.run_dir)
+        return self._replay
+
     def state_dict(self) -> dict:
+        """The small state a checkpoint holds: learner, generators, counters, each buffer's
+        positions and add counters, and the manifest of the replay chunk files its storage is
+        in (`salctl.checkpoints`). The manifest describes the chunks written so far, so the
+        state is complete once `save_checkpoint` has written the new transitions."""
         return {
-            "format": 1,
+            "format": 2,
             "config": self.cfg.to_dict(),
             "epoch": self.epoch,
             "env_steps": self.env_steps,
             "learner": self.learner.state_dict(),
-            "buffers": {d: b.state_dict() for d, b in self.buffers.items()},
+            "buffers": {d: b.state_dict(storage=False) for d, b in self.buffers.items()},
+            "replay": self._replay_store().manifest(),
             "rng": self._rng.bit_generator.state,
         }
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore a `state_dict`, the buffers rebuilt from the chunk files it lists (a format 1
+        state carries its buffers' storage itself). Raises `salctl.checkpoints.ChunkError`, with
+        nothing changed, when a chunk is missing, cut short or altered."""
         if state.get("config") != self.cfg.to_dict():
             raise SalctlError("checkpoint was written by a run with another configuration")
+        store = self._replay_store()
+        chunked = int(state.get("format", 1)) >= 2
+        storage = {
+            d: store.restore(d, b, state["buffers"][d], state["replay"]) if chunked else None
+            for d, b in self.buffers.items()
+        }
         self.learner.load_state_dict(state["learner"])
         for d, b in self.buffers.items():
-            b.load_state_dict(state["buffers"][d])
+            b.load_state_dict(state["buffers"][d], storage[d])
+        store.adopt(state["replay"] if chunked else None)
         self._rng.bit_generator.state = state["rng"]
         self.epoch = int(state["epoch"])
         self.env_steps = int(state["env_steps"])
 
     def save_checkpoint(self) -> Path:
-        """Write ``checkpoint-EEEE.pt`` atomically (temp file, fsync, rename); prune old ones."""
+        """Write the replay transitions added since the last checkpoint (one chunk file per
+        domain), then ``checkpoint-EEEE.pt`` atomically (temp file, fsync, rename); then prune:
+        this checkpoint and the newest older one stay, with the chunk files they list
+        (`salctl.checkpoints` gives the order of writes and the pruning rule)."""
+        store = self._replay_store()
+        store.write(self.buffers)
         path = self.run_dir / f"checkpoint-{self.epoch:04d}.pt"
         tmp = path.with_suffix(".pt.tmp")
+        state = self.state_dict()
         with open(tmp, "wb") as f:
-            torch.save(self.state_dict(), f)
+            torch.save(state, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-        for old in checkpoints(self.run_dir)[:-CHECKPOINT_KEEP]:
-            old.unlink(missing_ok=True)
+        fsync_dir(self.run_dir)
+        store.remember(path.name, state["replay"])
+        # A newer checkpoint than this one is one a resume fell back past (unusable): it goes.
+        older = [p for p in checkpoints(self.run_dir) if p.name < path.name]
+        n_older = CHECKPOINT_KEEP - 1
+        kept = [*(older[-n_older:] if n_older else []), path]
+        for old in checkpoints(self.run_dir):
+            if old not in kept:
+                old.unlink(missing_ok=True)
+        for stale in self.run_dir.glob("checkpoint-*.pt.tmp"):
+            stale.unlink(missing_ok=True)
+        store.collect(kept)
         return path
 
     def resume(self, on_notice: Callable[[str], None] | None = None) -> Path | None:
-        """Load the newest readable checkpoint; fall back to an older one if it is cut short
-        (and say so through ``on_notice``, else the log)."""
+        """Load the newest usable checkpoint; fall back to an older one if it is cut short, or a
+        replay chunk it lists is missing, cut short or altered (and say so through
+        ``on_notice``, else the log)."""
         notice = on_notice or log.warning
         for path in reversed(checkpoints(self.run_dir)):
             try:
@@ -179,7 +232,14 @@ class Trainer:
             except Exception as e:  # a truncated or corrupt file: any unpickling error
                 notice(f"checkpoint {path.name} is unreadable ({type(e).__name__}); falling back to the previous one")
                 continue
-            self.load_state_dict(state)
+            try:
+                self.load_state_dict(state)
+            except ChunkError as e:
+                notice(f"checkpoint {path.name} is unreadable ({e}); "
+                       "falling back to the previous one")
+                continue
+            if "replay" in state:
+                self._replay_store().remember(path.name, state["replay"])
             return path
         return None
 
@@ -217,65 +277,60 @@ class Trainer:
         domains = [s.name for s in self.specs]
         n_tasks = {s.name: s.n_tasks for s in self.specs}
         total_steps = t.epochs * t.steps_per_epoch
-        obs = {
-            d: env.reset(seed=_seed_of(cfg.seed, 3, epoch, i))
-            for i, (d, env) in enumerate(self._envs.items())
-        }
+        seeds = {s.name: _seed_of(cfg.seed, 3, epoch, i) for i, s in enumerate(self.specs)}
+        if self._collector is not None:
+            obs = self._collector.reset(seeds)
+        else:
+            obs = {d: env.reset(seed=seeds[d]) for d, env in self._envs.items()}
         task_idx = {s.name: np.arange(s.n_tasks) for s in self.specs}
         clock = time.perf_counter
         tm = dict.fromkeys(PHASES, 0.0)
         self.epoch_timings.append(tm)
-        stat_sums: dict[str, float] = {}
-        share_sums = dict.fromkeys(domains, 0.0)
-        n_updates = 0
+        acc = {"stats": {}, "shares": dict.fromkeys(domains, 0.0), "updates": 0}
         report_every = max(1, t.steps_per_epoch // 50)
         for step in range(t.steps_per_epoch):
             warm = self.env_steps < t.warmup_steps
-            for s in self.specs:
-                d = s.name
-                t0 = clock()
-                if warm:
-                    act = self._rng.uniform(-1.0, 1.0, (s.n_tasks, s.action_dim)).astype(np.float32)
-                else:
-                    act = self.learner.act(d, obs[d], task_idx[d], deterministic=False)
-                t1 = clock()
-                st = self._envs[d].step(act)
-                t2 = clock()
-                self.buffers[d].add(obs[d], act, st.reward, st.next_obs, st.terminated)
-                obs[d] = st.obs
-                t3 = clock()
-                tm["act"] += t1 - t0
-                tm["env"] += t2 - t1
-                tm["replay_add"] += t3 - t2
-            self.env_steps += 1
-            if self.env_steps >= t.warmup_steps:
-                progress = self.env_steps / total_steps
-                share = shares(cfg.ratio, domains, progress, t.ratio_ramp)
-                for _ in range(t.updates_per_step):
-                    counts = batch_counts(
-                        cfg.sac.batch_size, cfg.ratio, n_tasks, progress, t.ratio_ramp,
-                        self.learner.updates,
-                    )
+            t0 = clock()
+            acts = {
+                s.name: self._rng.uniform(-1.0, 1.0, (s.n_tasks, s.action_dim)).astype(np.float32)
+                if warm else self.learner.act(s.name, obs[s.name], task_idx[s.name], False)
+                for s in self.specs
+            }
+            tm["act"] += clock() - t0
+            if self._collector is None:
+                for s in self.specs:
+                    d = s.name
                     t0 = clock()
-                    batches = {
-                        d: self.buffers[d].sample(c) for d, c in counts.items() if c.sum() > 0
-                    }
+                    st = self._envs[d].step(acts[d])
                     t1 = clock()
-                    stats = self.learner.update(batches)
-                    t2 = clock()
-                    tm["replay_sample"] += t1 - t0
-                    tm["update"] += t2 - t1
-                    for k, v in stats.items():
-                        stat_sums[k] = stat_sums.get(k, 0.0) + v
-                    for d in domains:
-                        share_sums[d] += share[d]
-                    n_updates += 1
-                bad = [k for k, v in stats.items() if not math.isfinite(v)]
-                if bad:
-                    raise TrainingDiverged(
-                        f"training diverged at epoch {epoch}, gradient step "
-                        f"{self.learner.updates}: {bad[0]} is {stats[bad[0]]}"
-                    )
+                    self.buffers[d].add(obs[d], acts[d], st.reward, st.next_obs, st.terminated)
+                    obs[d] = st.obs
+                    tm["env"] += t1 - t0
+                    tm["replay_add"] += clock() - t1
+                self.env_steps += 1
+                if self.env_steps >= t.warmup_steps:
+                    self._gradient_steps(epoch, total_steps, n_tasks, acc, tm)
+            else:
+                # The simulators step in the workers while the learner takes this step's
+                # gradient steps, on the transitions up to the previous step (docs/protocol.md).
+                self._collector.step_async(acts)
+                self.env_steps += 1
+                due = self.env_steps >= t.warmup_steps
+                early = due and all(b.sizes().min() > 0 for b in self.buffers.values())
+                if early:
+                    self._gradient_steps(epoch, total_steps, n_tasks, acc, tm)
+                t0 = clock()
+                steps = self._collector.step_wait()
+                t1 = clock()
+                for s in self.specs:
+                    d, st = s.name, steps[s.name]
+                    self.buffers[d].add(obs[d], acts[d], st.reward, st.next_obs, st.terminated)
+                    obs[d] = st.obs
+                tm["env"] += t1 - t0
+                tm["replay_add"] += clock() - t1
+                if due and not early:
+                    self._gradient_steps(epoch, total_steps, n_tasks, acc, tm)
+            n_updates = acc["updates"]
             if on_progress is not None and (step + 1) % report_every == 0:
                 el = time.perf_counter() - start
                 on_progress(Progress(
@@ -307,14 +362,46 @@ class Trainer:
             env_steps=self.env_steps * len(self.task_keys),
             gradient_steps=self.learner.updates,
             wall_time_s=time.perf_counter() - start,
-            shares={d: (share_sums[d] / n_updates if n_updates else 0.0) for d in domains},
+            shares={d: (acc["shares"][d] / n_updates if n_updates else 0.0) for d in domains},
             tasks=tasks,
-            stats={k: v / n_updates for k, v in stat_sums.items()} if n_updates else {},
+            stats={k: v / n_updates for k, v in acc["stats"].items()} if n_updates else {},
         )
         if on_progress is not None:
             mean = float(np.mean([x.success_rate for x in tasks]))
             on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, mean, "done"))
         return rec
+
+    def _gradient_steps(self, epoch: int, total_steps: int, n_tasks: dict[str, int], acc: dict,
+                        tm: dict[str, float]) -> None:
+        """The ``updates_per_step`` gradient steps due after a vector step: batches drawn by
+        the ratio's counts at the run's progress, statistics and shares summed into ``acc``;
+        a non-finite statistic ends the run (`TrainingDiverged`)."""
+        cfg, t = self.cfg, self.cfg.train
+        clock = time.perf_counter
+        progress = self.env_steps / total_steps
+        share = shares(cfg.ratio, list(n_tasks), progress, t.ratio_ramp)
+        for _ in range(t.updates_per_step):
+            counts = batch_counts(
+                cfg.sac.batch_size, cfg.ratio, n_tasks, progress, t.ratio_ramp,
+                self.learner.updates,
+            )
+            t0 = clock()
+            batches = {d: self.buffers[d].sample(c) for d, c in counts.items() if c.sum() > 0}
+            t1 = clock()
+            stats = self.learner.update(batches)
+            tm["replay_sample"] += t1 - t0
+            tm["update"] += clock() - t1
+            for k, v in stats.items():
+                acc["stats"][k] = acc["stats"].get(k, 0.0) + v
+            for d in n_tasks:
+                acc["shares"][d] += share[d]
+            acc["updates"] += 1
+        bad = [k for k, v in stats.items() if not math.isfinite(v)]
+        if bad:
+            raise TrainingDiverged(
+                f"training diverged at epoch {epoch}, gradient step "
+                f"{self.learner.updates}: {bad[0]} is {stats[bad[0]]}"
+            )
 
     def _evaluate(
         self, epoch: int, capture: bool

@@ -3,13 +3,21 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import signal
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 import toy_domain
 
 from salctl.alignments import Alignment
+from salctl.buffers import FIELDS
+from salctl.checkpoints import CHUNK_DIR, disk_rows_bound, read_manifest
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
 from salctl.envs.registry import DOMAINS
 from salctl.plan import plan_run
@@ -128,3 +136,276 @@ def test_nan_in_training_stops_with_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(TrainingDiverged, match=r"training diverged at epoch 2, gradient step 11: critic_loss is nan"):
         trainer.run(on_epoch=records.append)
     assert [r.epoch for r in records] == [1]
+
+
+# ---------------------------------------------------------------- incremental checkpoints
+
+WRAP = dict(epochs=6, steps_per_epoch=5, warmup_steps=5)
+"""Five adds per task per epoch: a capacity of 7 wraps in the second epoch, one of 4 in the
+first, and every epoch's chunk then holds more adds than the ring keeps."""
+
+
+def strip(recs):
+    return [dataclasses.replace(r, wall_time_s=0.0) for r in recs]
+
+
+def assert_same_buffers(a: Trainer, b: Trainer) -> None:
+    for d, x in a.buffers.items():
+        y = b.buffers[d]
+        for f in FIELDS:
+            np.testing.assert_array_equal(getattr(x, f), getattr(y, f), err_msg=f"{d} {f}")
+        sx, sy = x.state_dict(storage=False), y.state_dict(storage=False)
+        for k in ("pos", "size", "added"):
+            np.testing.assert_array_equal(sx[k], sy[k], err_msg=f"{d} {k}")
+        assert sx["rng"] == sy["rng"]
+
+
+def chunk_files(run_dir) -> set[str]:
+    return {p.name for p in (run_dir / CHUNK_DIR).iterdir()}
+
+
+def listed_chunks(run_dir) -> set[str]:
+    """Chunk files the run directory's checkpoints list."""
+    out = set()
+    for ck in checkpoints(run_dir):
+        for records in read_manifest(ck)["domains"].values():
+            out.update(r["file"] for r in records)
+    return out
+
+
+def stop_after(trainer: Trainer, epoch: int, into: list):
+    """An ``on_epoch`` that checkpoints ``epoch`` and then stops the run, as a killed worker."""
+
+    def on_epoch(rec):
+        into.append(rec)
+        if rec.epoch == epoch:
+            trainer.save_checkpoint()
+            raise Stop
+
+    return on_epoch
+
+
+class Stop(Exception):
+    pass
+
+
+_REFERENCE: dict[int, tuple] = {}
+
+
+def reference(tmp_path_factory, capacity: int) -> tuple[Trainer, list]:
+    """The uninterrupted `WRAP` run of this capacity (trainer, records), run once per module."""
+    if capacity not in _REFERENCE:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setitem(DOMAINS, "toy", toy_domain.DOMAIN)
+            trainer, recs, _ = run(toy_config(**WRAP, buffer_capacity=capacity),
+                                   tmp_path_factory.mktemp("reference"), f"full-{capacity}")
+        _REFERENCE[capacity] = trainer, recs
+    return _REFERENCE[capacity]
+
+
+@pytest.mark.parametrize("capacity", [7, 4])
+def test_resume_mid_run_across_wrap_around_equals_an_uninterrupted_run(
+    tmp_path, tmp_path_factory, capacity
+):
+    cfg = toy_config(**WRAP, buffer_capacity=capacity)
+    full, full_recs = reference(tmp_path_factory, capacity)
+    first: list = []
+    cut = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "cut")
+    with pytest.raises(Stop):
+        cut.run(on_epoch=stop_after(cut, 3, first))
+    resumed = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "cut")
+    assert resumed.resume().name == "checkpoint-0003.pt"
+    assert_same_buffers(resumed, cut)  # storage, positions, counters and generator, exactly
+    # The checkpoint holds the small state only; the transitions are in chunk files.
+    state = torch.load(tmp_path / "cut" / "checkpoint-0003.pt", weights_only=False)
+    assert not set(FIELDS) & set(state["buffers"]["toy"])
+    rest = resumed.run(on_epoch=lambda r: None)
+    assert strip(first + rest) == strip(full_recs)
+    assert_same_buffers(resumed, full)
+
+    # Each checkpoint wrote one chunk of one epoch's adds (the last ``capacity`` of them).
+    run_dir = tmp_path / "cut"
+    rows = min(5, capacity)
+    for ck in checkpoints(run_dir):
+        newest = read_manifest(ck)["domains"]["toy"][-1]
+        held = [b - a for a, b in zip(newest["start"], newest["stop"], strict=True)]
+        assert held == [rows] * 3
+    # Bounded disk: only chunks a kept checkpoint lists, and no more rows than the bound.
+    assert chunk_files(run_dir) == listed_chunks(run_dir)
+    manifests = [read_manifest(ck)["domains"]["toy"] for ck in checkpoints(run_dir)]
+    on_disk = {r["file"]: r["stop"][0] - r["start"][0] for m in manifests for r in m}
+    assert capacity <= sum(on_disk.values()) <= disk_rows_bound(capacity, 5)
+
+
+@pytest.mark.parametrize("damage", ["cut", "flip", "delete"])
+def test_a_damaged_newest_chunk_falls_back_to_the_previous_checkpoint(
+    tmp_path, tmp_path_factory, damage
+):
+    cfg = toy_config(**WRAP, buffer_capacity=7)
+    full, full_recs = reference(tmp_path_factory, 7)
+    run(cfg, tmp_path, "a")
+    chunk = max((tmp_path / "a" / CHUNK_DIR).glob("*.chunk"))
+    assert chunk.name == "toy-000006.chunk"
+    data = chunk.read_bytes()
+    if damage == "cut":
+        chunk.write_bytes(data[: len(data) // 3])
+    elif damage == "flip":
+        chunk.write_bytes(data[:-7] + bytes([data[-7] ^ 1]) + data[-6:])
+    else:
+        chunk.unlink()
+    notices: list[str] = []
+    again = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "a")
+    assert again.resume(notices.append).name == "checkpoint-0005.pt" and again.epoch == 5
+    why = {"cut": f"is cut short, {len(data) // 3} of {len(data)} bytes",
+           "flip": "fails its SHA-256 check: altered or corrupt", "delete": "is missing"}[damage]
+    assert notices == [
+        f"checkpoint checkpoint-0006.pt is unreadable (replay chunk replay/{chunk.name} {why}); "
+        "falling back to the previous one"
+    ]
+    rest = again.run(on_epoch=lambda r: None)
+    assert strip(rest) == strip(full_recs[5:])
+    assert_same_buffers(again, full)
+    # The damaged chunk is replaced: the newest checkpoint loads, and every file is listed.
+    assert chunk_files(tmp_path / "a") == listed_chunks(tmp_path / "a")
+    notices.clear()
+    last = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "a")
+    assert last.resume(notices.append).name == "checkpoint-0006.pt" and notices == []
+    assert_same_buffers(last, full)
+
+
+KILL_CHILD = r"""
+import json, os, signal, sys
+from pathlib import Path
+
+sys.path.insert(0, sys.argv[1])
+import toy_domain
+from salctl.envs.registry import DOMAINS
+
+DOMAINS["toy"] = toy_domain.DOMAIN
+import test_training as tt
+from salctl.training import Trainer
+
+run_dir, where, epoch = Path(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+cfg = tt.toy_config(**json.loads(sys.argv[5]))
+real_replace, real_fsync, real_save = os.replace, os.fsync, Trainer.save_checkpoint
+
+
+def die():
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def replace(src, dst):
+    if where == "checkpoint" and str(src).endswith(".pt.tmp"):
+        die()  # chunks renamed, the checkpoint's temp file complete, not renamed
+    real_replace(src, dst)
+    if where == "prune" and str(dst).endswith(".pt"):
+        die()  # the new checkpoint renamed, nothing pruned
+
+
+def fsync(fd):
+    if where == "chunk" and os.readlink(f"/proc/self/fd/{fd}").endswith(".chunk.tmp"):
+        os.ftruncate(fd, os.fstat(fd).st_size // 2)  # half a chunk reached the disk
+        die()
+    real_fsync(fd)
+
+
+def save(self):
+    if self.epoch == epoch:
+        os.replace, os.fsync = replace, fsync
+    return real_save(self)
+
+
+Trainer.save_checkpoint = save
+Trainer(tt.plan_run(cfg, "cpu", tt.ALIGN.ids), run_dir).run()
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/fd")
+@pytest.mark.parametrize(("where", "resumes_from"), [
+    ("chunk", "checkpoint-0003.pt"),
+    ("checkpoint", "checkpoint-0003.pt"),
+    ("prune", "checkpoint-0004.pt"),
+])
+def test_a_process_killed_during_a_checkpoint_leaves_a_resumable_run(
+    tmp_path, tmp_path_factory, where, resumes_from
+):
+    train = {**WRAP, "buffer_capacity": 7}
+    cfg = toy_config(**train)
+    full, full_recs = reference(tmp_path_factory, 7)
+    run_dir = tmp_path / "killed"
+    proc = subprocess.run(
+        [sys.executable, "-c", KILL_CHILD, str(Path(__file__).parent), str(run_dir), where, "4",
+         json.dumps(train)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    left = chunk_files(run_dir) | {p.name for p in run_dir.iterdir()}
+    assert {"chunk": ".toy-000004.chunk.tmp", "checkpoint": "checkpoint-0004.pt.tmp",
+            "prune": "checkpoint-0002.pt"}[where] in left
+    notices: list[str] = []
+    resumed = Trainer(plan_run(cfg, "cpu", ALIGN.ids), run_dir)
+    assert resumed.resume(notices.append).name == resumes_from and notices == []
+    rest = resumed.run(on_epoch=lambda r: None)
+    assert strip(rest) == strip(full_recs[resumed.epoch - len(rest):])
+    assert_same_buffers(resumed, full)
+    # Nothing of the killed write is left behind.
+    assert [p.name for p in checkpoints(run_dir)] == ["checkpoint-0005.pt", "checkpoint-0006.pt"]
+    assert not list(run_dir.glob("*.tmp"))
+    assert chunk_files(run_dir) == listed_chunks(run_dir)
+
+
+def test_a_checkpoint_with_its_buffers_inside_still_resumes(tmp_path, tmp_path_factory):
+    """Format 1 checkpoints (the buffers' storage in the file) load; the next checkpoint writes
+    their stored transitions as one chunk."""
+    cfg = toy_config(**WRAP, buffer_capacity=7)
+    full, full_recs = reference(tmp_path_factory, 7)
+    first: list = []
+    cut = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "old")
+    with pytest.raises(Stop):
+        cut.run(on_epoch=stop_after(cut, 3, first))
+    state = cut.state_dict()
+    state.update(format=1, buffers={d: b.state_dict() for d, b in cut.buffers.items()})
+    state.pop("replay")
+    for p in [*checkpoints(tmp_path / "old"), *(tmp_path / "old" / CHUNK_DIR).iterdir()]:
+        p.unlink()
+    torch.save(state, tmp_path / "old" / "checkpoint-0003.pt")
+    resumed = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "old")
+    assert resumed.resume().name == "checkpoint-0003.pt"
+    rest = resumed.run(on_epoch=lambda r: None)
+    assert strip(first + rest) == strip(full_recs)
+    assert_same_buffers(resumed, full)
+    base = read_manifest(checkpoints(tmp_path / "old")[0])["domains"]["toy"][0]
+    assert base["stop"][0] - base["start"][0] == 7  # the whole ring, once
+
+
+@pytest.mark.slow
+def test_parallel_collector_is_deterministic_and_resumes_exactly(tmp_path):
+    """``train.collector: parallel`` on the real simulators: a run stopped after its first
+    epoch and resumed ends as an uninterrupted one (its first epoch, rerun, equal too), and it
+    is a different run from ``inline`` (its gradient steps overlap the simulators)."""
+    from salctl.presets import PRESETS, make_config
+
+    base = make_config(PRESETS["mini"], tasks=("mw/reach-v3", "fk/microwave"))
+    cfg = dataclasses.replace(base, train=dataclasses.replace(
+        base.train, collector="parallel", workers=2))
+    strip = lambda recs: [dataclasses.replace(r, wall_time_s=0.0) for r in recs]  # noqa: E731
+
+    full = strip(Trainer(plan_run(cfg, "cpu"), tmp_path / "full").run())
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_first(rec):
+        first.append(rec)
+        trainer.save_checkpoint()
+        raise Stop
+
+    first = []
+    trainer = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
+    with pytest.raises(Stop):
+        trainer.run(on_epoch=stop_after_first)
+    resumed = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
+    assert resumed.resume().name == "checkpoint-0001.pt"
+    assert strip(first + resumed.run()) == full
+    inline = strip(Trainer(plan_run(base, "cpu"), tmp_path / "inline").run())
+    assert [r.stats for r in inline] != [r.stats for r in full]

@@ -53,3 +53,38 @@ def test_bad_mode_and_task_are_refused():
         TaskVectorEnv("mw", ["reach-v3"], mode="threads")
     with pytest.raises(SalctlError, match="unknown task 'reach'"):
         TaskVectorEnv("mw", ["reach"])
+
+
+@pytest.mark.sim
+def test_parallel_collector_steps_as_the_vector_envs_do():
+    """The workers' steps, through shared memory, equal `TaskVectorEnv`'s for the same actions,
+    across autoresets, tasks of both domains split over two processes."""
+    from salctl.envs.collector import ParallelCollector
+    from salctl.envs.registry import DOMAINS
+
+    tasks = {"mw": ["reach-v3", "push-v3", "door-open-v3"], "fk": ["microwave", "kettle"]}
+    dims = {d: (DOMAINS[d].obs_dim, DOMAINS[d].action_dim) for d in tasks}
+    seeds = {"mw": 11, "fk": 12}
+    collector = ParallelCollector(tasks, dims, seed=3, max_episode_steps=7, workers=2)
+    vec = {d: TaskVectorEnv(d, tasks[d], 3, 7) for d in tasks}
+    try:
+        a = collector.reset(seeds)
+        for d in tasks:
+            np.testing.assert_array_equal(a[d], vec[d].reset(seed=seeds[d]))
+        rng = np.random.default_rng(0)
+        ended = 0
+        for _ in range(16):
+            acts = {d: rng.uniform(-1, 1, (len(tasks[d]), dims[d][1])).astype(np.float32)
+                    for d in tasks}
+            collector.step_async(acts)
+            got = collector.step_wait()
+            for d in tasks:
+                want = vec[d].step(acts[d])
+                for f in ("obs", "next_obs", "reward", "terminated", "truncated", "success"):
+                    np.testing.assert_array_equal(getattr(got[d], f), getattr(want, f), f)
+                ended += int(want.truncated.sum())
+        assert ended == 2 * 5  # every task truncated twice: the autoreset path is compared
+    finally:
+        collector.close()
+        for v in vec.values():
+            v.close()
