@@ -122,11 +122,16 @@ class Trainer:
         if t.collector == "parallel":
             from salctl.envs.collector import ParallelCollector
 
+            cores = os.cpu_count() or 1
             self._collector = ParallelCollector(
                 {s.name: s.tasks for s in self.specs},
                 {s.name: (s.obs_dim, s.action_dim) for s in self.specs},
-                self.cfg.seed, t.max_episode_steps, t.workers or (os.cpu_count() or 1),
+                self.cfg.seed, t.max_episode_steps, t.workers or cores,
             )
+            # The workers take the cores: a learner with as many threads again would only
+            # make both wait (on 2 cores, 2 threads beside 2 workers quadruple a CPU update).
+            threads = max(1, cores - self._collector.workers)
+            torch.set_num_threads(min(torch.get_num_threads(), threads))
         for s in self.specs:
             tasks = list(s.tasks)
             if self._collector is None:
