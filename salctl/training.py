@@ -131,7 +131,8 @@ class Trainer:
             # The workers take the cores: a learner with as many threads again would only
             # make both wait (on 2 cores, 2 threads beside 2 workers quadruple a CPU update).
             threads = max(1, cores - self._collector.workers)
-            torch.set_num_threads(min(torch.get_num_threads(), threads))
+            self._threads_before = torch.get_num_threads()
+            torch.set_num_threads(min(self._threads_before, threads))
         for s in self.specs:
             tasks = list(s.tasks)
             if self._collector is None:
@@ -148,6 +149,7 @@ class Trainer:
         if self._collector is not None:
             self._collector.close()
             self._collector = None
+            torch.set_num_threads(self._threads_before)
         for env in [*self._envs.values(), *self._eval_envs.values()]:
             env.close()
         self._envs.clear()
