@@ -112,7 +112,11 @@ def _coerce(cls: type, section: str, values: dict, source: str) -> dict:
         checked = _check_value(default, value)
         if checked is None:
             kind = "list of integers" if isinstance(default, tuple) else type(default).__name__
-            raise SalctlError(f"{source}: {section}.{key} must be a {kind}, got {value!r}")
+            hint = ""
+            if isinstance(default, str) and isinstance(value, bool):
+                # YAML 1.1 reads on/off/yes/no unquoted as booleans.
+                hint = " (YAML reads on, off, yes and no as booleans: quote the word)"
+            raise SalctlError(f"{source}: {section}.{key} must be a {kind}, got {value!r}{hint}")
         out[key] = checked
     return out
 

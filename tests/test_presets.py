@@ -32,6 +32,7 @@ def test_yaml_overrides_fields(tmp_path):
         ("colour: red\n", "unknown key 'colour'"),
         ("train: {epochs: three}\n", "train.epochs must be a int"),
         ("net: {trunk_hidden: 5}\n", "net.trunk_hidden must be a list of integers"),
+        ("sac: {compile: on}\n", r"sac.compile must be a str, got True \(YAML reads on, off"),
         ("preset: huge\n", "unknown preset 'huge'"),
         ("train: [1\n", "YAML syntax error"),
     ],
