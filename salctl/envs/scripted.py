@@ -19,7 +19,8 @@ adds the displacement that holds the arm against gravity (the servos have no gra
 compensation: under zero actions the arm sinks about 30 cm in 50 steps). What it targets
 follows from the observation alone, like Meta-World's scripted policies:
 
-1. hand away from the handle: go to a point 10 cm in front of it, fingers open, then in;
+1. hand away from the handle: move, fingers open, to the arm posture planned for a point
+   10 cm in front of it (in joint space), line up there, then move in;
 2. hand at the handle, fingers open: close them;
 3. hand at the handle, fingers closed on it: move the hand as the handle moves when the task's
    joint turns a little further towards its goal (the grasp pose is fixed in the frame of the
@@ -37,7 +38,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from salctl.envs.registry import DOMAINS, check_task, get_domain
+from salctl.envs.registry import check_task
 from salctl.errors import SalctlError
 
 
@@ -55,9 +56,7 @@ def scripted_policy(domain: str, task: str) -> ScriptedPolicy:
     ``mw``: Meta-World's own scripted policy for the task. ``fk``: `KitchenSolver`.
     An unknown domain or task is one `SalctlError` line naming the valid ones.
     """
-    if domain not in DOMAINS:
-        get_domain(domain)  # raises the one-line error with the valid domains
-    check_task(domain, task)
+    check_task(domain, task)  # one line naming the valid domains or tasks
     factory = _SOLVERS.get(domain)
     if factory is None:
         raise SalctlError(
