@@ -118,6 +118,16 @@ class TrainConfig:
     deterministic for a seed and resume exactly; they are different runs (docs/protocol.md)."""
     workers: int = 0
     """``collector: parallel``: worker processes (0: one per core of this machine)."""
+    evaluator: str = "inline"
+    """``inline``: each epoch's evaluation runs in the training process; ``parallel``: in
+    ``eval_workers`` processes on a snapshot of the policy. An evaluation's result depends only
+    on the policy and the seed, so both give the same records (salctl/evaluation.py)."""
+    eval_workers: int = 0
+    """``evaluator: parallel``: worker processes (0: one per core of this machine)."""
+    eval_overlap: bool = True
+    """``evaluator: parallel``: evaluate epoch e while epoch e+1 trains; epoch e's record is
+    written once its evaluation is in, and the checkpoint of epoch e carries the evaluation
+    still due, so a resumed run redoes it (docs/protocol.md)."""
     latent_states: int = 64
     """States per task kept from evaluation for the t-SNE latents (first and last epoch)."""
 

@@ -125,7 +125,7 @@ def execute_run(
         ckpt = trainer.resume(notice)
         if ckpt is not None:
             notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")
-        removed = db.delete_epochs_after(run_id, trainer.epoch)
+        removed = db.delete_epochs_after(run_id, trainer.recorded_epoch)
         if removed:
             notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")
         # Re-adding an artifact replaces its row, and rows of removed epochs went with them.

@@ -33,6 +33,8 @@ EVAL_GOALS = ("cycle", "random")
 """Values of ``train.eval_goals``."""
 COLLECTORS = ("inline", "parallel")
 """Values of ``train.collector``."""
+EVALUATORS = ("inline", "parallel")
+"""Values of ``train.evaluator``."""
 DEVICES = ("auto", "cpu", "cuda")
 """Device names (``cuda:N`` too)."""
 
@@ -176,6 +178,12 @@ def _check_settings(cfg: RunConfig) -> None:
         )
     if t.workers < 0:
         raise SalctlError("train.workers must not be negative (0: one per core)")
+    if t.evaluator not in EVALUATORS:
+        raise SalctlError(
+            f"unknown train.evaluator {t.evaluator!r}; valid: {', '.join(EVALUATORS)}"
+        )
+    if t.eval_workers < 0:
+        raise SalctlError("train.eval_workers must not be negative (0: one per core)")
     if t.vector not in VECTOR_MODES:
         raise SalctlError(f"unknown train.vector {t.vector!r}; valid: {', '.join(VECTOR_MODES)}")
     if cfg.sac.batch_size < 1:

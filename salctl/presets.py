@@ -64,6 +64,7 @@ PRESETS: dict[str, RunConfig] = {
         train=TrainConfig(
             epochs=40, steps_per_epoch=50_000, warmup_steps=1000, buffer_capacity=1_000_000,
             eval_episodes=100, eval_goals="cycle", max_episode_steps=500, latent_states=256,
+            evaluator="parallel",
         ),
     ),
     # The paper preset with the prototype's evaluation cadence: 50 episodes per task every
@@ -75,6 +76,7 @@ PRESETS: dict[str, RunConfig] = {
         train=TrainConfig(
             epochs=200, steps_per_epoch=10_000, warmup_steps=1000, buffer_capacity=1_000_000,
             eval_episodes=50, eval_goals="cycle", max_episode_steps=500, latent_states=256,
+            evaluator="parallel",
         ),
     ),
 }

@@ -13,11 +13,17 @@ end is cut there; its last transition keeps ``terminated = 0``, like a time-limi
 
 Order of writes at an epoch's end: first ``on_epoch`` (the database), then the checkpoint. A
 crash between the two leaves the database one epoch ahead; the resumed run recomputes that epoch
-from the older checkpoint, identically, after the caller removed the orphan rows.
+from the older checkpoint, identically, after the caller removed the orphan rows (those after
+`Trainer.recorded_epoch`). With evaluation overlapped (``train.evaluator: parallel``,
+``eval_overlap``) the checkpoint of epoch e comes first and carries epoch e's record without
+its evaluation; the record follows once the evaluation, run while epoch e+1 trains, is in. A
+resumed run evaluates that epoch again from the restored policy, which is the one evaluated
+(salctl/evaluation.py: the result depends only on the policy and the seed).
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import os
@@ -33,6 +39,16 @@ from salctl.buffers import ReplayBuffer
 from salctl.checkpoints import ChunkError, ChunkStore, fsync_dir
 from salctl.envs.vector import TaskVectorEnv
 from salctl.errors import SalctlError
+from salctl.evaluation import (
+    ActorRecipe,
+    EvalResult,
+    EvalSchedule,
+    ParallelEvaluator,
+    evaluate_units,
+    open_envs,
+    seed_of,
+    task_units,
+)
 from salctl.plan import RunPlan
 from salctl.ratio import batch_counts, shares
 from salctl.records import EpochRecord, TaskEpoch
@@ -68,11 +84,6 @@ class Progress:
     phase: str
 
 
-def _seed_of(*parts: int) -> int:
-    """A 31-bit seed that depends only on ``parts``."""
-    return int(np.random.SeedSequence(list(parts)).generate_state(1)[0] & 0x7FFFFFFF)
-
-
 class Trainer:
     """A run in memory: environments, buffers, learner and counters, built from a checked
     `salctl.plan.RunPlan` (the loop checks nothing itself).
@@ -95,18 +106,27 @@ class Trainer:
         self.buffers = {
             s.name: ReplayBuffer(
                 s.n_tasks, s.obs_dim, s.action_dim, cfg.train.buffer_capacity,
-                seed=_seed_of(cfg.seed, 1, i),
+                seed=seed_of(cfg.seed, 1, i),
             )
             for i, s in enumerate(self.specs)
         }
-        self._rng = np.random.default_rng(_seed_of(cfg.seed, 2))
+        self._rng = np.random.default_rng(seed_of(cfg.seed, 2))
         """Warm-up (uniform random) actions."""
         self.epoch = 0
         """Epochs finished."""
         self.env_steps = 0
         """Env steps per task so far (every task steps together)."""
         self._envs: dict[str, TaskVectorEnv] = {}
-        self._eval_envs: dict[str, TaskVectorEnv] = {}
+        self._eval_envs: dict = {}
+        """The inline evaluator's environments, one per task (`salctl.evaluation`)."""
+        self._evaluator: ParallelEvaluator | None = None
+        """The ``parallel`` evaluator's worker processes."""
+        self._pending: dict | None = None
+        """The finished epoch whose evaluation is still due: its record without the
+        evaluation (checkpointed, so a resumed run evaluates it again)."""
+        self._result: EvalResult | None = None
+        self._snapshot = None
+        """A CPU copy of the actor evaluated, kept for the latents of a capture epoch."""
         self._collector = None
         """The ``parallel`` collector's worker processes (`salctl.envs.collector`)."""
         self.epoch_timings: list[dict[str, float]] = []
@@ -139,13 +159,23 @@ class Trainer:
                 self._envs[s.name] = TaskVectorEnv(
                     s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
                 )
-            # Same construction seed (Meta-World: the same 50 goals per task, built once per
-            # process); every evaluation episode is reset with a seed of its own.
-            self._eval_envs[s.name] = TaskVectorEnv(
-                s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
+        # Same construction seed as the training envs (Meta-World: the same 50 goals per task);
+        # every evaluation episode is reset with a seed of its own.
+        if t.evaluator == "parallel":
+            recipe = ActorRecipe(tuple(self.specs), self.num_ids, self.cfg.arch, self.cfg.net)
+            self._evaluator = ParallelEvaluator(
+                recipe, t.eval_episodes, self.cfg.seed, t.max_episode_steps,
+                t.eval_workers or os.cpu_count() or 1,
+            )
+        else:
+            self._eval_envs = open_envs(
+                self.specs, task_units(self.specs, 1), self.cfg.seed, t.max_episode_steps
             )
 
     def close(self) -> None:
+        if self._evaluator is not None:
+            self._evaluator.close()
+            self._evaluator = None
         if self._collector is not None:
             self._collector.close()
             self._collector = None
@@ -153,7 +183,13 @@ class Trainer:
         for env in [*self._envs.values(), *self._eval_envs.values()]:
             env.close()
         self._envs.clear()
-        self._eval_envs.clear()
+        self._eval_envs = {}
+
+    @property
+    def recorded_epoch(self) -> int:
+        """Epochs whose records are complete: `epoch`, or one less while the last finished
+        epoch's evaluation is still due. A caller resuming a run drops the records after it."""
+        return self.epoch - (self._pending is not None)
 
     # ---------------------------------------------------------------- checkpoints
 
@@ -177,6 +213,7 @@ class Trainer:
             "buffers": {d: b.state_dict(storage=False) for d, b in self.buffers.items()},
             "replay": self._replay_store().manifest(),
             "rng": self._rng.bit_generator.state,
+            "pending": self._pending,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -198,6 +235,7 @@ class Trainer:
         self._rng.bit_generator.state = state["rng"]
         self.epoch = int(state["epoch"])
         self.env_steps = int(state["env_steps"])
+        self._pending = state.get("pending")
 
     def save_checkpoint(self) -> Path:
         """Write the replay transitions added since the last checkpoint (one chunk file per
@@ -258,33 +296,56 @@ class Trainer:
         on_artifact: Callable[[int, str, Path, dict], None] | None = None,
         on_progress: Callable[[Progress], None] | None = None,
     ) -> list[EpochRecord]:
-        """Train from the current epoch to ``train.epochs``; returns the records of this call."""
+        """Train from the current epoch to ``train.epochs``; returns the records of this call.
+
+        Each epoch trains, then its evaluation starts on the policy as it is (`_submit`). With
+        the ``parallel`` evaluator and ``eval_overlap`` the epoch is checkpointed at once, with
+        its evaluation due, and the evaluation runs while the next epoch trains; its record
+        goes to ``on_epoch`` when it is in (`_finish`). Otherwise the record goes first and
+        the checkpoint after it."""
+        t = self.cfg.train
+        overlap = t.evaluator == "parallel" and t.eval_overlap
         self._open_envs()
         records = []
         try:
-            while self.epoch < self.cfg.train.epochs:
-                rec = self._train_epoch(on_artifact, on_progress)
-                tm = self.epoch_timings[-1]
-                t0 = time.perf_counter()
-                if on_epoch is not None:
-                    on_epoch(rec)
-                t1 = time.perf_counter()
-                self.save_checkpoint()
-                tm["database"] += t1 - t0
-                tm["checkpoint"] += time.perf_counter() - t1
-                records.append(rec)
+            if self._pending is not None:  # resumed with an evaluation due: the learner was
+                self._submit()             # restored as it was when that epoch ended
+            while self.epoch < t.epochs:
+                part = self._train_epoch(on_progress)
+                if self._pending is not None:
+                    records.append(self._finish(on_epoch, on_artifact, on_progress))
+                self._pending = part
+                self._submit()
+                if not overlap:
+                    records.append(self._finish(on_epoch, on_artifact, on_progress))
+                self._checkpoint()
+            if self._pending is not None:
+                records.append(self._finish(on_epoch, on_artifact, on_progress))
+                self._checkpoint()  # the same epoch again, now with nothing due
         finally:
             self.close()
         return records
 
-    def _train_epoch(self, on_artifact, on_progress) -> EpochRecord:
+    def _timings(self) -> dict[str, float]:
+        """The phase counters of the latest epoch this process trained (or a fresh entry)."""
+        if not self.epoch_timings:
+            self.epoch_timings.append(dict.fromkeys(PHASES, 0.0))
+        return self.epoch_timings[-1]
+
+    def _checkpoint(self) -> None:
+        t0 = time.perf_counter()
+        self.save_checkpoint()
+        self._timings()["checkpoint"] += time.perf_counter() - t0
+
+    def _train_epoch(self, on_progress) -> dict:
+        """Train one epoch; returns its record without the evaluation (see `_finish`)."""
         cfg, t = self.cfg, self.cfg.train
         epoch = self.epoch + 1
         start = time.perf_counter()
         domains = [s.name for s in self.specs]
         n_tasks = {s.name: s.n_tasks for s in self.specs}
         total_steps = t.epochs * t.steps_per_epoch
-        seeds = {s.name: _seed_of(cfg.seed, 3, epoch, i) for i, s in enumerate(self.specs)}
+        seeds = {s.name: seed_of(cfg.seed, 3, epoch, i) for i, s in enumerate(self.specs)}
         if self._collector is not None:
             obs = self._collector.reset(seeds)
         else:
@@ -344,35 +405,89 @@ class Trainer:
                     epoch, t.epochs, step + 1, t.steps_per_epoch,
                     (step + 1) * len(self.task_keys) / el, n_updates / el, None, "train",
                 ))
+        self.epoch = epoch
+        n_updates = acc["updates"]
+        samples = dict(zip(self.learner.task_keys, self.learner.samples.tolist(), strict=True))
+        return {
+            "epoch": epoch,
+            "env_steps": self.env_steps,
+            "gradient_steps": self.learner.updates,
+            "train_s": time.perf_counter() - start,
+            "shares": {d: (acc["shares"][d] / n_updates if n_updates else 0.0) for d in domains},
+            "stats": {k: v / n_updates for k, v in acc["stats"].items()} if n_updates else {},
+            "samples": {k: int(v) for k, v in samples.items()},
+        }
+
+    def _schedule(self, epoch: int) -> EvalSchedule:
+        t = self.cfg.train
+        capture = epoch == 1 or epoch == t.epochs
+        return EvalSchedule(
+            seed=self.cfg.seed, epoch=epoch, episodes=t.eval_episodes,
+            max_episode_steps=t.max_episode_steps, goals=t.eval_goals,
+            deterministic=t.eval_deterministic, stop_at_success=t.eval_stop_at_success,
+            keep_states=min(t.latent_states, t.max_episode_steps) if capture else 0,
+        )
+
+    def _submit(self) -> None:
+        """Start the evaluation of the pending epoch on the learner's current policy: in the
+        workers (returns at once), or here (returns when done)."""
+        sched = self._schedule(self._pending["epoch"])
+        self._snapshot = (copy.deepcopy(self.learner.actor).cpu().requires_grad_(False)
+                          if sched.keep_states else None)
+        t0 = time.perf_counter()
+        if self._evaluator is not None:
+            self._evaluator.submit(self.learner.actor.state_dict(), sched)
+        else:
+            offsets = [self.learner.offsets[s.name] for s in self.specs]
+            self._result = evaluate_units(
+                self.learner.actor, self.specs, task_units(self.specs, sched.episodes),
+                self._eval_envs, sched, offsets,
+            )
+        self._timings()["evaluation"] += time.perf_counter() - t0
+
+    def _finish(self, on_epoch, on_artifact, on_progress) -> EpochRecord:
+        """Wait for the pending epoch's evaluation, save its latents (first and last epoch),
+        and send its complete record to ``on_epoch``."""
+        t = self.cfg.train
+        part = self._pending
+        epoch = part["epoch"]
+        tm = self._timings()
+        clock = time.perf_counter
         if on_progress is not None:
             on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, None, "eval"))
-        capture = epoch == 1 or epoch == t.epochs
         t0 = clock()
-        evals, states = self._evaluate(epoch, capture)
+        res = self._evaluator.collect() if self._evaluator is not None else self._result
+        self._result = None
         t1 = clock()
-        self.epoch = epoch
-        if capture and on_artifact is not None:
-            path, meta = self._save_latents(epoch, states)
-            on_artifact(epoch, "latents", path, meta)
         tm["evaluation"] += t1 - t0
-        tm["latents"] += clock() - t1
-        samples = dict(zip(self.learner.task_keys, self.learner.samples.tolist(), strict=True))
+        if self._snapshot is not None and on_artifact is not None:
+            states = {s.name: np.stack([res.states[k] for k in s.task_keys]) for s in self.specs}
+            path, meta = self._save_latents(epoch, states, self._snapshot)
+            on_artifact(epoch, "latents", path, meta)
+        self._snapshot = None
+        t2 = clock()
+        tm["latents"] += t2 - t1
         tasks = tuple(
             TaskEpoch(
-                task=k, successes=evals[k][0], episodes=t.eval_episodes, mean_return=evals[k][1],
-                env_steps=self.env_steps, samples_updated=int(samples[k]),
+                task=k, successes=res.successes[k], episodes=t.eval_episodes,
+                mean_return=res.mean_return(k), env_steps=part["env_steps"],
+                samples_updated=part["samples"][k],
             )
             for k in self.task_keys
         )
         rec = EpochRecord(
             epoch=epoch,
-            env_steps=self.env_steps * len(self.task_keys),
-            gradient_steps=self.learner.updates,
-            wall_time_s=time.perf_counter() - start,
-            shares={d: (acc["shares"][d] / n_updates if n_updates else 0.0) for d in domains},
+            env_steps=part["env_steps"] * len(self.task_keys),
+            gradient_steps=part["gradient_steps"],
+            wall_time_s=part["train_s"] + (t1 - t0),
+            shares=part["shares"],
             tasks=tasks,
-            stats={k: v / n_updates for k, v in acc["stats"].items()} if n_updates else {},
+            stats=part["stats"],
         )
+        self._pending = None  # handed over: a checkpoint from here on owes no evaluation
+        if on_epoch is not None:
+            on_epoch(rec)
+        tm["database"] += clock() - t2
         if on_progress is not None:
             mean = float(np.mean([x.success_rate for x in tasks]))
             on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, mean, "done"))
@@ -410,60 +525,22 @@ class Trainer:
                 f"{self.learner.updates}: {bad[0]} is {stats[bad[0]]}"
             )
 
-    def _evaluate(
-        self, epoch: int, capture: bool
-    ) -> tuple[dict[str, tuple[int, float]], dict[str, np.ndarray]]:
-        """``eval_episodes`` episodes of every task, as the ``train.eval_*`` fields say (by
-        default deterministic, each ended at its first success as in Meta-World's protocol,
-        Meta-World goals in a fixed cycle; paper appendix D). Returns task -> (successes, mean
-        return), and, when ``capture``, each domain's first ``latent_states`` states per task
-        ``[n_tasks, k, obs_dim]``."""
-        t = self.cfg.train
-        out: dict[str, tuple[int, float]] = {}
-        states: dict[str, np.ndarray] = {}
-        for i, s in enumerate(self.specs):
-            env, idx = self._eval_envs[s.name], np.arange(s.n_tasks)
-            succ = np.zeros(s.n_tasks, np.int64)
-            ret = np.zeros(s.n_tasks)
-            kept: list[np.ndarray] = []
-            keep = min(t.latent_states, t.max_episode_steps) if capture else 0
-            for ep in range(t.eval_episodes):
-                options = {"goal_index": ep} if t.eval_goals == "cycle" else None
-                obs = env.reset(seed=_seed_of(self.cfg.seed, 4, epoch, i, ep), options=options)
-                live = np.ones(s.n_tasks, bool)
-                solved = np.zeros(s.n_tasks, bool)
-                for k in range(t.max_episode_steps):
-                    if ep == 0 and k < keep:
-                        kept.append(obs.copy())
-                    act = self.learner.act(s.name, obs, idx, deterministic=t.eval_deterministic)
-                    st = env.step(act)
-                    ret += np.where(live, st.reward, 0.0)
-                    solved |= live & (st.success > 0)
-                    if t.eval_stop_at_success:
-                        live &= ~solved
-                    obs = st.obs
-                    if not live.any() and (ep > 0 or k + 1 >= keep):
-                        break
-                succ += solved
-            for j, key in enumerate(s.task_keys):
-                out[key] = (int(succ[j]), float(ret[j] / t.eval_episodes))
-            if kept:
-                states[s.name] = np.stack(kept, axis=1)
-        return out, states
-
-    def _save_latents(self, epoch: int, states: dict[str, np.ndarray]) -> tuple[Path, dict]:
-        """Latents of evaluation states for t-SNE (paper 4.6): one ``.npz`` per capture."""
+    def _save_latents(self, epoch: int, states: dict[str, np.ndarray], actor) -> tuple[Path, dict]:
+        """Latents of evaluation states for t-SNE (paper 4.6) through ``actor`` (the evaluated
+        policy's copy): one ``.npz`` per capture."""
         arrays: dict[str, np.ndarray] = {}
         tasks, domains, trans, trunk = [], [], [], []
         for s in self.specs:
             st = states[s.name]
             n, k = st.shape[:2]
             idx = np.repeat(np.arange(n), k)
-            lat = self.learner.latents(s.name, st.reshape(n * k, -1), idx)
+            obs_t = torch.as_tensor(st.reshape(n * k, -1), dtype=torch.float32)
+            with torch.no_grad():
+                _, xs, hs = actor.forward_with_latents([(s.name, obs_t, torch.as_tensor(idx))])
             tasks += [s.task_keys[j] for j in idx]
             domains += [s.name] * (n * k)
-            trans.append(lat["translation"])
-            trunk.append(lat["trunk"])
+            trans.append(xs[0].numpy())
+            trunk.append(hs[0].numpy())
         # Every domain's trunk input has one width (the latent, or the padded input).
         arrays["translation"] = np.concatenate(trans)
         arrays["trunk"] = np.concatenate(trunk)

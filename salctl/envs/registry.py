@@ -63,6 +63,9 @@ class Domain:
     table: str = ""
     """Name of the domain's own table in ``salctl report tables`` (the paper's ``table4`` and
     ``table5``; default ``table-<name>``)."""
+    step_cost: float = 1.0
+    """Relative cost of one simulator step (a Meta-World step is 1), used only to deal
+    evaluation work evenly over worker processes (`salctl.evaluation.deal_units`)."""
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[a-z][a-z0-9_-]*", self.name or ""):
@@ -136,6 +139,7 @@ DOMAINS: dict[str, Domain] = {
         action_dim=9,
         goal_dim=3,
         module="salctl.envs.fk",
+        step_cost=5.0,  # bench/envs.py: a kitchen step costs about five Meta-World ones
         label="Franka Kitchen",
         short="FK",
         marker="^",

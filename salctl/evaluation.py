@@ -1,0 +1,309 @@
+"""Evaluation of a policy snapshot: in the training process, or in worker processes.
+
+An evaluation runs ``eval_episodes`` episodes of every task (paper appendix D; the
+``train.eval_*`` fields say how). Its result depends only on the actor's weights and the run's
+seed, never on which process runs it, how many there are, or what else they evaluate:
+
+- every task is evaluated on its own environment (`salctl.envs.make_env`, seeded as the training
+  envs are), episode ``ep`` of domain ``i`` reset with ``episode_seed(seed, epoch, i, ep)``;
+- every action is computed for one task's observation alone (a forward pass of one row: on a
+  CPU the rows of a batched matrix product can differ from it in the last bit, so the batch a
+  task would share with others must not matter);
+- a stochastic evaluation (``eval_deterministic: false``) draws its noise from a generator of
+  its own per (epoch, task, episode), not from the learner's.
+
+`evaluate_units` is that computation for a list of ``(task, first episode, episodes)`` units;
+`ParallelEvaluator` runs it in ``eval_workers`` processes, each with its own environments and a
+CPU copy of the actor that receives the snapshot's weights with each request. `submit` returns
+at once, so the next epoch's training overlaps the evaluation (``train.eval_overlap``), and
+`collect` returns the same result an inline evaluation would have given. Work is dealt in
+contiguous runs of episodes weighted by the domain's step cost, so each worker builds the
+environments of few tasks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import traceback
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from salctl.errors import SalctlError
+from salctl.plan import DomainSpec
+
+__all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "episode_seed", "seed_of",
+           "evaluate_units", "task_units"]
+
+def seed_of(*parts: int) -> int:
+    """A 31-bit seed that depends only on ``parts``."""
+    return int(np.random.SeedSequence(list(parts)).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+def episode_seed(seed: int, epoch: int, domain_index: int, episode: int) -> int:
+    """Reset seed of evaluation episode ``episode`` of every task of the run's domain
+    ``domain_index`` after epoch ``epoch``."""
+    return seed_of(seed, 4, epoch, domain_index, episode)
+
+
+@dataclass(frozen=True)
+class EvalSchedule:
+    """What one evaluation does (from the run's ``train`` fields) and for which epoch."""
+
+    seed: int
+    epoch: int
+    episodes: int
+    max_episode_steps: int
+    goals: str
+    deterministic: bool
+    stop_at_success: bool
+    keep_states: int
+    """States of episode 0 kept per task for the latents (0: none)."""
+
+
+@dataclass(frozen=True)
+class Unit:
+    """Episodes ``first .. first + count - 1`` of one task."""
+
+    domain_index: int
+    task_index: int
+    first: int
+    count: int
+
+
+@dataclass
+class EvalResult:
+    """Per task key: successes, each episode's return by episode index, and the kept states."""
+
+    successes: dict[str, int]
+    returns: dict[str, dict[int, float]]
+    states: dict[str, np.ndarray]
+
+    def merge(self, other: EvalResult) -> None:
+        for k, v in other.successes.items():
+            self.successes[k] = self.successes.get(k, 0) + v
+        for k, v in other.returns.items():
+            self.returns.setdefault(k, {}).update(v)
+        self.states.update(other.states)
+
+    def mean_return(self, key: str) -> float:
+        """The task's mean return, summed in episode order (however the episodes were dealt)."""
+        rets = self.returns[key]
+        return float(sum(rets[e] for e in sorted(rets)) / len(rets))
+
+
+def task_units(specs: Sequence[DomainSpec], episodes: int) -> list[Unit]:
+    """One unit per task with all its episodes, in the run's task order."""
+    return [Unit(i, j, 0, episodes) for i, s in enumerate(specs) for j in range(s.n_tasks)]
+
+
+def deal_units(specs: Sequence[DomainSpec], episodes: int, workers: int) -> list[list[Unit]]:
+    """Split every task's episodes into at most ``workers`` lists of about equal simulator
+    cost, each a contiguous stretch of (task, episode) in the run's order, so a worker sees few
+    tasks. An episode goes to the worker whose share of the total cost holds its midpoint."""
+    from salctl.envs.registry import DOMAINS
+
+    cost = [DOMAINS[s.name].step_cost if s.name in DOMAINS else 1.0 for s in specs]
+    total = episodes * sum(cost[i] * s.n_tasks for i, s in enumerate(specs))
+    workers = max(1, int(workers))
+    out: list[list[Unit]] = [[] for _ in range(workers)]
+    used = 0.0
+    for i, s in enumerate(specs):
+        for j in range(s.n_tasks):
+            for ep in range(episodes):
+                w = min(workers - 1, int((used + cost[i] / 2) * workers / total))
+                used += cost[i]
+                last = out[w][-1] if out[w] else None
+                if last is not None and (last.domain_index, last.task_index) == (i, j):
+                    out[w][-1] = Unit(i, j, last.first, last.count + 1)
+                else:
+                    out[w].append(Unit(i, j, ep, 1))
+    return [u for u in out if u]
+
+
+def _act_row(actor, spec: DomainSpec, obs: np.ndarray, task_index: int,
+             eps: torch.Tensor | None) -> np.ndarray:
+    """The action of one observation: ``tanh(mean)``, or the tanh-Gaussian action of ``eps``."""
+    from salctl.sac import _squash
+
+    dev = next(actor.parameters()).device
+    obs_t = torch.as_tensor(np.asarray(obs, np.float32).reshape(1, -1), device=dev)
+    task_t = torch.tensor([task_index], device=dev)
+    ((mean, log_std),) = actor([(spec.name, obs_t, task_t)])
+    a = torch.tanh(mean) if eps is None else _squash(mean, log_std, eps.to(dev))[0]
+    return a[0].cpu().numpy()
+
+
+def evaluate_units(actor, specs: Sequence[DomainSpec], units: Sequence[Unit], envs: dict,
+                   sched: EvalSchedule, global_offsets: Sequence[int]) -> EvalResult:
+    """Run ``units`` with ``actor`` on ``envs`` (``(domain index, task index)`` -> env; see the
+    module docstring for what makes the result independent of where it runs)."""
+    out = EvalResult({}, {}, {})
+    for u in units:
+        spec = specs[u.domain_index]
+        key = spec.task_keys[u.task_index]
+        env = envs[(u.domain_index, u.task_index)]
+        succ, rets = 0, out.returns.setdefault(key, {})
+        for ep in range(u.first, u.first + u.count):
+            ret = 0.0
+            keep = sched.keep_states if ep == 0 else 0
+            kept = []
+            options = {"goal_index": ep} if sched.goals == "cycle" else None
+            obs, _ = env.reset(seed=episode_seed(sched.seed, sched.epoch, u.domain_index, ep),
+                               options=options)
+            gen = None
+            if not sched.deterministic:
+                gen = torch.Generator().manual_seed(seed_of(
+                    sched.seed, 5, sched.epoch, global_offsets[u.domain_index] + u.task_index, ep))
+            live, solved = True, False
+            for k in range(sched.max_episode_steps):
+                if k < keep:
+                    kept.append(np.asarray(obs, np.float64).copy())
+                eps = None if gen is None else torch.randn((1, spec.action_dim), generator=gen)
+                with torch.no_grad():
+                    act = _act_row(actor, spec, obs, u.task_index, eps)
+                obs, reward, terminated, truncated, info = env.step(act)
+                if live:
+                    ret += float(reward)
+                    solved |= float(info["success"]) > 0
+                    if sched.stop_at_success and solved:
+                        live = False
+                if terminated or truncated:
+                    break
+                if not live and k + 1 >= keep:
+                    break
+            succ += int(solved)
+            rets[ep] = ret
+            if kept:
+                out.states[key] = np.stack(kept)
+        out.successes[key] = out.successes.get(key, 0) + succ
+    return out
+
+
+def open_envs(specs: Sequence[DomainSpec], units: Sequence[Unit], seed: int,
+              max_episode_steps: int) -> dict:
+    """One environment per task the units name, built as the training envs are."""
+    from salctl.envs import make_env
+
+    envs = {}
+    for u in units:
+        key = (u.domain_index, u.task_index)
+        if key not in envs:
+            spec = specs[u.domain_index]
+            envs[key] = make_env(spec.name, spec.task_keys[u.task_index].split("/", 1)[1], seed,
+                                 max_episode_steps)
+    return envs
+
+
+@dataclass(frozen=True)
+class ActorRecipe:
+    """What a worker needs to rebuild the actor (`salctl.networks.Actor`) on its CPU."""
+
+    specs: tuple[DomainSpec, ...]
+    num_ids: int
+    arch: str
+    net: object
+
+
+def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int,
+            max_episode_steps: int) -> None:
+    """Evaluate ``units`` on each request's weights until told to close."""
+    torch.set_num_threads(1)
+    from salctl.networks import Actor
+
+    envs = {}
+    try:
+        actor = Actor(recipe.specs, recipe.num_ids, recipe.arch, recipe.net,
+                      torch.Generator().manual_seed(0))
+        actor.eval()
+        envs = open_envs(recipe.specs, units, seed, max_episode_steps)
+        offsets = np.cumsum([0, *(s.n_tasks for s in recipe.specs)]).tolist()
+        conn.send(("ready", None))
+        while True:
+            cmd, arg = conn.recv()
+            if cmd == "close":
+                break
+            try:
+                weights, sched = arg
+                actor.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
+                conn.send(("ok", evaluate_units(actor, recipe.specs, units, envs, sched, offsets)))
+            except Exception as e:  # reported to the parent, which raises it there
+                conn.send(("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
+    except Exception as e:
+        with contextlib.suppress(Exception):
+            conn.send(("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
+    finally:
+        for env in envs.values():
+            env.close()
+
+
+class ParallelEvaluator:
+    """Evaluation in ``workers`` processes (see the module docstring)."""
+
+    def __init__(self, recipe: ActorRecipe, episodes: int, seed: int, max_episode_steps: int,
+                 workers: int):
+        self.shares = deal_units(recipe.specs, episodes, workers)
+        self.workers = len(self.shares)
+        ctx = mp.get_context("forkserver")
+        self._conns, self._procs = [], []
+        for units in self.shares:
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=_worker, args=(child, recipe, units, seed, max_episode_steps),
+                            daemon=True)
+            p.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(p)
+        self.pending: EvalSchedule | None = None
+        """The schedule of the evaluation submitted and not yet collected."""
+        self._replies()
+
+    def _replies(self) -> list:
+        out, errors = [], []
+        for conn, proc in zip(self._conns, self._procs, strict=True):
+            try:
+                status, msg = conn.recv()
+            except EOFError:
+                status, msg = "error", f"evaluation worker {proc.pid} died (exit {proc.exitcode})"
+            if status == "error":
+                errors.append(msg)
+            out.append(msg)
+        if errors:
+            self.close()
+            raise SalctlError(f"evaluation worker failed: {errors[0].splitlines()[0]}")
+        return out
+
+    def submit(self, weights: dict[str, torch.Tensor], sched: EvalSchedule) -> None:
+        """Start evaluating ``weights`` (an actor state dict) as ``sched`` says; returns at once."""
+        if self.pending is not None:
+            raise RuntimeError("submit called twice without collect")
+        # As numpy copies: a tensor would travel as a handle to shared memory (torch's
+        # reductions for multiprocessing), and the workers would see the training move it.
+        frozen = {k: v.detach().cpu().numpy().copy() for k, v in weights.items()}
+        for conn in self._conns:
+            conn.send(("eval", (frozen, sched)))
+        self.pending = sched
+
+    def collect(self) -> EvalResult:
+        """Wait for the submitted evaluation and return its merged result."""
+        if self.pending is None:
+            raise RuntimeError("collect called with no evaluation submitted")
+        out = EvalResult({}, {}, {})
+        for part in self._replies():
+            out.merge(part)
+        self.pending = None
+        return out
+
+    def close(self) -> None:
+        for conn in self._conns:
+            with contextlib.suppress(BrokenPipeError, OSError):  # a worker already gone
+                conn.send(("close", None))
+        for p in self._procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+        self._conns, self._procs = [], []
+        self.pending = None

@@ -1,0 +1,103 @@
+"""Evaluation in worker processes on a policy snapshot (salctl/evaluation.py): the same records
+as the inline evaluation, overlapped with the next epoch, and an exact resume when a run stops
+with an evaluation due."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from salctl.alignments import load_alignment
+from salctl.errors import SalctlError
+from salctl.evaluation import deal_units
+from salctl.plan import DomainSpec, plan_run
+from salctl.presets import PRESETS
+from salctl.training import Trainer, checkpoints
+
+TASKS = ("mw/reach-v3", "mw/push-v3", "fk/microwave")
+
+
+def config(**train):
+    base = PRESETS["mini"]
+    return dataclasses.replace(
+        base, tasks=TASKS, alignment="manual",
+        train=dataclasses.replace(base.train, eval_episodes=3, max_episode_steps=12,
+                                  steps_per_epoch=15, warmup_steps=5, latent_states=4, **train),
+    )
+
+
+def run(cfg, path, on_epoch=None):
+    trainer = Trainer(plan_run(cfg, "cpu", load_alignment("manual").ids), path)
+    trainer.resume()
+    records, latents = [], {}
+
+    def on_artifact(epoch, kind, p, meta):
+        latents[epoch] = dict(np.load(p))
+
+    trainer.run(on_epoch=on_epoch or records.append, on_artifact=on_artifact)
+    return records, latents
+
+
+def strip(records):
+    return [dataclasses.replace(r, wall_time_s=0.0) for r in records]
+
+
+def test_deal_units_covers_every_episode_once_in_balanced_contiguous_shares():
+    mw = DomainSpec("mw", 39, 4, 3, tuple(f"mw/t{i}" for i in range(10)), tuple(range(10)))
+    fk = DomainSpec("fk", 62, 9, 3, tuple(f"fk/t{i}" for i in range(10)), tuple(range(10, 20)))
+    for workers in (1, 2, 3, 16, 64):
+        shares = deal_units([mw, fk], 7, workers)
+        assert len(shares) <= workers
+        seen = [(u.domain_index, u.task_index, e) for s in shares for u in s
+                for e in range(u.first, u.first + u.count)]
+        assert sorted(seen) == [(d, t, e) for d in (0, 1) for t in range(10) for e in range(7)]
+        assert seen == sorted(seen)  # contiguous, in the run's order
+        cost = [sum(u.count * (5 if u.domain_index else 1) for u in s) for s in shares]
+        assert max(cost) - min(cost) <= 5 * 2  # within two kitchen episodes of each other
+
+
+def test_parallel_evaluation_gives_the_inline_records(tmp_path):
+    """Three workers, the kitchen task's episodes split between two of them, and stochastic
+    evaluation (each episode's noise its own): the inline run's records and latents."""
+    inline, lat_inline = run(config(eval_deterministic=False), tmp_path / "inline")
+    par, lat_par = run(config(eval_deterministic=False, evaluator="parallel", eval_workers=3),
+                       tmp_path / "par")
+    assert strip(par) == strip(inline)
+    returns = [t.mean_return for r in inline for t in r.tasks]
+    assert len(set(returns)) == len(returns)  # real episodes, not a constant
+    assert sorted(lat_par) == sorted(lat_inline) == [1, 2]
+    for e in lat_inline:
+        for k in ("translation", "trunk"):
+            np.testing.assert_array_equal(lat_par[e][k], lat_inline[e][k])
+
+
+def test_a_run_stopped_with_an_evaluation_due_resumes_exactly(tmp_path):
+    cfg = config(evaluator="parallel", eval_workers=2, epochs=3)
+    # The uninterrupted run evaluates without overlap in one worker: neither changes a record.
+    full, _ = run(config(evaluator="parallel", eval_workers=1, eval_overlap=False, epochs=3),
+                  tmp_path / "full")
+
+    class Stop(Exception):
+        pass
+
+    def stop(rec):
+        raise Stop  # epoch 1's record, sent while epoch 2 trained: lost with the process
+
+    with pytest.raises(Stop):
+        run(cfg, tmp_path / "cut", on_epoch=stop)
+    # Epoch 1's checkpoint was written before its evaluation was in: it owes that evaluation.
+    assert [p.name for p in checkpoints(tmp_path / "cut")] == ["checkpoint-0001.pt"]
+    resumed = Trainer(plan_run(cfg, "cpu", load_alignment("manual").ids), tmp_path / "cut")
+    resumed.resume()
+    assert (resumed.epoch, resumed.recorded_epoch) == (1, 0)
+    rest = []
+    resumed.run(on_epoch=rest.append)
+    assert strip(rest) == strip(full)
+    assert resumed.recorded_epoch == resumed.epoch == 3
+
+
+def test_unknown_evaluator_is_refused():
+    with pytest.raises(SalctlError, match="train.evaluator"):
+        plan_run(config(evaluator="gpu"), "cpu", load_alignment("manual").ids)
