@@ -82,7 +82,8 @@ def parse_alignment(text: str, source: str, name: str) -> Alignment:
         raise SalctlError(f"{source}: YAML syntax error{where}: {getattr(e, 'problem', e)}") from None
     if not isinstance(data, dict) or not isinstance(data.get("ids"), dict):
         raise SalctlError(f"{source}: expected a mapping with an 'ids' mapping of task key -> ID")
-    unknown_top = set(data) - {"name", "description", "ids"}
+    # ``inferred``: the evidence `salctl alignment infer` keeps (method, run, matrix).
+    unknown_top = set(data) - {"name", "description", "ids", "inferred"}
     if unknown_top:
         raise SalctlError(f"{source}: unknown top-level key {sorted(unknown_top)[0]!r}")
     ids: dict[str, int] = {}

@@ -137,10 +137,32 @@ def _act_row(actor, spec: DomainSpec, obs: np.ndarray, task_index: int,
     return a[0].cpu().numpy()
 
 
+@contextlib.contextmanager
+def _one_thread(actor):
+    """One torch thread for one-row passes on a CPU: more gain nothing there, and any other busy
+    process (a worker, a simulator) makes their barrier wait dozens of times slower than the pass
+    (bench/loop.py --eval-projection measured 34 ms instead of 0.55 ms with 2 threads beside one
+    busy process on 2 cores)."""
+    if next(actor.parameters()).device.type != "cpu":
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def evaluate_units(actor, specs: Sequence[DomainSpec], units: Sequence[Unit], envs: dict,
                    sched: EvalSchedule, global_offsets: Sequence[int]) -> EvalResult:
     """Run ``units`` with ``actor`` on ``envs`` (``(domain index, task index)`` -> env; see the
     module docstring for what makes the result independent of where it runs)."""
+    with _one_thread(actor):
+        return _evaluate(actor, specs, units, envs, sched, global_offsets)
+
+
+def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
     out = EvalResult({}, {}, {})
     for u in units:
         spec = specs[u.domain_index]

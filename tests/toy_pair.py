@@ -55,6 +55,9 @@ GOAL_SETS = {
 }
 GOALS: dict[str, tuple[float, float]] = dict(GOAL_SETS["asym"])
 """Goal of each toya task in the underlying plane (toyb's counterpart has the same goal)."""
+SHOW_GOAL = True
+"""Whether the goal is part of the observation (read when an environment is built). Hidden,
+its entries are 0 and a task is known to the policy by its one-hot ID alone."""
 
 _rng = np.random.default_rng(20240611)
 MIX = _rng.normal(size=(7, 5)) / np.sqrt(5.0)
@@ -93,6 +96,7 @@ class PairPointMass(gym.Env):
 
     def __init__(self, goal, mixed: bool, seed: int, max_episode_steps: int):
         self.goal = np.asarray(goal, np.float64)
+        self.show_goal = SHOW_GOAL
         self.mixed = mixed
         self.limit = max_episode_steps
         dim, act = (9, 2) if mixed else (5, 3)
@@ -101,8 +105,10 @@ class PairPointMass(gym.Env):
         self._np_random, _ = gym.utils.seeding.np_random(seed)
 
     def features(self) -> np.ndarray:
-        """The underlying (x, y, t/limit, goal_x, goal_y), the same in both domains."""
-        return np.concatenate([self.pos, [self.t / self.limit], self.goal])
+        """The underlying (x, y, t/limit, goal_x, goal_y), the same in both domains (the goal
+        zeroed where it is hidden)."""
+        goal = self.goal if self.show_goal else np.zeros(2)
+        return np.concatenate([self.pos, [self.t / self.limit], goal])
 
     def _obs(self):
         f = self.features()
