@@ -9,7 +9,10 @@ actions, acting on them, and gradient steps of the run's learner at its batch on
 The wall-time estimate is their sum over the run's schedule, run serially as the loop runs
 today: every vector step steps all domains and acts, every vector step after warm-up takes
 ``updates_per_step`` gradient steps, and every evaluation runs ``eval_episodes`` whole
-episodes of every task (an upper bound: episodes that succeed end early).
+episodes of every task (an upper bound: episodes that succeed end early). With the
+``parallel`` evaluator the evaluation is shared by its workers (at most one per core), and
+overlapped with the next epoch only the part longer than an epoch's training, and the last
+evaluation, count.
 """
 
 from __future__ import annotations
@@ -101,6 +104,14 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
     gradient_steps = updating * t.updates_per_step
     train_s = vector_steps * (step_s + act_s) + gradient_steps * update_s
     eval_s = t.epochs * t.eval_episodes * t.max_episode_steps * (step_s + act_s)
+    if t.evaluator == "parallel":
+        import os
+
+        cores = os.cpu_count() or 1
+        eval_s /= max(1, min(t.eval_workers or cores, cores))
+        if t.eval_overlap:
+            per_eval, per_epoch = eval_s / t.epochs, train_s / t.epochs
+            eval_s = (t.epochs - 1) * max(0.0, per_eval - per_epoch) + per_eval
     replay = plan.replay_bytes()
     from salctl.checkpoints import disk_rows_bound
     from salctl.plan import transition_bytes
