@@ -130,6 +130,12 @@ class TrainConfig:
     still due, so a resumed run redoes it (docs/protocol.md)."""
     latent_states: int = 64
     """States per task kept from evaluation for the t-SNE latents (first and last epoch)."""
+    affinity_every: int = 0
+    """Measure the inter-task gradient affinity (TAG, `salctl.infer.tag`) every this many
+    gradient steps and store its running mean with each epoch (0: never). It changes nothing of
+    the training; ``salctl alignment infer --method affinity`` reads it."""
+    affinity_lr: float = 0.01
+    """Step size of the affinity's lookahead gradient step on the shared parameters."""
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -182,6 +182,9 @@ def _check_settings(cfg: RunConfig) -> None:
         raise SalctlError(
             f"unknown train.evaluator {t.evaluator!r}; valid: {', '.join(EVALUATORS)}"
         )
+    if t.affinity_every < 0 or not t.affinity_lr > 0:
+        raise SalctlError("train.affinity_every must not be negative and train.affinity_lr "
+                          "must be positive")
     if t.eval_workers < 0:
         raise SalctlError("train.eval_workers must not be negative (0: one per core)")
     if t.vector not in VECTOR_MODES:

@@ -127,6 +127,9 @@ class Trainer:
         self._result: EvalResult | None = None
         self._snapshot = None
         """A CPU copy of the actor evaluated, kept for the latents of a capture epoch."""
+        n = len(self.task_keys)
+        self._affinity = {"sum": np.zeros((n, n)), "count": np.zeros((n, n), np.int64)}
+        """Running sum and count of the TAG measurements (``train.affinity_every``)."""
         self._collector = None
         """The ``parallel`` collector's worker processes (`salctl.envs.collector`)."""
         self.epoch_timings: list[dict[str, float]] = []
@@ -214,6 +217,7 @@ class Trainer:
             "replay": self._replay_store().manifest(),
             "rng": self._rng.bit_generator.state,
             "pending": self._pending,
+            "affinity": self._affinity,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -236,6 +240,8 @@ class Trainer:
         self.epoch = int(state["epoch"])
         self.env_steps = int(state["env_steps"])
         self._pending = state.get("pending")
+        if "affinity" in state:
+            self._affinity = {k: np.asarray(v).copy() for k, v in state["affinity"].items()}
 
     def save_checkpoint(self) -> Path:
         """Write the replay transitions added since the last checkpoint (one chunk file per
@@ -416,6 +422,7 @@ class Trainer:
             "shares": {d: (acc["shares"][d] / n_updates if n_updates else 0.0) for d in domains},
             "stats": {k: v / n_updates for k, v in acc["stats"].items()} if n_updates else {},
             "samples": {k: int(v) for k, v in samples.items()},
+            "affinity": {k: v.copy() for k, v in self._affinity.items()} if t.affinity_every else None,
         }
 
     def _schedule(self, epoch: int) -> EvalSchedule:
@@ -465,6 +472,9 @@ class Trainer:
             path, meta = self._save_latents(epoch, states, self._snapshot)
             on_artifact(epoch, "latents", path, meta)
         self._snapshot = None
+        if part.get("affinity") is not None and on_artifact is not None:
+            path, meta = self._save_affinity(epoch, part["affinity"])
+            on_artifact(epoch, "affinity", path, meta)
         t2 = clock()
         tm["latents"] += t2 - t1
         tasks = tuple(
@@ -510,6 +520,8 @@ class Trainer:
             t0 = clock()
             batches = {d: self.buffers[d].sample(c) for d, c in counts.items() if c.sum() > 0}
             t1 = clock()
+            if t.affinity_every and self.learner.updates % t.affinity_every == 0:
+                self._measure_affinity(batches)
             stats = self.learner.update(batches)
             tm["replay_sample"] += t1 - t0
             tm["update"] += clock() - t1
@@ -524,6 +536,25 @@ class Trainer:
                 f"training diverged at epoch {epoch}, gradient step "
                 f"{self.learner.updates}: {bad[0]} is {stats[bad[0]]}"
             )
+
+    def _measure_affinity(self, batches) -> None:
+        """One TAG measurement on this update's batches, added to the running sums."""
+        from salctl.infer.tag import lookahead_affinity
+
+        z = lookahead_affinity(self.learner, batches, self.cfg.train.affinity_lr,
+                               seed_of(self.cfg.seed, 6, self.learner.updates))
+        seen = np.isfinite(z)
+        self._affinity["sum"][seen] += z[seen]
+        self._affinity["count"] += seen
+
+    def _save_affinity(self, epoch: int, acc: dict) -> tuple[Path, dict]:
+        """The running TAG sums up to ``epoch`` as ``affinity-EEEE.npz``: ``tasks``, ``sum``,
+        ``count`` (`salctl.infer.methods` reads it)."""
+        path = self.run_dir / f"affinity-{epoch:04d}.npz"
+        tmp = self.run_dir / f".affinity-{epoch:04d}.tmp.npz"
+        np.savez(tmp, tasks=np.array(self.task_keys), sum=acc["sum"], count=acc["count"])
+        os.replace(tmp, path)
+        return path, {"measurements": int(acc["count"].max(initial=0)), "epoch": epoch}
 
     def _save_latents(self, epoch: int, states: dict[str, np.ndarray], actor) -> tuple[Path, dict]:
         """Latents of evaluation states for t-SNE (paper 4.6) through ``actor`` (the evaluated

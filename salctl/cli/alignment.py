@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from salctl.cli._options import DB_OPTION
 from salctl.cli._out import console, print_json
 
 app = typer.Typer(help="Task-ID alignments (paper sections 4.3-4.4).", no_args_is_help=True)
@@ -61,3 +62,47 @@ def random(
     else:
         out.write_text(text)
         typer.echo(f"wrote {out}", err=True)
+
+
+@app.command("infer")
+def infer(
+    run: str = typer.Option(..., "--run", help="A run trained with unique IDs (see `salctl runs list`); its first epochs are enough."),
+    db: str = DB_OPTION,
+    method: str = typer.Option("latent", "--method", help="latent: CKA of the shared trunk's outputs along each task's evaluation episode; affinity: TAG gradient affinity measured during training (train.affinity_every > 0)."),
+    threshold: float = typer.Option(1.0, "--threshold", help="A pair can share an ID when its affinity stands this many standard deviations above the mean cross-domain pair."),
+    out: Path = typer.Option(..., "--out", help="The alignment YAML to write (usable as --alignment FILE)."),
+    plot: Path | None = typer.Option(None, "--plot", help="Also draw the matrix as a labelled heatmap (PNG)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the pairs and the IDs as JSON."),
+) -> None:
+    """Infer which tasks of different domains should share a task ID, from a run's data (paper 5.1's open problem): a one-to-one matching where the affinity is high enough, unique IDs elsewhere."""
+    import os
+
+    from salctl.db import ResultsDB
+    from salctl.infer import infer_from_run
+    from salctl.infer.output import plot_matrix
+
+    with ResultsDB(db) as store:
+        res = infer_from_run(store, run, method, threshold)
+    name = out.name.rsplit(".", 1)[0]
+    text = res.yaml(name)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, out)
+    if plot is not None:
+        plot_matrix(plot, res.evidence.tasks, res.evidence.matrix, res.groups,
+                    f"{method} affinity, run {run} (boxed: inferred pairs)")
+    if json_out:
+        import yaml
+
+        print_json({"run": run, "method": method, "out": str(out),
+                    "plot": None if plot is None else str(plot),
+                    "pairs": [{"tasks": [p.a, p.b], "affinity": p.affinity, "z": p.z} for p in res.pairs],
+                    "ids": yaml.safe_load(text)["ids"]})
+        return
+    c = console()
+    for p in res.pairs:
+        c.print(f"{p.a} ~ {p.b}  (affinity {p.affinity:.4g}, z {p.z:.2f})")
+    if not res.pairs:
+        c.print(f"no pair reaches z >= {threshold:g}: every task keeps its own ID")
+    c.print(f"wrote {out}" + ("" if plot is None else f" and {plot}"))
