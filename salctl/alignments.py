@@ -25,6 +25,10 @@ import yaml
 from salctl.envs.registry import DOMAINS, all_task_keys
 from salctl.errors import SalctlError
 
+AUTO = "auto"
+"""``--alignment auto``: the alignment is inferred from a calibration run with unique IDs
+before the run trains (`salctl.infer.auto`); until then the run's recorded IDs are unique."""
+
 ALIGNMENTS_DIR: Traversable = files("salctl._alignments")
 """The shipped alignment files (the repository's ``alignments/`` folder, in a wheel too)."""
 

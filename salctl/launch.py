@@ -18,6 +18,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
+from salctl.alignments import AUTO
 from salctl.config import RunConfig
 from salctl.db import ResultsDB, new_run_id
 from salctl.errors import SalctlError
@@ -119,8 +120,11 @@ def execute_run(
     try:
         # The IDs recorded at creation, not the file: a worker on another machine, or after the
         # file changed, trains exactly what was planned.
-        plan = plan_run(RunConfig.from_dict(row["config"]), device or row["device"],
-                        alignment_ids=row["alignment_ids"])
+        cfg = RunConfig.from_dict(row["config"])
+        ids = row["alignment_ids"]
+        if cfg.alignment == AUTO and not db.artifacts(run_id, "alignment"):
+            ids = infer_ids(db, run_id, cfg, device or row["device"], Path(row["run_dir"]), notice)
+        plan = plan_run(cfg, device or row["device"], alignment_ids=ids)
         trainer = Trainer(plan, Path(row["run_dir"]))
         ckpt = trainer.resume(notice)
         if ckpt is not None:
@@ -150,6 +154,24 @@ def execute_run(
         raise
     db.finish_run(run_id, RunStatus.COMPLETED)
     return summary(db, run_id)
+
+
+def infer_ids(db: ResultsDB, run_id: str, cfg: RunConfig, device: str, run_dir: Path,
+              notice: Callable[[str], None]) -> dict[str, int]:
+    """``--alignment auto``: calibrate, infer, and record the IDs on the run and the alignment
+    file as its ``alignment`` artifact (`salctl.infer.auto`). Deterministic, so a crash between
+    the two records only repeats the inference."""
+    from salctl.infer.auto import calibrate
+
+    ids, res, path = calibrate(cfg, device, run_dir, run_id, notice)
+    db.set_alignment_ids(run_id, ids)
+    pairs = [[p.a, p.b] for p in res.pairs]
+    db.add_artifact(run_id, None, "alignment", str(path),
+                    {"method": cfg.train.infer_method, "pairs": pairs,
+                     "threshold": cfg.train.infer_threshold})
+    notice(f"run {run_id}: inferred alignment ({cfg.train.infer_method}): "
+           + ("; ".join("~".join(p) for p in pairs) or "no pair above the threshold"))
+    return ids
 
 
 def summary(db: ResultsDB, run_id: str) -> dict:

@@ -201,6 +201,24 @@ def _check_settings(cfg: RunConfig) -> None:
         )
 
 
+def _check_auto(cfg: RunConfig, by_domain: dict[str, list[str]]) -> None:
+    """``--alignment auto`` needs tasks of two domains or more, an architecture that shares IDs
+    across domains, and a known method."""
+    from salctl.infer.methods import METHODS
+
+    t = cfg.train
+    if ARCHS[cfg.arch].single_domain:
+        raise SalctlError(f"--alignment auto infers shared IDs, which arch {cfg.arch!r} never has")
+    if len(by_domain) < 2:
+        raise SalctlError("--alignment auto needs tasks of at least two domains")
+    if t.infer_method not in METHODS:
+        raise SalctlError(
+            f"unknown train.infer_method {t.infer_method!r}; valid: {', '.join(METHODS)}"
+        )
+    if t.infer_epochs < 1:
+        raise SalctlError("train.infer_epochs must be at least 1")
+
+
 def plan_run(
     cfg: RunConfig, device: str = "auto", alignment_ids: Mapping[str, int] | None = None
 ) -> RunPlan:
@@ -227,10 +245,12 @@ def plan_run(
     _check_settings(cfg)
     if device not in DEVICES and not device.startswith("cuda:"):
         raise SalctlError(f"unknown device {device!r}; valid: {', '.join(DEVICES)}")
+    if cfg.alignment == "auto":
+        _check_auto(cfg, by_domain)
     if alignment_ids is None:
-        from salctl.alignments import load_alignment
+        from salctl.alignments import AUTO, load_alignment
 
-        alignment = load_alignment(cfg.alignment)
+        alignment = load_alignment("unique" if cfg.alignment == AUTO else cfg.alignment)
         missing = [k for k in cfg.tasks if k not in alignment.ids]
         if missing:
             raise SalctlError(f"alignment {alignment.name} has no ID for {missing[0]}")

@@ -11,7 +11,7 @@ from salctl.cli._out import print_json
 
 
 def train(
-    alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, or a YAML path. (default: the config's; manual, or unique for --arch single)"),
+    alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, a YAML path, or auto (inferred from a calibration run with unique IDs: train.infer_method, infer_epochs, infer_threshold). (default: the config's; manual, or unique for --arch single)"),
     ratio: str | None = typer.Option(None, "--ratio", help="Data ratio schedule: 50-50, high-fk or high-mw (paper 4.5). (default: 50-50)"),
     arch: str | None = typer.Option(None, "--arch", help="Architecture: sal, pad-heads, pad-max, trans-max or single. (default: sal)"),
     config: str = typer.Option("mini", "--config", help="Preset (mini, cpu, paper, paper-proto) or a YAML file of overrides."),

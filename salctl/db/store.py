@@ -166,6 +166,10 @@ class ResultsDB(RunQueries):
             run_id, status=RunStatus(status).value, error=error, finished_at=now, heartbeat_at=now
         )
 
+    def set_alignment_ids(self, run_id: str, ids: dict[str, int]) -> None:
+        """Record the IDs a run trains with once they are inferred (``--alignment auto``)."""
+        self._touch(run_id, alignment_ids_json=json.dumps(dict(ids), sort_keys=True))
+
     def _touch(self, run_id: str, **values: Any) -> None:
         stmt = sa.update(_runs).where(_runs.c.run_id == run_id).values(**values)
         with self._guard(), self._writer.begin() as conn:

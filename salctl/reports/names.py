@@ -32,6 +32,8 @@ SAL_TABLE1 = "SAL"
 
 def alignment_short(alignment: str) -> str:
     """``manual`` -> ``MTA`` (the paper's name); a YAML path -> its file stem; others as is."""
+    if alignment.startswith("auto"):
+        return alignment
     if alignment in ALIGNMENT_NAMES:
         return ALIGNMENT_NAMES[alignment]
     if "/" in alignment or alignment.endswith((".yaml", ".yml")):
@@ -65,7 +67,8 @@ def procedure_label(arch: str, alignment: str, ratio: str, domains: Sequence[str
         elif ratio.startswith("high-") and ratio.removeprefix("high-") in DOMAINS:
             base = f"High {DOMAINS[ratio.removeprefix('high-')].short}"
         if base is not None:
-            return f"{base} ({alignment_short(alignment)})" if show_alignment else base
+            shown = show_alignment or alignment.startswith("auto")  # inferred: always named
+            return f"{base} ({alignment_short(alignment)})" if shown else base
     return f"{arch} / {alignment_short(alignment)} / {ratio}"
 
 

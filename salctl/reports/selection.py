@@ -194,7 +194,7 @@ def _columns(details: Iterable[Mapping[str, Any]]) -> list[Column]:
         cfg = configs[key]
         trained = {t.split("/", 1)[0] for slot in same for i in slot for t in i.tasks}
         domains = [d for d in DOMAINS if d in trained]
-        name = procedure_label(cfg["arch"], cfg["alignment"], cfg["ratio"], domains,
+        name = procedure_label(cfg["arch"], _alignment_name(cfg), cfg["ratio"], domains,
                                show_alignment=show)
         label = ", ".join([name, *_preset_changes(cfg)])
         for slot in same:
@@ -224,6 +224,13 @@ def _split(value: str | None) -> list[str] | None:
         return None
     items = [v.strip() for v in value.split(",") if v.strip()]
     return items or None
+
+
+def _alignment_name(cfg: Mapping[str, Any]) -> str:
+    """The column's alignment as labels name it: ``auto: METHOD`` for an inferred one."""
+    if cfg["alignment"] == "auto":
+        return f"auto: {cfg.get('train', {}).get('infer_method', 'latent')}"
+    return cfg["alignment"]
 
 
 def select(
