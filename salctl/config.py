@@ -136,9 +136,9 @@ class TrainConfig:
     the training; ``salctl alignment infer --method affinity`` reads it."""
     affinity_lr: float = 0.01
     """Step size of the affinity's lookahead gradient step on the shared parameters."""
-    infer_method: str = "latent"
+    infer_method: str = "transfer"
     """``--alignment auto``: how the alignment is inferred (`salctl.infer.methods`)."""
-    infer_epochs: int = 1
+    infer_epochs: int = 2
     """``--alignment auto``: epochs of the calibration run with unique IDs."""
     infer_threshold: float = 1.0
     """``--alignment auto``: z-score a cross-domain pair needs to share an ID

@@ -3,8 +3,8 @@
 ``toya`` and ``toyb`` are the *same* point-mass MDPs seen through different observation and
 action coordinates, so nothing lines up column by column:
 
-- ``toya``: obs = (x, y, t/limit, goal_x, goal_y), 5-d; action 3-d, the first two move it, the
-  third is ignored.
+- ``toya``: obs = (x, y, t/limit, goal_x, goal_y), 5-d (the goal entries are 0 unless
+  ``SHOW_GOAL``); action 3-d, the first two move it, the third is ignored.
 - ``toyb``: obs = ``MIX @ (x, y, t/limit, goal_x, goal_y)`` (a fixed, seeded 7x5 mixing) followed
   by one constant entry and one noise entry, 9-d; action 2-d, scaled by ``SCALE_B`` and rotated by
   ``ROT_B`` before it moves the mass.
@@ -25,7 +25,8 @@ the environments read ``GOALS`` when they are built, so assigning another set to
 ``toy_pair.GOALS`` before training changes both domains together.
 
 ``toyb``'s task names differ from ``toya``'s and come in a shuffled order, so a method cannot
-pair tasks by name or position. `register` adds both domains to the registry (idempotent).
+pair tasks by name or position. `register` adds both domains to the registry for good
+(idempotent); `install` does it for one test through pytest's ``monkeypatch``.
 """
 
 from __future__ import annotations
@@ -55,9 +56,11 @@ GOAL_SETS = {
 }
 GOALS: dict[str, tuple[float, float]] = dict(GOAL_SETS["asym"])
 """Goal of each toya task in the underlying plane (toyb's counterpart has the same goal)."""
-SHOW_GOAL = True
-"""Whether the goal is part of the observation (read when an environment is built). Hidden,
-its entries are 0 and a task is known to the policy by its one-hot ID alone."""
+SHOW_GOAL = False
+"""Whether the goal is part of the observation (read when an environment is built). Hidden (the
+default), its entries are 0 and a task is known to the policy by its one-hot ID alone, so what
+an ID does is what its task is; shown, the policy learns to follow the observed goal and to
+ignore the ID, and ID-based signals (running task k with task i's ID) fade as training goes."""
 
 _rng = np.random.default_rng(20240611)
 MIX = _rng.normal(size=(7, 5)) / np.sqrt(5.0)
@@ -147,6 +150,14 @@ def register() -> tuple[Domain, Domain]:
             if d.name in DOMAINS:
                 del DOMAINS[d.name]
             register_domain(d)
+    return DOMAIN_A, DOMAIN_B
+
+
+def install(monkeypatch) -> tuple[Domain, Domain]:
+    """Put both domains in the registry for one test only (pytest's ``monkeypatch``), as
+    tests/test_training.py does with the toy domain: nothing stays registered afterwards."""
+    for d in (DOMAIN_A, DOMAIN_B):
+        monkeypatch.setitem(DOMAINS, d.name, d)
     return DOMAIN_A, DOMAIN_B
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 from salctl.config import RunConfig
 from salctl.infer import Inferred
 from salctl.infer.matching import ids_from_groups, match, pairs_of
-from salctl.infer.methods import from_artifacts
+from salctl.infer.methods import evidence
 
 CALIBRATION_DIR = "calibration"
 ALIGNMENT_FILE = "alignment-auto.yaml"
@@ -55,14 +55,16 @@ def calibrate(cfg: RunConfig, device: str, run_dir: Path, run_id: str,
 
     calib = calibration_config(cfg)
     cdir = Path(run_dir) / CALIBRATION_DIR
-    trainer = Trainer(plan_run(calib, device), cdir)
+    plan = plan_run(calib, device)
+    trainer = Trainer(plan, cdir)
     if trainer.resume(notice) is not None and trainer.epoch < calib.train.epochs:
         notice(f"resuming the calibration of run {run_id} at epoch {trainer.epoch}")
     if trainer.epoch < calib.train.epochs or trainer.recorded_epoch < calib.train.epochs:
         notice(f"calibrating run {run_id}: {calib.train.epochs} epoch(s) with unique IDs")
         trainer.run(on_artifact=lambda *a: None)
     t = cfg.train
-    ev = from_artifacts(t.infer_method, _stored(cdir))
+    ev = evidence(t.infer_method, artifacts=_stored(cdir), run_dir=cdir, config=calib,
+                  alignment_ids=dict(plan.alignment_ids))
     groups = match(ev.tasks, ev.matrix, t.infer_threshold)
     res = Inferred(run_id, ev, groups, pairs_of(ev.tasks, ev.matrix, groups), t.infer_threshold)
     path = Path(run_dir) / ALIGNMENT_FILE

@@ -1,15 +1,20 @@
-"""Cross-domain task-affinity matrices from what a run trained with unique IDs stored.
+"""Cross-domain task-affinity matrices from a run trained with unique IDs.
 
 - ``latent``: linear CKA (Kornblith et al., ICML 2019) between two tasks' shared-trunk outputs
-  along their evaluation episodes: the latents the run keeps for t-SNE (paper 4.6, Figure 7) are
-  the first ``train.latent_states`` states of each task's first evaluation episode, so row t of
-  task i and row t of task j are both "t steps into the episode", and CKA compares how the
-  trunk's representation moves along the two episodes, whatever its coordinates. What the paper
-  reads off Figure 7 by eye, as a number.
+  along their own deterministic episodes (`salctl.infer.probe`), rows paired by (episode,
+  step): how the trunk's representation moves through an episode, whatever its coordinates.
+  What the paper reads off Figure 7 by eye, as a number; it can only tell apart tasks whose
+  episodes differ in their time course.
 - ``affinity``: the running mean of TAG's lookahead affinity (`salctl.infer.tag`) that the run
   measured every ``train.affinity_every`` gradient steps.
+- ``transfer``: the paper's own suggestion (5.3: compare what one task's behaviour does in
+  another task). Within each domain, ``T[i, k]`` is the mean return in task k's environment
+  acting with task i's ID; two domains' tasks are matched by graph matching, the permutation
+  that makes the two domains' ``T`` (each z-scored over its off-diagonal entries) most alike.
+  It needs IDs that carry the task (a policy that ignores its ID makes every row alike).
 
-Each returns the run's task keys, the ``[n, n]`` matrix (rows i, columns j) and what it used.
+Each gives the run's task keys, an ``[n, n]`` matrix whose cross-domain entries score how well
+task j stands for task i (larger: more alike), and what it used.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import numpy as np
 
 from salctl.errors import SalctlError
 
-METHODS = ("latent", "affinity")
+METHODS = ("transfer", "latent", "affinity")
 """Names for ``--method``."""
 
 
@@ -45,23 +50,81 @@ def linear_cka(x: np.ndarray, y: np.ndarray) -> float:
     return float(num / den) if den > 0 else 0.0
 
 
-def latent_matrix(latents: dict[str, np.ndarray], layer: str = "trunk") -> tuple[tuple[str, ...], np.ndarray]:
-    """CKA between every two tasks' ``layer`` latents in a latents file's arrays (``task``,
-    ``translation``, ``trunk``), rows paired by their order within each task."""
-    tasks_col = np.asarray(latents["task"]).astype(str)
-    tasks = tuple(dict.fromkeys(tasks_col.tolist()))
-    feats = [np.asarray(latents[layer])[tasks_col == k] for k in tasks]
-    rows = min(len(f) for f in feats)
-    if rows < 3:
-        raise SalctlError(f"the stored latents have {rows} state(s) for some task; "
-                          "need at least 3 (train.latent_states)")
-    feats = [f[:rows] for f in feats]
-    n = len(tasks)
+def latent_matrix(tasks: Sequence[str], trunk: dict[str, np.ndarray]) -> np.ndarray:
+    """CKA between every two tasks' trunk outputs (``trunk[domain]`` ``[n_tasks, rows, width]``,
+    domains in the order of ``tasks``)."""
+    feats = [f for d in dict.fromkeys(k.split("/", 1)[0] for k in tasks) for f in trunk[d]]
+    n = len(feats)
     m = np.eye(n)
     for i in range(n):
         for j in range(i + 1, n):
             m[i, j] = m[j, i] = linear_cka(feats[i], feats[j])
-    return tasks, m
+    return m
+
+
+def _offdiag_z(t: np.ndarray) -> np.ndarray:
+    t = np.asarray(t, np.float64)
+    off = ~np.eye(len(t), dtype=bool)
+    z = (t - t[off].mean()) / (t[off].std() + 1e-12) if off.any() else t * 0.0
+    z[~off] = 0.0
+    return z
+
+
+def graph_match(ta: np.ndarray, tb: np.ndarray, seed: int = 0) -> tuple[np.ndarray, float]:
+    """The permutation ``p`` (task i of A -> task p[i] of B, the smaller matrix padded with
+    dummy tasks) minimising the squared difference of the two z-scored ``T`` over off-diagonal
+    entries: exhaustive up to 7 tasks, else scipy's FAQ from 30 random starts. Returns ``p``
+    for A's tasks and the margin of the best permutation over the runner-up (NaN for FAQ)."""
+    import itertools
+
+    a, b = _offdiag_z(ta), _offdiag_z(tb)
+    n = max(len(a), len(b))
+    a = np.pad(a, (0, n - len(a)))
+    b = np.pad(b, (0, n - len(b)))
+    if n <= 7:
+        perms = np.array(list(itertools.permutations(range(n))))
+        cost = np.array([((a - b[np.ix_(p, p)]) ** 2).sum() for p in perms])
+        order = np.argsort(cost, kind="stable")
+        margin = float(cost[order[1]] - cost[order[0]]) if len(order) > 1 else float("inf")
+        return perms[order[0]][: len(ta)], margin
+    from scipy.optimize import quadratic_assignment
+
+    best = None
+    for s in range(30):
+        r = quadratic_assignment(a, b, method="faq", options={
+            "maximize": True, "P0": "randomized", "rng": np.random.default_rng(seed + s)})
+        if best is None or r.fun > best.fun:
+            best = r
+    return np.asarray(best.col_ind)[: len(ta)], float("nan")
+
+
+def transfer_matrix(tasks: Sequence[str], transfer: dict[str, np.ndarray]) -> tuple[np.ndarray, dict]:
+    """The transfer method's matrix: within a domain its z-scored ``T``; between domains A and
+    B, for task i of A and j of B, minus the squared difference of i's row and column of ``T_A``
+    and j's of ``T_B``, the other tasks put in correspondence by `graph_match`. Also the
+    matched permutations and their margins."""
+    doms = list(dict.fromkeys(k.split("/", 1)[0] for k in tasks))
+    offset = dict(zip(doms, np.cumsum([0, *(len(transfer[d]) for d in doms)])[:-1], strict=True))
+    n = len(tasks)
+    m = np.zeros((n, n))
+    detail = {}
+    for d in doms:
+        z = _offdiag_z(transfer[d])
+        o = offset[d]
+        m[o:o + len(z), o:o + len(z)] = z
+    for x, da in enumerate(doms):
+        for db in doms[x + 1:]:
+            za, zb = _offdiag_z(transfer[da]), _offdiag_z(transfer[db])
+            p, margin = graph_match(transfer[da], transfer[db])
+            detail[f"{da}->{db}"] = {"margin": None if np.isnan(margin) else round(margin, 3)}
+            for i in range(len(za)):
+                for j in range(len(zb)):
+                    # Everyone else where the matching puts them; i in j's place.
+                    rest = [(k, int(p[k])) for k in range(len(za)) if k != i and p[k] < len(zb) and p[k] != j]
+                    diff = sum((za[i, k] - zb[j, pk]) ** 2 + (za[k, i] - zb[pk, j]) ** 2 for k, pk in rest)
+                    score = -diff / max(len(rest), 1)
+                    m[offset[da] + i, offset[db] + j] = m[offset[db] + j, offset[da] + i] = score
+    return m, detail
 
 
 def affinity_matrix(data: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray, int]:
@@ -80,30 +143,43 @@ def affinity_matrix(data: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.nd
     return tasks, mean, least
 
 
-def from_artifacts(method: str, artifacts: Sequence[dict]) -> Evidence:
-    """The method's matrix from a run's artifact rows (``kind``, ``epoch``, ``path``): the
-    newest latents or affinity file. Raises a one-line `SalctlError` naming what is missing."""
+def evidence(method: str, *, artifacts: Sequence[dict], run_dir: Path, config,
+             alignment_ids: dict[str, int], episodes: int = 4) -> Evidence:
+    """The method's matrix for a stored run: the newest affinity file among its artifact rows
+    (``kind``, ``epoch``, ``path``), or episodes of its newest checkpoint's policy. Raises a
+    one-line `SalctlError` naming what is missing."""
     if method not in METHODS:
         raise SalctlError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
-    kind = "latents" if method == "latent" else "affinity"
-    rows = sorted((a for a in artifacts if a["kind"] == kind), key=lambda a: a["epoch"] or 0)
-    if not rows:
-        hint = ("its first and last epochs store them" if kind == "latents"
-                else "train it with train.affinity_every > 0")
-        raise SalctlError(f"the run has no stored {kind} ({hint})")
-    row = rows[-1]
-    path = Path(row["path"])
-    if not path.is_file():
-        raise SalctlError(f"{path}: the run's {kind} file is missing")
-    with np.load(path) as f:
-        data = {k: f[k] for k in f.files}
-    detail = {"epoch": int(row["epoch"]), "source": path.name}
-    if method == "latent":
-        tasks, m = latent_matrix(data)
-        detail.update(layer="trunk", measure="linear CKA over time-aligned evaluation states",
-                      states_per_task=int(min(np.sum(data["task"].astype(str) == k) for k in tasks)))
-    else:
+    tasks = tuple(config.tasks)
+    if method == "affinity":
+        rows = sorted((a for a in artifacts if a["kind"] == "affinity"),
+                      key=lambda a: a["epoch"] or 0)
+        if not rows:
+            raise SalctlError("the run has no stored affinity (train it with "
+                              "train.affinity_every > 0)")
+        path = Path(rows[-1]["path"])
+        if not path.is_file():
+            raise SalctlError(f"{path}: the run's affinity file is missing")
+        with np.load(path) as f:
+            data = {k: f[k] for k in f.files}
         tasks, m, least = affinity_matrix(data)
-        detail.update(measure="TAG lookahead affinity, actor loss, shared trunk",
-                      measurements=least)
-    return Evidence(method, tasks, m, detail)
+        return Evidence(method, tasks, m, {
+            "epoch": int(rows[-1]["epoch"]), "source": path.name, "measurements": least,
+            "measure": "TAG lookahead affinity: actor loss, shared trunk, plain gradient step"})
+    from salctl.infer.probe import probe
+
+    got = probe(Path(run_dir), config, alignment_ids, trunk=method == "latent",
+                transfer=method == "transfer", episodes=episodes)
+    order = [k for s in got["specs"] for k in s.task_keys]
+    detail = {"source": got["checkpoint"], "episodes_per_task": episodes,
+              "episode_steps": config.train.max_episode_steps}
+    if method == "latent":
+        m = latent_matrix(order, got["trunk"])
+        detail["measure"] = "linear CKA of the shared trunk's outputs along each task's own episodes"
+    else:
+        m, more = transfer_matrix(order, got["transfer"])
+        detail["measure"] = ("ID-swap return matrices within each domain, matched across "
+                             "domains by graph matching")
+        detail["matching"] = more
+        detail["returns"] = {d: np.round(t, 3).tolist() for d, t in got["transfer"].items()}
+    return Evidence(method, tuple(order), m, detail)

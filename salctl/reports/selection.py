@@ -229,7 +229,7 @@ def _split(value: str | None) -> list[str] | None:
 def _alignment_name(cfg: Mapping[str, Any]) -> str:
     """The column's alignment as labels name it: ``auto: METHOD`` for an inferred one."""
     if cfg["alignment"] == "auto":
-        return f"auto: {cfg.get('train', {}).get('infer_method', 'latent')}"
+        return f"auto: {cfg.get('train', {}).get('infer_method', 'transfer')}"
     return cfg["alignment"]
 
 

@@ -1,0 +1,94 @@
+"""Probing a run's trained policy: deterministic episodes of every task, with its own ID or with
+another task's, from the newest checkpoint of the run's directory.
+
+Each domain's episodes start from resets of its own (seeded by the run's seed, the domain's
+index and the episode), never shared with another domain: a shared start would be a hidden
+correspondence between the domains that a real pair of domains does not have.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from salctl.config import RunConfig
+from salctl.errors import SalctlError
+from salctl.evaluation import open_envs, seed_of, task_units
+from salctl.plan import DomainSpec, plan_run
+
+
+def load_actor(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int]):
+    """The actor of the newest checkpoint in ``run_dir`` on the CPU, and the run's domains."""
+    from salctl.networks import Actor
+    from salctl.training import checkpoints
+
+    ckpts = checkpoints(Path(run_dir))
+    if not ckpts:
+        raise SalctlError(f"{run_dir}: the run has no checkpoint to probe (train at least one epoch)")
+    plan = plan_run(cfg, "cpu", alignment_ids)
+    actor = Actor(plan.domains, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(0))
+    state = torch.load(ckpts[-1], map_location="cpu", weights_only=False)
+    actor.load_state_dict(state["learner"]["actor"])
+    actor.requires_grad_(False)
+    return actor, list(plan.domains), ckpts[-1].name
+
+
+def rollouts(actor, specs: list[DomainSpec], d: int, ids: np.ndarray, episodes: int, seed: int,
+             steps: int, envs: dict, keep_trunk: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Deterministic episodes of every task of domain ``d``, task k acting with local ID
+    ``ids[k]``: mean returns ``[n_tasks]`` and, with ``keep_trunk``, the trunk outputs
+    ``[n_tasks, episodes * steps, width]`` (rows: episode, then step)."""
+    spec = specs[d]
+    n = spec.n_tasks
+    ret = np.zeros(n)
+    trunk = []
+    ids_t = torch.as_tensor(np.asarray(ids, np.int64))
+    for e in range(episodes):
+        obs = np.stack([envs[(d, k)].reset(seed=seed_of(seed, 7, d, e))[0] for k in range(n)])
+        for _ in range(steps):
+            with torch.no_grad():
+                (out,), _, hs = actor.forward_with_latents(
+                    [(spec.name, torch.as_tensor(obs, dtype=torch.float32), ids_t)])
+            if keep_trunk:
+                trunk.append(hs[0].numpy())
+            act = torch.tanh(out[0]).numpy()
+            for k in range(n):
+                o, r, term, trunc, _ = envs[(d, k)].step(act[k])
+                ret[k] += r
+                obs[k] = o
+    return ret / episodes, (np.stack(trunk, 1) if keep_trunk else None)
+
+
+def probe(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int], *, trunk: bool,
+          transfer: bool, episodes: int) -> dict:
+    """What the latent and transfer methods need: per domain, the trunk outputs of each task's
+    own episodes (``trunk``), and the ID-swap return matrix ``T[i, k]`` = mean return in task
+    k's environment acting with task i's ID (``transfer``)."""
+    actor, specs, name = load_actor(run_dir, cfg, alignment_ids)
+    steps = cfg.train.max_episode_steps
+    envs = open_envs(specs, task_units(specs, 1), cfg.seed, steps)
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)  # small passes: see salctl.evaluation
+    try:
+        out = {"checkpoint": name, "specs": specs, "trunk": {}, "transfer": {}}
+        for d, spec in enumerate(specs):
+            n = spec.n_tasks
+            own = np.arange(n)
+            if trunk:
+                _, h = rollouts(actor, specs, d, own, episodes, cfg.seed, steps, envs, True)
+                out["trunk"][spec.name] = h
+            if transfer:
+                t = np.zeros((n, n))
+                for shift in range(n):  # task k acts with ID (k + shift) mod n
+                    ids = (own + shift) % n
+                    ret, _ = rollouts(actor, specs, d, ids, episodes, cfg.seed, steps, envs, False)
+                    t[ids, own] = ret
+                out["transfer"][spec.name] = t
+        return out
+    finally:
+        torch.set_num_threads(before)
+        for env in envs.values():
+            env.close()
