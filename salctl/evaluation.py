@@ -24,7 +24,6 @@ environments of few tasks.
 from __future__ import annotations
 
 import contextlib
-import multiprocessing as mp
 import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from salctl.errors import SalctlError
 from salctl.plan import DomainSpec
+from salctl.workers import WorkerPool
 
 __all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "episode_seed", "seed_of",
            "evaluate_units", "task_units"]
@@ -269,34 +268,11 @@ class ParallelEvaluator:
                  workers: int):
         self.shares = deal_units(recipe.specs, episodes, workers)
         self.workers = len(self.shares)
-        ctx = mp.get_context("forkserver")
-        self._conns, self._procs = [], []
-        for units in self.shares:
-            parent, child = ctx.Pipe()
-            p = ctx.Process(target=_worker, args=(child, recipe, units, seed, max_episode_steps),
-                            daemon=True)
-            p.start()
-            child.close()
-            self._conns.append(parent)
-            self._procs.append(p)
+        self._pool = WorkerPool(_worker, [(recipe, u, seed, max_episode_steps) for u in self.shares],
+                                "evaluation")
         self.pending: EvalSchedule | None = None
         """The schedule of the evaluation submitted and not yet collected."""
-        self._replies()
-
-    def _replies(self) -> list:
-        out, errors = [], []
-        for conn, proc in zip(self._conns, self._procs, strict=True):
-            try:
-                status, msg = conn.recv()
-            except EOFError:
-                status, msg = "error", f"evaluation worker {proc.pid} died (exit {proc.exitcode})"
-            if status == "error":
-                errors.append(msg)
-            out.append(msg)
-        if errors:
-            self.close()
-            raise SalctlError(f"evaluation worker failed: {errors[0].splitlines()[0]}")
-        return out
+        self._pool.replies()
 
     def submit(self, weights: dict[str, torch.Tensor], sched: EvalSchedule) -> None:
         """Start evaluating ``weights`` (an actor state dict) as ``sched`` says; returns at once."""
@@ -305,8 +281,7 @@ class ParallelEvaluator:
         # As numpy copies: a tensor would travel as a handle to shared memory (torch's
         # reductions for multiprocessing), and the workers would see the training move it.
         frozen = {k: v.detach().cpu().numpy().copy() for k, v in weights.items()}
-        for conn in self._conns:
-            conn.send(("eval", (frozen, sched)))
+        self._pool.send("eval", (frozen, sched))
         self.pending = sched
 
     def collect(self) -> EvalResult:
@@ -314,18 +289,11 @@ class ParallelEvaluator:
         if self.pending is None:
             raise RuntimeError("collect called with no evaluation submitted")
         out = EvalResult({}, {}, {})
-        for part in self._replies():
+        for part in self._pool.replies():
             out.merge(part)
         self.pending = None
         return out
 
     def close(self) -> None:
-        for conn in self._conns:
-            with contextlib.suppress(BrokenPipeError, OSError):  # a worker already gone
-                conn.send(("close", None))
-        for p in self._procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.kill()
-        self._conns, self._procs = [], []
+        self._pool.close()
         self.pending = None

@@ -15,8 +15,6 @@ domain (the kitchen's steps cost about five Meta-World ones).
 
 from __future__ import annotations
 
-import contextlib
-import multiprocessing as mp
 import traceback
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -25,7 +23,7 @@ from multiprocessing import shared_memory
 import numpy as np
 
 from salctl.envs.vector import VecStep
-from salctl.errors import SalctlError
+from salctl.workers import WorkerPool
 
 __all__ = ["ParallelCollector"]
 
@@ -136,41 +134,16 @@ class ParallelCollector:
             self._layouts.append(_Layout(name, tuple(domains[name]), obs_dim, action_dim,
                                          {k: b.name for k, b in blocks.items()}))
         self._views = [_views(lay, s) for lay, s in zip(self._layouts, self._shms, strict=True)]
-        ctx = mp.get_context("forkserver")
-        self._conns, self._procs = [], []
-        for w in range(self.workers):
-            parent, child = ctx.Pipe()
-            mine = pairs[w::self.workers]
-            p = ctx.Process(target=_worker, args=(child, self._layouts, mine, seed,
-                                                  max_episode_steps), daemon=True)
-            p.start()
-            child.close()
-            self._conns.append(parent)
-            self._procs.append(p)
+        self._pool = WorkerPool(
+            _worker, [(self._layouts, pairs[w::self.workers], seed, max_episode_steps)
+                      for w in range(self.workers)], "collector")
         self._pending = False
-        self._collect()
-
-    def _collect(self) -> None:
-        errors = []
-        for conn, proc in zip(self._conns, self._procs, strict=True):
-            try:
-                status, msg = conn.recv()
-            except EOFError:
-                status, msg = "error", f"collector worker {proc.pid} died (exit {proc.exitcode})"
-            if status == "error":
-                errors.append(msg)
-        if errors:
-            self.close()
-            raise SalctlError(f"environment worker failed: {errors[0].splitlines()[0]}")
-
-    def _send(self, cmd: str, arg=None) -> None:
-        for conn in self._conns:
-            conn.send((cmd, arg))
+        self._pool.replies()
 
     def reset(self, seeds: Mapping[str, int], options: dict | None = None) -> dict[str, np.ndarray]:
         """Reset every task of each domain with that domain's seed; observations by domain."""
-        self._send("reset", ([int(seeds[d]) for d in self.domains], options))
-        self._collect()
+        self._pool.send("reset", ([int(seeds[d]) for d in self.domains], options))
+        self._pool.replies()
         return {d: v["obs"].copy() for d, v in zip(self.domains, self._views, strict=True)}
 
     def step_async(self, actions: Mapping[str, np.ndarray]) -> None:
@@ -179,12 +152,12 @@ class ParallelCollector:
             raise RuntimeError("step_async called twice without step_wait")
         for d, v in zip(self.domains, self._views, strict=True):
             v["action"][:] = actions[d]
-        self._send("step")
+        self._pool.send("step")
         self._pending = True
 
     def step_wait(self) -> dict[str, VecStep]:
         """The step started by `step_async`, by domain (fresh arrays)."""
-        self._collect()
+        self._pool.replies()
         self._pending = False
         return {
             d: VecStep(v["obs"].copy(), v["next_obs"].copy(), v["reward"].copy(),
@@ -193,14 +166,7 @@ class ParallelCollector:
         }
 
     def close(self) -> None:
-        for conn in self._conns:
-            with contextlib.suppress(BrokenPipeError, OSError):  # a worker already gone
-                conn.send(("close", None))
-        for p in self._procs:
-            p.join(timeout=5)
-            if p.is_alive():
-                p.kill()
-        self._conns, self._procs = [], []
+        self._pool.close()
         self._views = []
         for blocks in self._shms:
             for b in blocks.values():

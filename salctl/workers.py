@@ -1,0 +1,68 @@
+"""A few worker processes talking to the parent through pipes: the plumbing the parallel
+collector (`salctl.envs.collector`) and the parallel evaluator (`salctl.evaluation`) share.
+
+Workers start in the ``forkserver`` context (a forked child would inherit the parent's torch
+threads). Each worker's target takes its end of the pipe first; it answers every command with
+``("ok", value)`` or ``("error", text)`` and ends on ``("close", None)``. A worker that dies
+reads as an error naming its exit code; any error closes the pool and raises one
+`SalctlError` line.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+from collections.abc import Callable, Sequence
+
+from salctl.errors import SalctlError
+
+
+class WorkerPool:
+    """``len(args)`` processes running ``target(conn, *args[i])``; ``what`` names them in errors."""
+
+    def __init__(self, target: Callable, args: Sequence[tuple], what: str):
+        self.what = what
+        ctx = mp.get_context("forkserver")
+        self._conns, self._procs = [], []
+        for a in args:
+            parent, child = ctx.Pipe()
+            p = ctx.Process(target=target, args=(child, *a), daemon=True)
+            p.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(p)
+
+    def __len__(self) -> int:
+        return len(self._procs)
+
+    def send(self, cmd: str, arg=None) -> None:
+        """The same command to every worker."""
+        for conn in self._conns:
+            conn.send((cmd, arg))
+
+    def replies(self) -> list:
+        """Every worker's answer, in order; an error (or a dead worker) closes the pool and
+        raises."""
+        out, errors = [], []
+        for conn, proc in zip(self._conns, self._procs, strict=True):
+            try:
+                status, msg = conn.recv()
+            except EOFError:
+                status, msg = "error", f"{self.what} worker {proc.pid} died (exit {proc.exitcode})"
+            if status == "error":
+                errors.append(msg)
+            out.append(msg)
+        if errors:
+            self.close()
+            raise SalctlError(f"{self.what} worker failed: {errors[0].splitlines()[0]}")
+        return out
+
+    def close(self) -> None:
+        for conn in self._conns:
+            with contextlib.suppress(BrokenPipeError, OSError):  # a worker already gone
+                conn.send(("close", None))
+        for p in self._procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+        self._conns, self._procs = [], []
