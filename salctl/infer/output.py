@@ -11,6 +11,11 @@ from salctl.alignments import dump_alignment
 from salctl.infer.matching import Pair, ids_from_groups
 
 
+def _sig(v: float) -> float:
+    """Six significant digits (TAG's affinities are of order 1e-7)."""
+    return float(f"{float(v):.6g}")
+
+
 def inferred_yaml(name: str, method: str, run_id: str, tasks: Sequence[str], matrix: np.ndarray,
                   groups: Sequence[Sequence[str]], pairs: Sequence[Pair], threshold: float,
                   detail: dict) -> str:
@@ -29,10 +34,10 @@ def inferred_yaml(name: str, method: str, run_id: str, tasks: Sequence[str], mat
             "run": run_id,
             "threshold": float(threshold),
             **detail,
-            "pairs": [{"tasks": [p.a, p.b], "affinity": round(p.affinity, 6),
+            "pairs": [{"tasks": [p.a, p.b], "affinity": _sig(p.affinity),
                        "z": round(p.z, 3)} for p in pairs],
             "tasks": list(tasks),
-            "matrix": [[round(float(v), 6) for v in row] for row in np.asarray(matrix)],
+            "matrix": [[_sig(v) for v in row] for row in np.asarray(matrix)],
         }
     }
     return head + yaml.safe_dump(evidence, sort_keys=False, width=100, default_flow_style=None)
