@@ -138,10 +138,10 @@ def _act_row(actor, spec: DomainSpec, obs: np.ndarray, task_index: int,
 
 @contextlib.contextmanager
 def _one_thread(actor):
-    """One torch thread for one-row passes on a CPU: more gain nothing there, and any other busy
-    process (a worker, a simulator) makes their barrier wait dozens of times slower than the pass
-    (bench/loop.py --eval-projection measured 34 ms instead of 0.55 ms with 2 threads beside one
-    busy process on 2 cores)."""
+    """One torch thread for one-row passes on a CPU: more gain nothing there, and beside any
+    other busy process (a worker, a simulator) their barrier waits cost many times the pass
+    (on a 2-core machine with one other busy process, a one-row pass of the paper's actor took
+    34 ms with 2 threads and 0.55 ms with 1)."""
     if next(actor.parameters()).device.type != "cpu":
         yield
         return
