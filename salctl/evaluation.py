@@ -24,7 +24,6 @@ environments of few tasks.
 from __future__ import annotations
 
 import contextlib
-import traceback
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -32,7 +31,8 @@ import numpy as np
 import torch
 
 from salctl.plan import DomainSpec
-from salctl.workers import WorkerPool
+from salctl.sac import _squash
+from salctl.workers import WorkerPool, report_failure, serve
 
 __all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "episode_seed", "seed_of",
            "evaluate_units", "task_units"]
@@ -124,11 +124,8 @@ def deal_units(specs: Sequence[DomainSpec], episodes: int, workers: int) -> list
 
 
 def _act_row(actor, spec: DomainSpec, obs: np.ndarray, task_index: int,
-             eps: torch.Tensor | None) -> np.ndarray:
+             eps: torch.Tensor | None, dev: torch.device) -> np.ndarray:
     """The action of one observation: ``tanh(mean)``, or the tanh-Gaussian action of ``eps``."""
-    from salctl.sac import _squash
-
-    dev = next(actor.parameters()).device
     obs_t = torch.as_tensor(np.asarray(obs, np.float32).reshape(1, -1), device=dev)
     task_t = torch.tensor([task_index], device=dev)
     ((mean, log_std),) = actor([(spec.name, obs_t, task_t)])
@@ -163,6 +160,7 @@ def evaluate_units(actor, specs: Sequence[DomainSpec], units: Sequence[Unit], en
 
 def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
     out = EvalResult({}, {}, {})
+    dev = next(actor.parameters()).device
     for u in units:
         spec = specs[u.domain_index]
         key = spec.task_keys[u.task_index]
@@ -185,7 +183,7 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
                     kept.append(np.asarray(obs, np.float64).copy())
                 eps = None if gen is None else torch.randn((1, spec.action_dim), generator=gen)
                 with torch.no_grad():
-                    act = _act_row(actor, spec, obs, u.task_index, eps)
+                    act = _act_row(actor, spec, obs, u.task_index, eps, dev)
                 obs, reward, terminated, truncated, info = env.step(act)
                 if live:
                     ret += float(reward)
@@ -242,20 +240,19 @@ def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int,
         actor.eval()
         envs = open_envs(recipe.specs, units, seed, max_episode_steps)
         offsets = np.cumsum([0, *(s.n_tasks for s in recipe.specs)]).tolist()
-        conn.send(("ready", None))
-        while True:
-            cmd, arg = conn.recv()
-            if cmd == "close":
-                break
-            try:
-                weights, sched = arg
-                actor.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
-                conn.send(("ok", evaluate_units(actor, recipe.specs, units, envs, sched, offsets)))
-            except Exception as e:  # reported to the parent, which raises it there
-                conn.send(("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
     except Exception as e:
-        with contextlib.suppress(Exception):
-            conn.send(("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
+        report_failure(conn, e)
+        for env in envs.values():
+            env.close()
+        return
+
+    def handle(cmd, arg) -> EvalResult:
+        weights, sched = arg
+        actor.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
+        return evaluate_units(actor, recipe.specs, units, envs, sched, offsets)
+
+    try:
+        serve(conn, handle)
     finally:
         for env in envs.values():
             env.close()

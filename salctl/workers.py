@@ -12,9 +12,34 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import traceback
 from collections.abc import Callable, Sequence
 
 from salctl.errors import SalctlError
+
+
+def _error(e: BaseException) -> tuple[str, str]:
+    return "error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"
+
+
+def serve(conn, handle: Callable) -> None:
+    """A worker's side: say ready, then answer every command with ``handle(cmd, arg)``'s value
+    (an exception reported to the parent, which raises it there) until ``close``."""
+    conn.send(("ready", None))
+    while True:
+        cmd, arg = conn.recv()
+        if cmd == "close":
+            return
+        try:
+            conn.send(("ok", handle(cmd, arg)))
+        except Exception as e:
+            conn.send(_error(e))
+
+
+def report_failure(conn, e: BaseException) -> None:
+    """Tell the parent a worker could not start (it may already be gone)."""
+    with contextlib.suppress(Exception):
+        conn.send(_error(e))
 
 
 class WorkerPool:

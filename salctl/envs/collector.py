@@ -15,7 +15,6 @@ domain (the kitchen's steps cost about five Meta-World ones).
 
 from __future__ import annotations
 
-import traceback
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from multiprocessing import shared_memory
@@ -23,7 +22,7 @@ from multiprocessing import shared_memory
 import numpy as np
 
 from salctl.envs.vector import VecStep
-from salctl.workers import WorkerPool
+from salctl.workers import WorkerPool, serve
 
 __all__ = ["ParallelCollector"]
 
@@ -71,31 +70,25 @@ def _worker(conn, layouts: list[_Layout], mine: list[tuple[int, int]], seed: int
     views = [_views(lay, s) for lay, s in zip(layouts, shms, strict=True)]
     envs = {(d, i): make_env(layouts[d].domain, layouts[d].tasks[i], seed, max_episode_steps)
             for d, i in mine}
+    def handle(cmd, arg) -> None:
+        if cmd == "reset":
+            seeds, options = arg
+            for (d, i), env in envs.items():
+                obs, _ = env.reset(seed=seeds[d], options=options)
+                views[d]["obs"][i] = obs
+        elif cmd == "step":
+            for (d, i), env in envs.items():
+                v = views[d]
+                obs, r, term, trunc, info = env.step(v["action"][i])
+                v["reward"][i], v["terminated"][i], v["truncated"][i] = r, term, trunc
+                v["success"][i] = info["success"]
+                v["next_obs"][i] = obs
+                if term or trunc:
+                    obs, _ = env.reset()
+                v["obs"][i] = obs
+
     try:
-        conn.send(("ready", None))
-        while True:
-            cmd, arg = conn.recv()
-            if cmd == "close":
-                break
-            try:
-                if cmd == "reset":
-                    seeds, options = arg
-                    for (d, i), env in envs.items():
-                        obs, _ = env.reset(seed=seeds[d], options=options)
-                        views[d]["obs"][i] = obs
-                elif cmd == "step":
-                    for (d, i), env in envs.items():
-                        v = views[d]
-                        obs, r, term, trunc, info = env.step(v["action"][i])
-                        v["reward"][i], v["terminated"][i], v["truncated"][i] = r, term, trunc
-                        v["success"][i] = info["success"]
-                        v["next_obs"][i] = obs
-                        if term or trunc:
-                            obs, _ = env.reset()
-                        v["obs"][i] = obs
-                conn.send(("ok", None))
-            except Exception as e:  # reported to the parent, which raises it there
-                conn.send(("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
+        serve(conn, handle)
     finally:
         for env in envs.values():
             env.close()

@@ -47,12 +47,9 @@ def check_unique(run_id: str, alignment: str, ids: dict[str, int]) -> None:
 def infer_from_run(db, run_id: str, method: str, threshold: float) -> Inferred:
     """Infer an alignment from a stored run (see `salctl.infer.methods`); writes nothing."""
     from salctl.config import RunConfig
-    from salctl.errors import SalctlError
     from salctl.infer.matching import match, pairs_of
-    from salctl.infer.methods import METHODS, evidence
+    from salctl.infer.methods import evidence
 
-    if method not in METHODS:
-        raise SalctlError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     row = db.get_run(run_id)
     check_unique(run_id, row["config"].get("alignment", ""), row["alignment_ids"])
     ev = evidence(method, artifacts=db.artifacts(run_id), run_dir=row["run_dir"],

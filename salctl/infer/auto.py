@@ -59,7 +59,7 @@ def calibrate(cfg: RunConfig, device: str, run_dir: Path, run_id: str,
     trainer = Trainer(plan, cdir)
     if trainer.resume(notice) is not None and trainer.epoch < calib.train.epochs:
         notice(f"resuming the calibration of run {run_id} at epoch {trainer.epoch}")
-    if trainer.epoch < calib.train.epochs or trainer.recorded_epoch < calib.train.epochs:
+    if trainer.recorded_epoch < calib.train.epochs:
         notice(f"calibrating run {run_id}: {calib.train.epochs} epoch(s) with unique IDs")
         trainer.run(on_artifact=lambda *a: None)
     t = cfg.train
