@@ -450,7 +450,8 @@ class Trainer:
                 self.learner.actor, self.specs, task_units(self.specs, sched.episodes),
                 self._eval_envs, sched, offsets,
             )
-        self._timings()["evaluation"] += time.perf_counter() - t0
+        self._pending["eval_s"] = time.perf_counter() - t0
+        self._timings()["evaluation"] += self._pending["eval_s"]
 
     def _finish(self, on_epoch, on_artifact, on_progress) -> EpochRecord:
         """Wait for the pending epoch's evaluation, save its latents (first and last epoch),
@@ -489,7 +490,8 @@ class Trainer:
             epoch=epoch,
             env_steps=part["env_steps"] * len(self.task_keys),
             gradient_steps=part["gradient_steps"],
-            wall_time_s=part["train_s"] + (t1 - t0),
+            # Training, the evaluation where it ran here (`_submit`), and any wait for it.
+            wall_time_s=part["train_s"] + part.get("eval_s", 0.0) + (t1 - t0),
             shares=part["shares"],
             tasks=tasks,
             stats=part["stats"],

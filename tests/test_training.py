@@ -76,6 +76,26 @@ def test_counters_and_records(tmp_path):
     assert len(checkpoints(tmp_path / "a")) == 2  # newest and one to fall back on
 
 
+def test_an_epochs_wall_time_includes_its_inline_evaluation(tmp_path, monkeypatch):
+    """``wall_time_s`` is training plus the evaluation run in the training process: an
+    evaluation made to take 0.3 s shows in every epoch's record."""
+    import time
+
+    import salctl.training as training
+
+    real = training.evaluate_units
+
+    def slow(*a, **k):
+        time.sleep(0.3)
+        return real(*a, **k)
+
+    monkeypatch.setattr(training, "evaluate_units", slow)
+    trainer, records, _ = run(toy_config(), tmp_path, "a")
+    for rec, tm in zip(records, trainer.epoch_timings, strict=True):
+        assert tm["evaluation"] >= 0.3
+        assert rec.wall_time_s >= tm["evaluation"]
+
+
 def test_same_seed_same_metrics_and_other_seed_differs(tmp_path):
     _, a, _ = run(toy_config(), tmp_path, "a")
     _, b, _ = run(toy_config(), tmp_path, "b")
