@@ -16,10 +16,12 @@ the ``inline`` and the ``parallel`` collector, one after the other in the same p
   per-domain steps) on all twenty tasks, on short epochs (``--paper-steps`` vector steps, one
   500-step evaluation episode per task, a 10k replay capacity).
 
-``--loop old|new|both`` picks what "inline" and "parallel" mean: ``collector`` compares the
-collectors alone; ``both`` (default) also moves the evaluation to worker processes in the
-parallel row (``train.evaluator: parallel``, overlapped with the next epoch), so the rows are
-the old loop and the new one. With the evaluation overlapped, its row is the time the loop
+Every collector of ``train.collector`` is measured (``--collector`` picks some): ``inline``, the
+old loop; ``parallel``, the simulators in workers while the learner acts and updates;
+``decoupled``, the workers acting too. ``--loop collector`` compares the collectors alone;
+``both`` (default) also moves the evaluation to worker processes in the non-inline rows
+(``train.evaluator: parallel``, overlapped with the next epoch), so the rows are the old loop
+and the new ones. A last table gives each row's speed-up over ``inline``. With the evaluation overlapped, its row is the time the loop
 waited for it.
 
 ``--eval-projection`` measures, on the paper's networks and all twenty tasks, what one
@@ -29,8 +31,11 @@ this machine's workers; then it projects the paper preset's schedule (40 evaluat
 episodes per task, up to 500 steps each) onto ``--cores`` worker processes, with the training
 epoch taking ``--train-epoch-s`` (default: the 3-hour goal's share, 10,800 s / 40).
 
-A measurement, printed; not a test. The last epoch of each setup is reported (the first
-includes warm-up without gradient steps).
+A measurement, printed; not a test. With three or more epochs (the default) the one before the
+last is reported, a steady state: the first includes warm-up without gradient steps, and only
+the last waits for its own overlapped evaluation with no epoch to hide it behind. An epoch's
+time is its record's ``wall_time_s`` (training, the evaluation or the wait for it) plus the
+database write and the checkpoint.
 """
 
 from __future__ import annotations
@@ -44,7 +49,7 @@ from pathlib import Path
 
 from salctl.db import ResultsDB
 from salctl.launch import create_run
-from salctl.plan import plan_run
+from salctl.plan import COLLECTORS, plan_run
 from salctl.presets import PRESETS, make_config
 from salctl.training import PHASES, Trainer
 
@@ -65,7 +70,7 @@ def setups(args) -> dict:
 
 
 def measure(name: str, cfg, device: str, collector: str, loop: str = "both") -> dict:
-    evaluator = "parallel" if collector == "parallel" and loop == "both" else "inline"
+    evaluator = "parallel" if collector != "inline" and loop == "both" else "inline"
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(
         cfg.train, collector=collector, evaluator=evaluator))
     with tempfile.TemporaryDirectory() as tmp:
@@ -76,16 +81,17 @@ def measure(name: str, cfg, device: str, collector: str, loop: str = "both") -> 
             start = time.perf_counter()
             records = trainer.run(on_epoch=lambda rec: store.record_epoch(run_id, rec))
             total = time.perf_counter() - start
-    last = trainer.epoch_timings[-1]
-    epoch_s = records[-1].wall_time_s + last["database"] + last["checkpoint"]
+    k = -2 if len(records) >= 3 else -1  # a steady-state epoch (see the module docstring)
+    last = trainer.epoch_timings[k]
+    epoch_s = records[k].wall_time_s + last["database"] + last["checkpoint"]
     t = cfg.train
     return {
         "setup": name, "collector": collector, "evaluator": evaluator, "device": trainer.device,
         "tasks": len(plan.task_keys),
         "vector_steps_per_epoch": t.steps_per_epoch, "eval_episodes": t.eval_episodes,
-        "gradient_steps_last_epoch": records[-1].gradient_steps - records[-2].gradient_steps
-        if len(records) > 1 else records[-1].gradient_steps,
-        "epoch_s": epoch_s, "phases_s": last, "run_s": total,
+        "gradient_steps_last_epoch": records[k].gradient_steps - records[k - 1].gradient_steps
+        if len(records) > 1 else records[k].gradient_steps,
+        "epoch": records[k].epoch, "epoch_s": epoch_s, "phases_s": last, "run_s": total,
     }
 
 
@@ -182,12 +188,34 @@ def print_projection(p: dict) -> None:
     print(f"| {p['cores']} workers, overlapped with the next epoch | {p['share_parallel_overlapped']:.1%} |")
 
 
+def print_repeats(runs: list[list[dict]]) -> None:
+    """Mean and spread of each row's epoch time, and of its speed-up over ``inline`` within
+    the same repetition, over the interleaved repetitions."""
+    import statistics as st
+
+    def spread(xs: list[float]) -> str:
+        sd = st.stdev(xs) if len(xs) > 1 else 0.0
+        return f"{st.mean(xs):.2f} ± {sd:.2f} (min {min(xs):.2f}, max {max(xs):.2f})"
+
+    print(f"\n{len(runs)} repetitions, interleaved (mean ± standard deviation):")
+    print("| setup | collector | evaluator | epoch s | speed-up over inline | each run |")
+    print("|---|---|---|---:|---:|---|")
+    for j, r in enumerate(runs[0]):
+        secs = [run[j]["epoch_s"] for run in runs]
+        base = [next((x["epoch_s"] for x in run if x["setup"] == r["setup"]
+                      and x["collector"] == "inline"), float("nan")) for run in runs]
+        ups = [b / s for b, s in zip(base, secs, strict=True)]
+        each = ", ".join(f"{u:.2f}x" for u in ups)
+        print(f"| {r['setup']} | {r['collector']} | {r['evaluator']} | {spread(secs)} | "
+              f"{spread(ups)} | {each} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=("mini", "cpu", "paper"))
-    ap.add_argument("--collector", choices=("inline", "parallel"), action="append",
-                    help="collectors to measure (default both)")
-    ap.add_argument("--epochs", type=int, default=2)
+    ap.add_argument("--collector", choices=COLLECTORS, action="append",
+                    help="collectors to measure (default all three)")
+    ap.add_argument("--epochs", type=int, default=3)
     ap.add_argument("--steps", type=int, default=300, help="mini and cpu setups: vector steps per epoch")
     ap.add_argument("--paper-steps", type=int, default=20, help="paper setup: vector steps")
     ap.add_argument("--device", default="cpu")
@@ -198,22 +226,29 @@ def main() -> None:
     ap.add_argument("--train-epoch-s", type=float, default=10_800 / 40,
                     help="projection: wall time of one paper epoch's training")
     ap.add_argument("--proj-steps", type=int, default=100, help="projection: steps measured per task")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="measure every row this many times, interleaved; print mean and spread")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if args.eval_projection:
         p = eval_projection(args)
         print(json.dumps(p, indent=2)) if args.json else print_projection(p)
         return
-    rows = [measure(n, c, args.device, k, args.loop) for n, c in setups(args).items()
-            if args.only in (None, n) for k in (args.collector or ("inline", "parallel"))]
+    todo = [(n, c, k) for n, c in setups(args).items() if args.only in (None, n)
+            for k in (args.collector or COLLECTORS)]
+    runs = [[measure(n, c, args.device, k, args.loop) for n, c, k in todo]
+            for _ in range(args.repeat)]
+    rows = runs[-1]
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(runs if args.repeat > 1 else rows, indent=2))
         return
+    if args.repeat > 1:
+        print_repeats(runs)
     for r in rows:
         print(f"\n{r['setup']} (collector {r['collector']}, evaluator {r['evaluator']}): {r['tasks']} tasks on {r['device']}, "
               f"{r['vector_steps_per_epoch']} "
               f"vector steps and {r['gradient_steps_last_epoch']} gradient steps, "
-              f"{r['eval_episodes']} evaluation episode(s) per task; last epoch {r['epoch_s']:.1f} s")
+              f"{r['eval_episodes']} evaluation episode(s) per task; epoch {r['epoch']} {r['epoch_s']:.1f} s")
         print("| phase | s per epoch | share |")
         print("|---|---:|---:|")
         other = r["epoch_s"] - sum(r["phases_s"].values())
@@ -221,6 +256,13 @@ def main() -> None:
             v = r["phases_s"][p]
             print(f"| {p} | {v:.2f} | {v / r['epoch_s']:.0%} |")
         print(f"| other (bookkeeping, resets) | {other:.2f} | {other / r['epoch_s']:.0%} |")
+    base = {r["setup"]: r["epoch_s"] for r in rows if r["collector"] == "inline"}
+    if base:
+        print("\n| setup | collector | evaluator | epoch s | speed-up over inline |")
+        print("|---|---|---|---:|---:|")
+        for r in rows:
+            up = base[r["setup"]] / r["epoch_s"] if r["setup"] in base else float("nan")
+            print(f"| {r['setup']} | {r['collector']} | {r['evaluator']} | {r['epoch_s']:.2f} | {up:.2f}x |")
 
 
 if __name__ == "__main__":

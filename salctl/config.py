@@ -114,10 +114,14 @@ class TrainConfig:
     collector: str = "inline"
     """``inline``: the loop steps the simulators, then takes its gradient steps; ``parallel``:
     every task of every domain steps in ``workers`` processes (shared memory) while the learner
-    takes the step's gradient steps on the transitions up to the previous step. Both are
-    deterministic for a seed and resume exactly; they are different runs (docs/protocol.md)."""
+    takes the step's gradient steps on the transitions up to the previous step; ``decoupled``:
+    the same, and the workers act too, each with CPU copies of the policy the learner
+    publishes for every step (salctl/envs/decoupled.py). All are deterministic for a seed (and,
+    for ``decoupled``, a worker count) and resume exactly; they are different runs
+    (docs/protocol.md)."""
     workers: int = 0
-    """``collector: parallel``: worker processes (0: one per core of this machine)."""
+    """``collector: parallel`` or ``decoupled``: worker processes (0: one per core of this
+    machine)."""
     evaluator: str = "inline"
     """``inline``: each epoch's evaluation runs in the training process; ``parallel``: in
     ``eval_workers`` processes on a snapshot of the policy. An evaluation's result depends only

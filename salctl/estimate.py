@@ -6,10 +6,13 @@ of the two kept checkpoints, `salctl.checkpoints.disk_rows_bound`, plus two lear
 Adam moments included) and the evaluation episodes. Times come from a few
 seconds of calibration on this machine: vector steps of every domain's tasks with random
 actions, acting on them, and gradient steps of the run's learner at its batch on random data.
-The wall-time estimate is their sum over the run's schedule, run serially as the loop runs
-today: every vector step steps all domains and acts, every vector step after warm-up takes
-``updates_per_step`` gradient steps, and every evaluation runs ``eval_episodes`` whole
-episodes of every task (an upper bound: episodes that succeed end early). With the
+The wall-time estimate is their sum over the run's schedule: every vector step steps all domains
+and acts, every vector step after warm-up takes ``updates_per_step`` gradient steps, and every
+evaluation runs ``eval_episodes`` whole episodes of every task (an upper bound: episodes that
+succeed end early). With the ``inline`` collector all of it is serial; with ``parallel`` or
+``decoupled`` a vector step's simulation is shared by the workers (at most one per core) and
+overlaps the gradient steps, a step taking the longest of the two, or of their sum over the
+cores where the processes outnumber them. With the
 ``parallel`` evaluator the evaluation is shared by its workers (at most one per core), and
 overlapped with the next epoch only the part longer than an epoch's training, and the last
 evaluation, count.
@@ -103,6 +106,17 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
     updating = max(0, vector_steps - max(t.warmup_steps - 1, 0))
     gradient_steps = updating * t.updates_per_step
     train_s = vector_steps * (step_s + act_s) + gradient_steps * update_s
+    if t.collector != "inline":
+        import os
+
+        cores = os.cpu_count() or 1
+        workers = max(1, min(t.workers or cores, len(plan.task_keys)))
+        sim = step_s + act_s  # one vector step of every task, serially
+        upd = t.updates_per_step * update_s
+        # The simulators share the workers; the learner's update overlaps them, and where the
+        # processes outnumber the cores they share those too.
+        busy = max(sim / min(workers, cores), upd, (sim + upd) / cores)
+        train_s = (vector_steps - updating) * sim / min(workers, cores) + updating * busy
     eval_s = t.epochs * t.eval_episodes * t.max_episode_steps * (step_s + act_s)
     if t.evaluator == "parallel":
         import os

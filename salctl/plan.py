@@ -31,7 +31,7 @@ __all__ = [
 
 EVAL_GOALS = ("cycle", "random")
 """Values of ``train.eval_goals``."""
-COLLECTORS = ("inline", "parallel")
+COLLECTORS = ("inline", "parallel", "decoupled")
 """Values of ``train.collector``."""
 EVALUATORS = ("inline", "parallel")
 """Values of ``train.evaluator``."""

@@ -142,15 +142,23 @@ class Trainer:
         if self._envs or self._collector is not None:
             return
         t = self.cfg.train
-        if t.collector == "parallel":
-            from salctl.envs.collector import ParallelCollector
-
+        if t.collector in ("parallel", "decoupled"):
             cores = os.cpu_count() or 1
-            self._collector = ParallelCollector(
-                {s.name: s.tasks for s in self.specs},
-                {s.name: (s.obs_dim, s.action_dim) for s in self.specs},
-                self.cfg.seed, t.max_episode_steps, t.workers or cores,
-            )
+            if t.collector == "parallel":
+                from salctl.envs.collector import ParallelCollector
+
+                self._collector = ParallelCollector(
+                    {s.name: s.tasks for s in self.specs},
+                    {s.name: (s.obs_dim, s.action_dim) for s in self.specs},
+                    self.cfg.seed, t.max_episode_steps, t.workers or cores,
+                )
+            else:
+                from salctl.envs.decoupled import DecoupledCollector
+
+                self._collector = DecoupledCollector(
+                    ActorRecipe(tuple(self.specs), self.num_ids, self.cfg.arch, self.cfg.net),
+                    self.learner.actor, self.cfg.seed, t.max_episode_steps, t.workers or cores,
+                )
             # The workers take the cores: a learner with as many threads again would only
             # make both wait (on 2 cores, 2 threads beside 2 workers quadruple a CPU update).
             threads = max(1, cores - self._collector.workers)
@@ -352,6 +360,8 @@ class Trainer:
         n_tasks = {s.name: s.n_tasks for s in self.specs}
         total_steps = t.epochs * t.steps_per_epoch
         seeds = {s.name: seed_of(cfg.seed, 3, epoch, i) for i, s in enumerate(self.specs)}
+        if t.collector == "decoupled":
+            return self._train_epoch_decoupled(epoch, seeds, start, on_progress)
         if self._collector is not None:
             obs = self._collector.reset(seeds)
         else:
@@ -411,6 +421,12 @@ class Trainer:
                     epoch, t.epochs, step + 1, t.steps_per_epoch,
                     (step + 1) * len(self.task_keys) / el, n_updates / el, None, "train",
                 ))
+        return self._epoch_part(epoch, start, acc)
+
+    def _epoch_part(self, epoch: int, start: float, acc: dict) -> dict:
+        """The trained epoch's record so far (see `_train_epoch`); the epoch counts as done."""
+        t = self.cfg.train
+        domains = [s.name for s in self.specs]
         self.epoch = epoch
         n_updates = acc["updates"]
         samples = dict(zip(self.learner.task_keys, self.learner.samples.tolist(), strict=True))
@@ -424,6 +440,52 @@ class Trainer:
             "samples": {k: int(v) for k, v in samples.items()},
             "affinity": {k: v.copy() for k, v in self._affinity.items()} if t.affinity_every else None,
         }
+
+    def _train_epoch_decoupled(self, epoch: int, seeds: dict, start: float, on_progress) -> dict:
+        """`_train_epoch` with ``train.collector: decoupled`` (`salctl.envs.decoupled`): the
+        workers act and step; the learner stores step t-1, takes step t's gradient steps and
+        publishes the policy of step t+1."""
+        t = self.cfg.train
+        n_tasks = {s.name: s.n_tasks for s in self.specs}
+        total_steps = t.epochs * t.steps_per_epoch
+        clock = time.perf_counter
+        tm = dict.fromkeys(PHASES, 0.0)
+        self.epoch_timings.append(tm)
+        acc = {"stats": {}, "shares": dict.fromkeys(n_tasks, 0.0), "updates": 0}
+        report_every = max(1, t.steps_per_epoch // 50)
+        steps = t.steps_per_epoch
+        warm = min(steps, max(0, t.warmup_steps - self.env_steps))
+        coll = self._collector
+        coll.start(epoch, steps, warm, seeds, self.learner.updates)
+
+        def store(step: int) -> None:
+            t0 = clock()
+            got = coll.take(step)
+            t1 = clock()
+            for d, row in got.items():
+                self.buffers[d].add(*row)
+            tm["env"] += t1 - t0
+            tm["replay_add"] += clock() - t1
+
+        for step in range(steps):
+            if step > 0:
+                store(step - 1)
+            self.env_steps += 1
+            if self.env_steps >= t.warmup_steps and all(b.sizes().min() > 0 for b in self.buffers.values()):
+                self._gradient_steps(epoch, total_steps, n_tasks, acc, tm)
+            if step + 1 < steps:
+                t0 = clock()
+                coll.publish(step + 1, self.learner.updates)
+                tm["act"] += clock() - t0
+            if on_progress is not None and (step + 1) % report_every == 0:
+                el = clock() - start
+                on_progress(Progress(
+                    epoch, t.epochs, step + 1, t.steps_per_epoch,
+                    (step + 1) * len(self.task_keys) / el, acc["updates"] / el, None, "train",
+                ))
+        store(steps - 1)
+        coll.finish()
+        return self._epoch_part(epoch, start, acc)
 
     def _schedule(self, epoch: int) -> EvalSchedule:
         t = self.cfg.train

@@ -65,22 +65,32 @@ class WorkerPool:
         for conn in self._conns:
             conn.send((cmd, arg))
 
+    def _read(self, conn, proc) -> tuple[str, object]:
+        try:
+            return conn.recv()
+        except EOFError:
+            return "error", f"{self.what} worker {proc.pid} died (exit {proc.exitcode})"
+
+    def _fail(self, msg: str):
+        self.close()
+        raise SalctlError(f"{self.what} worker failed: {msg.splitlines()[0]}")
+
     def replies(self) -> list:
         """Every worker's answer, in order; an error (or a dead worker) closes the pool and
         raises."""
-        out, errors = [], []
-        for conn, proc in zip(self._conns, self._procs, strict=True):
-            try:
-                status, msg = conn.recv()
-            except EOFError:
-                status, msg = "error", f"{self.what} worker {proc.pid} died (exit {proc.exitcode})"
-            if status == "error":
-                errors.append(msg)
-            out.append(msg)
+        answers = [self._read(c, p) for c, p in zip(self._conns, self._procs, strict=True)]
+        errors = [msg for status, msg in answers if status == "error"]
         if errors:
-            self.close()
-            raise SalctlError(f"{self.what} worker failed: {errors[0].splitlines()[0]}")
-        return out
+            self._fail(errors[0])
+        return [msg for _, msg in answers]
+
+    def check(self) -> None:
+        """Raise as `replies` would if a worker has died or spoken (mid-task, only an error
+        can come), without waiting for the workers that are still busy."""
+        for conn, proc in zip(self._conns, self._procs, strict=True):
+            if conn.poll() or not proc.is_alive():
+                status, msg = self._read(conn, proc)
+                self._fail(msg if status == "error" else f"answered {status!r} out of turn")
 
     def close(self) -> None:
         for conn in self._conns:

@@ -70,3 +70,36 @@ def test_dry_run_prints_the_estimate_and_writes_nothing(cli, tmp_path, monkeypat
     table = cli("train", "--config", "mini", "--tasks", "mw/reach-v3", "--dry-run",
                 "--db", str(tmp_path / "r.db"), "--device", "cpu")
     assert table.code == 0 and "estimated wall time" in table.out
+
+
+@pytest.mark.sim
+def test_the_estimate_overlaps_simulation_with_updates_in_the_parallel_collectors(monkeypatch):
+    """With every calibrated call taking one second: inline training is serial; ``parallel``
+    and ``decoupled`` share a step's simulation among the workers and overlap the update, and
+    on one core they gain nothing."""
+    import dataclasses
+    import os
+
+    import salctl.estimate as est
+
+    monkeypatch.setattr(est, "_timed", lambda fn, budget_s, least=3: 1.0)
+    base = make_config(PRESETS["mini"], tasks=("mw/reach-v3", "fk/microwave"))
+
+    def training_s(collector: str, cores: int, workers: int = 0) -> float:
+        monkeypatch.setattr(os, "cpu_count", lambda: cores)
+        cfg = dataclasses.replace(base, train=dataclasses.replace(
+            base.train, collector=collector, workers=workers))
+        return est.estimate(plan_run(cfg, "cpu"), budget_s=0.0)["wall_time_s"]["training"]
+
+    t = base.train
+    steps = t.epochs * t.steps_per_epoch
+    updating = steps - (t.warmup_steps - 1)
+    # Two domains: a vector step is 2 s of simulation and 2 s of acting, an update 1 s.
+    assert training_s("inline", 2) == steps * 4.0 + updating * t.updates_per_step * 1.0
+    for collector in ("parallel", "decoupled"):
+        assert training_s(collector, 1) == training_s("inline", 1)
+        two = training_s(collector, 2)
+        assert two == (steps - updating) * 2.0 + updating * max(2.0, t.updates_per_step * 1.0,
+                                                                  (4.0 + t.updates_per_step) / 2)
+        assert training_s(collector, 16, workers=1) == training_s("inline", 16) - updating * min(
+            4.0, t.updates_per_step * 1.0)

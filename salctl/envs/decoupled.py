@@ -1,0 +1,251 @@
+"""Every task stepped *and acted* in worker processes: ``train.collector: decoupled``.
+
+`ParallelCollector` (``parallel``) leaves the acting to the learner, so every vector step is a
+round trip: all workers hand their observations back, the learner computes every action, and
+only then can any worker step again; a worker that finishes early, or the one the operating
+system gave less of a core, makes the others wait. Here each worker holds CPU copies of the
+actor and acts for its own tasks, and the two sides meet only through shared memory and two
+semaphores per worker:
+
+- the learner *publishes* the policy for step t+1 (its actor's weights after step t's gradient
+  steps) into one of two weight slots and releases every worker's ``weights`` semaphore;
+- a worker acts and steps its tasks for step t with the policy published for it, writes the
+  transitions into one of two data slots and releases its ``data`` semaphore;
+- the learner's gradient steps for step t use the transitions up to step t-1, as with
+  ``parallel``; so a worker steps while the learner updates, and a fast worker runs a step
+  ahead of a slow one instead of waiting for it.
+
+Two slots of each kind are enough: the learner overwrites the weights of step t-1 only after
+every worker has handed in step t-1, and a worker overwrites the data of step t-2 only after the
+learner has published the policy of step t, which it does after storing step t-2.
+
+The run is the same for any number of workers: each action is a one-row forward pass of its
+task's observation (`salctl.evaluation`'s `_act_row`), with noise, or during warm-up a uniform
+draw, from a generator of its own per (epoch, task), seeded from the run's seed. Each epoch
+starts from reset environments (as with the other collectors) and ends with every step handed
+in, so a checkpoint after an epoch resumes exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from multiprocessing import shared_memory
+
+import numpy as np
+import torch
+
+from salctl.envs.collector import _FIELDS
+from salctl.workers import WorkerPool, report_failure, serve
+
+__all__ = ["DecoupledCollector"]
+
+SLOTS = 2
+"""Weight and data slots (see the module docstring for why two suffice)."""
+POLL_S = 0.5
+"""How long either side waits on a semaphore before it looks whether the other is still there."""
+
+
+class _Gone(Exception):
+    """The learner closed the pipe, or sent a command, while a worker waited mid-epoch."""
+
+
+def _shape(field_shape, obs_dim: int, action_dim: int, n: int) -> tuple[int, ...]:
+    return (SLOTS, n, *field_shape(obs_dim, action_dim))
+
+
+def _blocks(specs, owner: bool, names: dict | None = None):
+    """Shared-memory blocks of every domain's data fields (created, or attached by name)."""
+    out = []
+    for i, s in enumerate(specs):
+        blocks = {}
+        for field, dtype, shape in _FIELDS:
+            if owner:
+                size = int(np.prod(_shape(shape, s.obs_dim, s.action_dim, s.n_tasks))) * np.dtype(dtype).itemsize
+                blocks[field] = shared_memory.SharedMemory(create=True, size=max(1, size))
+            else:
+                blocks[field] = shared_memory.SharedMemory(name=names[i][field])
+        out.append(blocks)
+    return out
+
+
+def _data_views(specs, blocks) -> list[dict[str, np.ndarray]]:
+    return [{field: np.ndarray(_shape(shape, s.obs_dim, s.action_dim, s.n_tasks), dtype,
+                               buffer=b[field].buf)
+             for field, dtype, shape in _FIELDS}
+            for s, b in zip(specs, blocks, strict=True)]
+
+
+def _weight_view(block, n_params: int) -> np.ndarray:
+    return np.ndarray((SLOTS, n_params), np.float32, buffer=block.buf)
+
+
+def _worker(conn, recipe, names, weight_name: str, n_params: int, mine: list[tuple[int, int]],
+            seed: int, max_episode_steps: int, weights_ready, data_ready) -> None:
+    """Act and step this worker's tasks (``(domain index, task index)`` pairs) each epoch."""
+    torch.set_num_threads(1)
+    from salctl.envs import make_env
+    from salctl.evaluation import seed_of
+    from salctl.networks import Actor
+
+    specs = recipe.specs
+    envs, blocks, wblock = {}, [], None
+    try:
+        blocks = _blocks(specs, owner=False, names=names)
+        views = _data_views(specs, blocks)
+        wblock = shared_memory.SharedMemory(name=weight_name)
+        slots = torch.from_numpy(_weight_view(wblock, n_params))
+        # One actor per weight slot, its parameters views of the slot: publishing is loading.
+        actors = []
+        for r in range(SLOTS):
+            actor = Actor(specs, recipe.num_ids, recipe.arch, recipe.net,
+                          torch.Generator().manual_seed(0)).eval().requires_grad_(False)
+            at = 0
+            for p in actor.parameters():
+                p.data = slots[r, at:at + p.numel()].view_as(p)
+                at += p.numel()
+            actors.append(actor)
+        offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
+        for d, i in sorted(mine):
+            envs[(d, i)] = make_env(specs[d].name, specs[d].task_keys[i].split("/", 1)[1], seed,
+                                    max_episode_steps)
+    except Exception as e:
+        report_failure(conn, e)
+        for env in envs.values():
+            env.close()
+        return
+    def wait() -> None:
+        while not weights_ready.acquire(timeout=POLL_S):
+            if conn.poll():
+                raise _Gone("the learner stopped the epoch")
+
+    # This worker's tasks by domain: one forward pass per domain and step acts for them all.
+    groups = {}
+    for d, i in mine:
+        groups.setdefault(d, []).append(i)
+    tasks = {d: torch.tensor(idx) for d, idx in groups.items()}
+
+    def act(actor, d: int, obs: dict, noise: dict) -> np.ndarray:
+        spec, idx = specs[d], groups[d]
+        x = torch.as_tensor(np.stack([obs[(d, i)] for i in idx]), dtype=torch.float32)
+        eps = torch.cat([torch.randn((1, spec.action_dim), generator=noise[(d, i)]) for i in idx])
+        with torch.no_grad():
+            ((mean, log_std),) = actor([(spec.name, x, tasks[d])])
+            return torch.tanh(mean + log_std.exp() * eps).numpy()
+
+    def epoch(arg) -> None:
+        ep, steps, warm, seeds = arg
+        obs, noise, uniform = {}, {}, {}
+        for (d, i), env in envs.items():
+            obs[(d, i)], _ = env.reset(seed=seeds[d])
+            g = offsets[d] + i
+            noise[(d, i)] = torch.Generator().manual_seed(seed_of(seed, 6, ep, g))
+            uniform[(d, i)] = np.random.default_rng(seed_of(seed, 7, ep, g))
+        for t in range(steps):
+            wait()
+            actor, s = actors[t % SLOTS], t % SLOTS
+            for d, idx in groups.items():
+                spec, v = specs[d], views[d]
+                if t < warm:
+                    acts = np.stack([uniform[(d, i)].uniform(-1.0, 1.0, spec.action_dim)
+                                     for i in idx]).astype(np.float32)
+                else:
+                    acts = act(actor, d, obs, noise)
+                for i, a in zip(idx, acts, strict=True):
+                    nxt, r, term, trunc, info = envs[(d, i)].step(a)
+                    v["obs"][s, i] = obs[(d, i)]
+                    v["action"][s, i] = a
+                    v["reward"][s, i], v["terminated"][s, i], v["truncated"][s, i] = r, term, trunc
+                    v["success"][s, i] = info["success"]
+                    v["next_obs"][s, i] = nxt
+                    if term or trunc:
+                        nxt, _ = envs[(d, i)].reset()
+                    obs[(d, i)] = nxt
+            data_ready.release()
+
+    try:
+        serve(conn, lambda cmd, arg: epoch(arg))
+    finally:
+        for env in envs.values():
+            env.close()
+        views = slots = actors = None  # the arrays must go before their blocks can close
+        for b in [*(x for bl in blocks for x in bl.values()), wblock]:
+            if b is not None:
+                b.close()
+
+
+class DecoupledCollector:
+    """The run's tasks (``recipe.specs``) acted and stepped in ``workers`` processes; see the
+    module docstring. Per epoch: `start`, then per step `publish` and `take`, then `finish`."""
+
+    def __init__(self, recipe, actor: torch.nn.Module, seed: int, max_episode_steps: int,
+                 workers: int):
+        import multiprocessing as mp
+
+        self.specs = list(recipe.specs)
+        pairs = [(d, i) for d, s in enumerate(self.specs) for i in range(s.n_tasks)]
+        self.workers = max(1, min(int(workers), len(pairs)))
+        self._params = list(actor.parameters())
+        n_params = sum(p.numel() for p in self._params)
+        self._blocks = _blocks(self.specs, owner=True)
+        self._views = _data_views(self.specs, self._blocks)
+        self._wblock = shared_memory.SharedMemory(create=True, size=SLOTS * n_params * 4)
+        self._weights = _weight_view(self._wblock, n_params)
+        self._slot_of = [None] * SLOTS  # what each weight slot holds (see `publish`)
+        ctx = mp.get_context("forkserver")
+        self._wsem = [ctx.Semaphore(0) for _ in range(self.workers)]
+        self._dsem = [ctx.Semaphore(0) for _ in range(self.workers)]
+        names = [{k: b.name for k, b in bl.items()} for bl in self._blocks]
+        self._pool = WorkerPool(_worker, [
+            (recipe, names, self._wblock.name, n_params, pairs[w::self.workers], seed,
+             max_episode_steps, self._wsem[w], self._dsem[w])
+            for w in range(self.workers)], "collector")
+        self._pool.replies()
+        self._running = False
+
+    def start(self, epoch: int, steps: int, warm: int, seeds: Mapping[str, int], tag) -> None:
+        """Begin an epoch of ``steps`` vector steps, the first ``warm`` of them with uniform
+        random actions, each domain reset with its seed; publish the policy of step 0."""
+        self.publish(0, tag)
+        self._pool.send("epoch", (int(epoch), int(steps), int(warm),
+                                  [int(seeds[s.name]) for s in self.specs]))
+        self._running = True
+
+    def publish(self, step: int, tag) -> None:
+        """The actor's current weights are the policy of ``step``; ``tag`` names them (the
+        learner's update count), so a slot already holding them is not rewritten."""
+        slot = step % SLOTS
+        if self._slot_of[slot] != tag:
+            with torch.no_grad():
+                flat = torch.cat([p.detach().reshape(-1) for p in self._params])
+            self._weights[slot] = flat.to("cpu", torch.float32).numpy()
+            self._slot_of[slot] = tag
+        for s in self._wsem:
+            s.release()
+
+    def take(self, step: int) -> dict[str, tuple[np.ndarray, ...]]:
+        """Wait for every worker's transitions of ``step``; by domain, fresh arrays of what a
+        replay buffer's ``add`` takes: ``(obs, action, reward, next_obs, terminated)``."""
+        for s in self._dsem:
+            while not s.acquire(timeout=POLL_S):
+                self._pool.check()
+        slot = step % SLOTS
+        out = {}
+        for spec, v in zip(self.specs, self._views, strict=True):
+            out[spec.name] = tuple(v[f][slot].copy() for f in
+                                   ("obs", "action", "reward", "next_obs", "terminated"))
+        return out
+
+    def finish(self) -> None:
+        """End the epoch (every step taken): the workers' replies."""
+        self._pool.replies()
+        self._running = False
+
+    def close(self) -> None:
+        self._pool.close()
+        self._views = []
+        self._weights = None
+        for b in [*(x for bl in self._blocks for x in bl.values()), self._wblock]:
+            b.close()
+            b.unlink()
+        self._blocks = []
+

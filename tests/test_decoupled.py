@@ -1,0 +1,153 @@
+"""``train.collector: decoupled``: workers that act with the published policy and step the real
+simulators, meeting the learner through shared memory (salctl/envs/decoupled.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from salctl.errors import SalctlError
+from salctl.evaluation import ActorRecipe, seed_of
+from salctl.networks import Actor
+from salctl.plan import plan_run
+from salctl.presets import PRESETS, make_config
+from salctl.training import Trainer
+
+TASKS = ("mw/reach-v3", "mw/push-v3", "mw/door-open-v3", "fk/microwave", "fk/kettle")
+
+
+def _setup(workers: int):
+    from salctl.envs.decoupled import DecoupledCollector
+
+    cfg = make_config(PRESETS["mini"], tasks=TASKS)
+    plan = plan_run(cfg, "cpu")
+    specs = tuple(plan.domains)
+    actor = Actor(specs, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(1))
+    recipe = ActorRecipe(specs, plan.num_ids, cfg.arch, cfg.net)
+    return specs, actor, DecoupledCollector(recipe, actor, seed=3, max_episode_steps=7,
+                                            workers=workers)
+
+
+@pytest.mark.sim
+def test_workers_act_with_the_policy_published_for_each_step():
+    """Each step's transitions are the simulators' for the actions taken (across autoresets),
+    the actions are uniform during warm-up and afterwards the tanh-Gaussian action of the
+    weights published for that very step, with each task's own noise: after step 3 the
+    weights change, and steps 4 on follow the new ones."""
+    from salctl.envs import make_env
+    from salctl.sac import _squash
+
+    specs, actor, coll = _setup(workers=2)
+    offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
+    envs = {(d, i): make_env(s.name, s.task_keys[i].split("/", 1)[1], 3, 7)
+            for d, s in enumerate(specs) for i in range(s.n_tasks)}
+    noise = {k: torch.Generator().manual_seed(seed_of(3, 6, 1, offsets[k[0]] + k[1])) for k in envs}
+    uniform = {k: np.random.default_rng(seed_of(3, 7, 1, offsets[k[0]] + k[1])) for k in envs}
+    seeds = {"mw": 11, "fk": 12}
+    obs = {k: env.reset(seed=seeds[specs[k[0]].name])[0] for k, env in envs.items()}
+    steps, warm = 12, 2
+    weights = []
+    try:
+        coll.start(1, steps, warm, seeds, tag=0)
+        weights.append([p.detach().clone() for p in actor.parameters()])
+        ended = 0
+        for t in range(steps):
+            got = coll.take(t)
+            if t + 1 < steps:
+                if t == 3:
+                    with torch.no_grad():
+                        for p in actor.parameters():
+                            p.mul_(1.5)
+                coll.publish(t + 1, tag=int(t >= 3))
+                weights.append([p.detach().clone() for p in actor.parameters()])
+            reference = Actor(specs, actor.num_ids, actor.arch, _net(), torch.Generator())
+            with torch.no_grad():
+                for p, w in zip(reference.parameters(), weights[t], strict=True):
+                    p.copy_(w)
+            for (d, i), env in envs.items():
+                s = specs[d]
+                o, a, r, nxt, term = (x[i] for x in got[s.name])
+                np.testing.assert_array_equal(o, obs[(d, i)])
+                if t < warm:
+                    want = uniform[(d, i)].uniform(-1.0, 1.0, s.action_dim).astype(np.float32)
+                    np.testing.assert_array_equal(a, want)
+                else:
+                    eps = torch.randn((1, s.action_dim), generator=noise[(d, i)])
+                    x = torch.as_tensor(np.asarray(o, np.float32)[None])
+                    with torch.no_grad():
+                        ((mean, log_std),) = reference([(s.name, x, torch.tensor([i]))])
+                        want = _squash(mean, log_std, eps)[0][0].numpy()
+                    np.testing.assert_allclose(a, want, rtol=0, atol=1e-5)
+                n2, r2, term2, trunc2, _ = env.step(a)
+                np.testing.assert_array_equal(nxt, n2)
+                assert (r, term) == (r2, term2)
+                if term2 or trunc2:
+                    ended += 1
+                    n2, _ = env.reset()
+                obs[(d, i)] = n2
+        coll.finish()
+        assert ended == len(envs)  # every task truncated once: the autoreset path is compared
+    finally:
+        coll.close()
+        for env in envs.values():
+            env.close()
+
+
+def _net():
+    return make_config(PRESETS["mini"], tasks=TASKS).net
+
+
+@pytest.mark.sim
+def test_a_killed_worker_ends_the_epoch_with_one_line():
+    """A worker killed mid-epoch (SIGKILL) is reported by the learner waiting for its step, as
+    one line naming the dead worker, and the pool is gone."""
+    _, _, coll = _setup(workers=2)
+    try:
+        coll.start(1, 50, 0, {"mw": 1, "fk": 2}, tag=0)
+        coll.take(0)
+        os.kill(coll._pool._procs[1].pid, signal.SIGKILL)
+        with pytest.raises(SalctlError, match=r"^collector worker failed: collector worker \d+ died"):
+            for t in range(1, 50):
+                coll.publish(t, tag=0)
+                coll.take(t)
+        assert len(coll._pool) == 0
+    finally:
+        coll.close()
+
+
+@pytest.mark.slow
+def test_decoupled_runs_are_deterministic_and_resume_exactly(tmp_path):
+    """A decoupled run stopped after its first epoch and resumed ends as an uninterrupted one,
+    twice the same for a seed; it is a different run from ``parallel`` (the workers act with
+    noise of their own)."""
+    base = make_config(PRESETS["mini"], tasks=("mw/reach-v3", "mw/push-v3", "fk/microwave"))
+    cfg = dataclasses.replace(base, train=dataclasses.replace(
+        base.train, collector="decoupled", workers=2))
+    strip = lambda recs: [dataclasses.replace(r, wall_time_s=0.0) for r in recs]  # noqa: E731
+
+    full = strip(Trainer(plan_run(cfg, "cpu"), tmp_path / "full").run())
+    assert full[-1].gradient_steps > 0
+
+    class Stop(Exception):
+        pass
+
+    def stop_after_first(rec):
+        first.append(rec)
+        trainer.save_checkpoint()
+        raise Stop
+
+    first = []
+    trainer = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
+    with pytest.raises(Stop):
+        trainer.run(on_epoch=stop_after_first)
+    resumed = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
+    assert resumed.resume().name == "checkpoint-0001.pt"
+    assert strip(first + resumed.run()) == full
+    par = dataclasses.replace(base, train=dataclasses.replace(cfg.train, collector="parallel"))
+    other = strip(Trainer(plan_run(par, "cpu"), tmp_path / "parallel").run())
+    assert [r.stats for r in other] != [r.stats for r in full]
