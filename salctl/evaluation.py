@@ -228,9 +228,13 @@ class ActorRecipe:
 
 
 def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int,
-            max_episode_steps: int) -> None:
+            max_episode_steps: int, nice: int) -> None:
     """Evaluate ``units`` on each request's weights until told to close."""
+    import os
+
     torch.set_num_threads(1)
+    if nice:
+        os.nice(nice)
     from salctl.networks import Actor
 
     envs = {}
@@ -258,15 +262,24 @@ def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int,
             env.close()
 
 
+BACKGROUND_NICE = 10
+"""Niceness of evaluation workers whose work overlaps training: they then take the cores when
+training leaves them idle (a worker waiting for its next step, the learner for the simulators)
+instead of slowing the training they overlap (bench/loop.py measures the loop with them; the
+README gives the figures)."""
+
+
 class ParallelEvaluator:
-    """Evaluation in ``workers`` processes (see the module docstring)."""
+    """Evaluation in ``workers`` processes (see the module docstring); ``background`` lowers
+    their scheduling priority (`BACKGROUND_NICE`), for evaluations that overlap training."""
 
     def __init__(self, recipe: ActorRecipe, episodes: int, seed: int, max_episode_steps: int,
-                 workers: int):
+                 workers: int, background: bool = False):
         self.shares = deal_units(recipe.specs, episodes, workers)
         self.workers = len(self.shares)
-        self._pool = WorkerPool(_worker, [(recipe, u, seed, max_episode_steps) for u in self.shares],
-                                "evaluation")
+        nice = BACKGROUND_NICE if background else 0
+        self._pool = WorkerPool(
+            _worker, [(recipe, u, seed, max_episode_steps, nice) for u in self.shares], "evaluation")
         self.pending: EvalSchedule | None = None
         """The schedule of the evaluation submitted and not yet collected."""
         self._pool.replies()

@@ -176,7 +176,7 @@ class Trainer:
             recipe = ActorRecipe(tuple(self.specs), self.num_ids, self.cfg.arch, self.cfg.net)
             self._evaluator = ParallelEvaluator(
                 recipe, t.eval_episodes, self.cfg.seed, t.max_episode_steps,
-                t.eval_workers or os.cpu_count() or 1,
+                t.eval_workers or os.cpu_count() or 1, background=t.eval_overlap,
             )
         else:
             self._eval_envs = open_envs(

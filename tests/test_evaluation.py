@@ -101,3 +101,23 @@ def test_a_run_stopped_with_an_evaluation_due_resumes_exactly(tmp_path):
 def test_unknown_evaluator_is_refused():
     with pytest.raises(SalctlError, match="train.evaluator"):
         plan_run(config(evaluator="gpu"), "cpu", load_alignment("manual").ids)
+
+
+@pytest.mark.sim
+def test_an_overlapping_evaluator_works_in_the_background():
+    """Workers of an evaluation that overlaps training run at lower priority, so training keeps
+    the cores; others at the parent's."""
+    import os
+
+    from salctl.evaluation import BACKGROUND_NICE, ActorRecipe, ParallelEvaluator
+
+    plan = plan_run(config(), "cpu", load_alignment("manual").ids)
+    cfg = plan.config
+    recipe = ActorRecipe(tuple(plan.domains), plan.num_ids, cfg.arch, cfg.net)
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    for background, want in ((True, min(19, mine + BACKGROUND_NICE)), (False, mine)):
+        ev = ParallelEvaluator(recipe, 1, 0, 5, 2, background=background)
+        try:
+            assert [os.getpriority(os.PRIO_PROCESS, p.pid) for p in ev._pool._procs] == [want] * 2
+        finally:
+            ev.close()
