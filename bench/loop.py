@@ -1,12 +1,12 @@
 """Where an epoch's wall time goes: env stepping, acting, replay writes and samples, gradient
 steps, evaluation, t-SNE latents, the results database and the checkpoint.
 
-    .venv/bin/python bench/loop.py [--only mini|cpu|paper] [--epochs 2] [--json]
+    .venv/bin/python bench/loop.py [--only mini|cpu|paper] [--collector NAME] [--epochs 3] [--repeat N] [--json]
     .venv/bin/python bench/loop.py --eval-projection [--cores 16]
 
 Three setups, each a real run (real simulators, a real SQLite file, checkpoints on disk) through
 `salctl.training.Trainer`, timed by its phase counters (`Trainer.epoch_timings`), each with
-the ``inline`` and the ``parallel`` collector, one after the other in the same process:
+every collector, one after the other in the same process:
 
 - ``mini``: the ``mini`` preset on all twenty tasks with ``--steps`` vector steps per epoch,
   where the simulators dominate;
