@@ -1,9 +1,9 @@
 """``train.collector: decoupled``: workers that act with the published policy and step the real
-simulators, meeting the learner through shared memory (salctl/envs/decoupled.py)."""
+simulators, meeting the learner through shared memory (salctl/envs/decoupled.py). Its runs'
+determinism and exact resume are tested with the other collectors' in test_training.py."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import signal
 
@@ -16,7 +16,6 @@ from salctl.evaluation import ActorRecipe, seed_of
 from salctl.networks import Actor
 from salctl.plan import plan_run
 from salctl.presets import PRESETS, make_config
-from salctl.training import Trainer
 
 TASKS = ("mw/reach-v3", "mw/push-v3", "mw/door-open-v3", "fk/microwave", "fk/kettle")
 
@@ -118,36 +117,3 @@ def test_a_killed_worker_ends_the_epoch_with_one_line():
         assert len(coll._pool) == 0
     finally:
         coll.close()
-
-
-@pytest.mark.slow
-def test_decoupled_runs_are_deterministic_and_resume_exactly(tmp_path):
-    """A decoupled run stopped after its first epoch and resumed ends as an uninterrupted one,
-    twice the same for a seed; it is a different run from ``parallel`` (the workers act with
-    noise of their own)."""
-    base = make_config(PRESETS["mini"], tasks=("mw/reach-v3", "mw/push-v3", "fk/microwave"))
-    cfg = dataclasses.replace(base, train=dataclasses.replace(
-        base.train, collector="decoupled", workers=2))
-    strip = lambda recs: [dataclasses.replace(r, wall_time_s=0.0) for r in recs]  # noqa: E731
-
-    full = strip(Trainer(plan_run(cfg, "cpu"), tmp_path / "full").run())
-    assert full[-1].gradient_steps > 0
-
-    class Stop(Exception):
-        pass
-
-    def stop_after_first(rec):
-        first.append(rec)
-        trainer.save_checkpoint()
-        raise Stop
-
-    first = []
-    trainer = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
-    with pytest.raises(Stop):
-        trainer.run(on_epoch=stop_after_first)
-    resumed = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
-    assert resumed.resume().name == "checkpoint-0001.pt"
-    assert strip(first + resumed.run()) == full
-    par = dataclasses.replace(base, train=dataclasses.replace(cfg.train, collector="parallel"))
-    other = strip(Trainer(plan_run(par, "cpu"), tmp_path / "parallel").run())
-    assert [r.stats for r in other] != [r.stats for r in full]

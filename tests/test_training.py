@@ -399,18 +399,22 @@ def test_a_checkpoint_with_its_buffers_inside_still_resumes(tmp_path, tmp_path_f
 
 
 @pytest.mark.slow
-def test_parallel_collector_is_deterministic_and_resumes_exactly(tmp_path):
-    """``train.collector: parallel`` on the real simulators: a run stopped after its first
-    epoch and resumed ends as an uninterrupted one (its first epoch, rerun, equal too), and it
-    is a different run from ``inline`` (its gradient steps overlap the simulators)."""
+@pytest.mark.parametrize("collector, other", [("parallel", "inline"), ("decoupled", "parallel")])
+def test_worker_collectors_are_deterministic_and_resume_exactly(tmp_path, collector, other):
+    """``train.collector: parallel`` and ``decoupled`` on the real simulators: a run stopped
+    after its first epoch and resumed ends as an uninterrupted one (its first epoch, rerun,
+    equal too), and each is a different run from the collector before it (``parallel``: its
+    gradient steps overlap the simulators; ``decoupled``: the workers act with noise of their
+    own)."""
     from salctl.presets import PRESETS, make_config
 
-    base = make_config(PRESETS["mini"], tasks=("mw/reach-v3", "fk/microwave"))
+    base = make_config(PRESETS["mini"], tasks=("mw/reach-v3", "mw/push-v3", "fk/microwave"))
     cfg = dataclasses.replace(base, train=dataclasses.replace(
-        base.train, collector="parallel", workers=2))
+        base.train, collector=collector, workers=2))
     strip = lambda recs: [dataclasses.replace(r, wall_time_s=0.0) for r in recs]  # noqa: E731
 
     full = strip(Trainer(plan_run(cfg, "cpu"), tmp_path / "full").run())
+    assert full[-1].gradient_steps > 0
 
     class Stop(Exception):
         pass
@@ -427,5 +431,6 @@ def test_parallel_collector_is_deterministic_and_resumes_exactly(tmp_path):
     resumed = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
     assert resumed.resume().name == "checkpoint-0001.pt"
     assert strip(first + resumed.run()) == full
-    inline = strip(Trainer(plan_run(base, "cpu"), tmp_path / "inline").run())
-    assert [r.stats for r in inline] != [r.stats for r in full]
+    before = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, collector=other))
+    earlier = strip(Trainer(plan_run(before, "cpu"), tmp_path / other).run())
+    assert [r.stats for r in earlier] != [r.stats for r in full]

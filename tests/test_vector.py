@@ -88,3 +88,20 @@ def test_parallel_collector_steps_as_the_vector_envs_do():
         collector.close()
         for v in vec.values():
             v.close()
+
+
+def test_tasks_are_dealt_so_that_the_slowest_worker_is_as_fast_as_it_can_be():
+    """Every task goes to exactly one worker; with the kitchen's steps five times Meta-World's,
+    16 workers for ten tasks of each leave no worker more than one kitchen task's work (a deal
+    in turn gives four of them a kitchen and a Meta-World task), and two split it evenly."""
+    from salctl.envs.collector import deal_tasks
+
+    cost = {0: 1.0, 1: 5.0}
+    for workers, slowest in ((16, 5.0), (2, 30.0), (3, 20.0), (1, 60.0)):
+        shares = deal_tasks(["mw", "fk"], [10, 10], workers)
+        assert len(shares) == workers
+        dealt = [p for s in shares for p in s]
+        assert sorted(dealt) == [(d, i) for d in (0, 1) for i in range(10)]
+        assert all(s == sorted(s) for s in shares)
+        assert max(sum(cost[d] for d, _ in s) for s in shares) == slowest
+    assert len(deal_tasks(["mw"], [3], 8)) == 3  # no idle workers

@@ -9,8 +9,8 @@ tasks are spread over ``workers`` processes and the stepping runs in the backgro
 arrays live in shared memory, written in place, so nothing is pickled per step; each worker
 gets one small command per step through a pipe.
 
-Tasks are dealt to the workers in turn, in registry order, so every worker gets a share of each
-domain (the kitchen's steps cost about five Meta-World ones).
+Tasks are dealt to the workers by `deal_tasks`, so that the simulator work of a step is
+balanced (the kitchen's steps cost about five Meta-World ones).
 """
 
 from __future__ import annotations
@@ -24,7 +24,25 @@ import numpy as np
 from salctl.envs.vector import VecStep
 from salctl.workers import WorkerPool, serve
 
-__all__ = ["ParallelCollector"]
+__all__ = ["ParallelCollector", "deal_tasks"]
+
+
+def deal_tasks(domains: Sequence[str], counts: Sequence[int], workers: int) -> list[list[tuple[int, int]]]:
+    """``(domain index, task index)`` pairs for each of at most ``workers`` workers, the
+    slowest one's step as short as this greedy deal makes it: the costliest tasks first
+    (``Domain.step_cost``; run order among equals), each to the least loaded worker (the
+    lowest-numbered among equals). Deterministic; each list in run order."""
+    from salctl.envs.registry import DOMAINS
+
+    cost = [DOMAINS[d].step_cost if d in DOMAINS else 1.0 for d in domains]
+    pairs = [(d, i) for d in range(len(domains)) for i in range(counts[d])]
+    n = max(1, min(int(workers), len(pairs)))
+    load, out = [0.0] * n, [[] for _ in range(n)]
+    for d, i in sorted(pairs, key=lambda p: (-cost[p[0]], p)):
+        w = min(range(n), key=lambda k: (load[k], k))
+        load[w] += cost[d]
+        out[w].append((d, i))
+    return [sorted(x) for x in out]
 
 _FIELDS = (
     # name, dtype, per-task shape given (obs_dim, action_dim)
@@ -111,8 +129,8 @@ class ParallelCollector:
         workers: int,
     ):
         self.domains = list(domains)
-        pairs = [(d, i) for d, name in enumerate(self.domains) for i in range(len(domains[name]))]
-        self.workers = max(1, min(int(workers), len(pairs)))
+        shares = deal_tasks(self.domains, [len(domains[d]) for d in self.domains], workers)
+        self.workers = len(shares)
         self._shms: list[dict[str, shared_memory.SharedMemory]] = []
         self._layouts: list[_Layout] = []
         for name in self.domains:
@@ -128,8 +146,8 @@ class ParallelCollector:
                                          {k: b.name for k, b in blocks.items()}))
         self._views = [_views(lay, s) for lay, s in zip(self._layouts, self._shms, strict=True)]
         self._pool = WorkerPool(
-            _worker, [(self._layouts, pairs[w::self.workers], seed, max_episode_steps)
-                      for w in range(self.workers)], "collector")
+            _worker, [(self._layouts, mine, seed, max_episode_steps) for mine in shares],
+            "collector")
         self._pending = False
         self._pool.replies()
 

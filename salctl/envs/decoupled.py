@@ -34,7 +34,7 @@ from multiprocessing import shared_memory
 import numpy as np
 import torch
 
-from salctl.envs.collector import _FIELDS
+from salctl.envs.collector import _FIELDS, deal_tasks
 from salctl.workers import WorkerPool, report_failure, serve
 
 __all__ = ["DecoupledCollector"]
@@ -182,8 +182,8 @@ class DecoupledCollector:
         import multiprocessing as mp
 
         self.specs = list(recipe.specs)
-        pairs = [(d, i) for d, s in enumerate(self.specs) for i in range(s.n_tasks)]
-        self.workers = max(1, min(int(workers), len(pairs)))
+        shares = deal_tasks([s.name for s in self.specs], [s.n_tasks for s in self.specs], workers)
+        self.workers = len(shares)
         self._params = list(actor.parameters())
         n_params = sum(p.numel() for p in self._params)
         self._blocks = _blocks(self.specs, owner=True)
@@ -196,9 +196,9 @@ class DecoupledCollector:
         self._dsem = [ctx.Semaphore(0) for _ in range(self.workers)]
         names = [{k: b.name for k, b in bl.items()} for bl in self._blocks]
         self._pool = WorkerPool(_worker, [
-            (recipe, names, self._wblock.name, n_params, pairs[w::self.workers], seed,
-             max_episode_steps, self._wsem[w], self._dsem[w])
-            for w in range(self.workers)], "collector")
+            (recipe, names, self._wblock.name, n_params, mine, seed, max_episode_steps,
+             self._wsem[w], self._dsem[w])
+            for w, mine in enumerate(shares)], "collector")
         self._pool.replies()
         self._running = False
 
