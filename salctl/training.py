@@ -360,18 +360,17 @@ class Trainer:
         n_tasks = {s.name: s.n_tasks for s in self.specs}
         total_steps = t.epochs * t.steps_per_epoch
         seeds = {s.name: seed_of(cfg.seed, 3, epoch, i) for i, s in enumerate(self.specs)}
+        tm = dict.fromkeys(PHASES, 0.0)
+        self.epoch_timings.append(tm)
+        acc = {"stats": {}, "shares": dict.fromkeys(domains, 0.0), "updates": 0}
         if t.collector == "decoupled":
-            return self._train_epoch_decoupled(epoch, seeds, start, on_progress)
+            return self._train_epoch_decoupled(epoch, seeds, start, tm, acc, on_progress)
         if self._collector is not None:
             obs = self._collector.reset(seeds)
         else:
             obs = {d: env.reset(seed=seeds[d]) for d, env in self._envs.items()}
         task_idx = {s.name: np.arange(s.n_tasks) for s in self.specs}
         clock = time.perf_counter
-        tm = dict.fromkeys(PHASES, 0.0)
-        self.epoch_timings.append(tm)
-        acc = {"stats": {}, "shares": dict.fromkeys(domains, 0.0), "updates": 0}
-        report_every = max(1, t.steps_per_epoch // 50)
         for step in range(t.steps_per_epoch):
             warm = self.env_steps < t.warmup_steps
             t0 = clock()
@@ -414,14 +413,19 @@ class Trainer:
                 tm["replay_add"] += clock() - t1
                 if due and not early:
                     self._gradient_steps(epoch, total_steps, n_tasks, acc, tm)
-            n_updates = acc["updates"]
-            if on_progress is not None and (step + 1) % report_every == 0:
-                el = time.perf_counter() - start
-                on_progress(Progress(
-                    epoch, t.epochs, step + 1, t.steps_per_epoch,
-                    (step + 1) * len(self.task_keys) / el, n_updates / el, None, "train",
-                ))
+            self._report(on_progress, epoch, step, start, acc)
         return self._epoch_part(epoch, start, acc)
+
+    def _report(self, on_progress, epoch: int, step: int, start: float, acc: dict) -> None:
+        """Training progress after vector step ``step``, about 50 times an epoch."""
+        t = self.cfg.train
+        if on_progress is None or (step + 1) % max(1, t.steps_per_epoch // 50):
+            return
+        el = time.perf_counter() - start
+        on_progress(Progress(
+            epoch, t.epochs, step + 1, t.steps_per_epoch,
+            (step + 1) * len(self.task_keys) / el, acc["updates"] / el, None, "train",
+        ))
 
     def _epoch_part(self, epoch: int, start: float, acc: dict) -> dict:
         """The trained epoch's record so far (see `_train_epoch`); the epoch counts as done."""
@@ -441,7 +445,8 @@ class Trainer:
             "affinity": {k: v.copy() for k, v in self._affinity.items()} if t.affinity_every else None,
         }
 
-    def _train_epoch_decoupled(self, epoch: int, seeds: dict, start: float, on_progress) -> dict:
+    def _train_epoch_decoupled(self, epoch: int, seeds: dict, start: float, tm: dict, acc: dict,
+                               on_progress) -> dict:
         """`_train_epoch` with ``train.collector: decoupled`` (`salctl.envs.decoupled`): the
         workers act and step; the learner stores step t-1, takes step t's gradient steps and
         publishes the policy of step t+1."""
@@ -449,14 +454,10 @@ class Trainer:
         n_tasks = {s.name: s.n_tasks for s in self.specs}
         total_steps = t.epochs * t.steps_per_epoch
         clock = time.perf_counter
-        tm = dict.fromkeys(PHASES, 0.0)
-        self.epoch_timings.append(tm)
-        acc = {"stats": {}, "shares": dict.fromkeys(n_tasks, 0.0), "updates": 0}
-        report_every = max(1, t.steps_per_epoch // 50)
         steps = t.steps_per_epoch
-        warm = min(steps, max(0, t.warmup_steps - self.env_steps))
         coll = self._collector
-        coll.start(epoch, steps, warm, seeds, self.learner.updates)
+        coll.start(epoch, steps, min(steps, max(0, t.warmup_steps - self.env_steps)), seeds,
+                   self.learner.updates)
 
         def store(step: int) -> None:
             t0 = clock()
@@ -467,22 +468,19 @@ class Trainer:
             tm["env"] += t1 - t0
             tm["replay_add"] += clock() - t1
 
+        filled = False  # every buffer holds a transition: gradient steps can be taken
         for step in range(steps):
             if step > 0:
                 store(step - 1)
             self.env_steps += 1
-            if self.env_steps >= t.warmup_steps and all(b.sizes().min() > 0 for b in self.buffers.values()):
+            filled = filled or all(b.sizes().min() > 0 for b in self.buffers.values())
+            if self.env_steps >= t.warmup_steps and filled:
                 self._gradient_steps(epoch, total_steps, n_tasks, acc, tm)
             if step + 1 < steps:
                 t0 = clock()
                 coll.publish(step + 1, self.learner.updates)
                 tm["act"] += clock() - t0
-            if on_progress is not None and (step + 1) % report_every == 0:
-                el = clock() - start
-                on_progress(Progress(
-                    epoch, t.epochs, step + 1, t.steps_per_epoch,
-                    (step + 1) * len(self.task_keys) / el, acc["updates"] / el, None, "train",
-                ))
+            self._report(on_progress, epoch, step, start, acc)
         store(steps - 1)
         coll.finish()
         return self._epoch_part(epoch, start, acc)

@@ -83,8 +83,7 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, mine: list[tup
             seed: int, max_episode_steps: int, weights_ready, data_ready) -> None:
     """Act and step this worker's tasks (``(domain index, task index)`` pairs) each epoch."""
     torch.set_num_threads(1)
-    from salctl.envs import make_env
-    from salctl.evaluation import seed_of
+    from salctl.evaluation import Unit, open_envs, seed_of
     from salctl.networks import Actor
 
     specs = recipe.specs
@@ -105,9 +104,8 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, mine: list[tup
                 at += p.numel()
             actors.append(actor)
         offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
-        for d, i in sorted(mine):
-            envs[(d, i)] = make_env(specs[d].name, specs[d].task_keys[i].split("/", 1)[1], seed,
-                                    max_episode_steps)
+        envs = open_envs(specs, [Unit(d, i, 0, 1) for d, i in sorted(mine)], seed,
+                         max_episode_steps)
     except Exception as e:
         report_failure(conn, e)
         for env in envs.values():
@@ -200,7 +198,6 @@ class DecoupledCollector:
              self._wsem[w], self._dsem[w])
             for w, mine in enumerate(shares)], "collector")
         self._pool.replies()
-        self._running = False
 
     def start(self, epoch: int, steps: int, warm: int, seeds: Mapping[str, int], tag) -> None:
         """Begin an epoch of ``steps`` vector steps, the first ``warm`` of them with uniform
@@ -208,7 +205,6 @@ class DecoupledCollector:
         self.publish(0, tag)
         self._pool.send("epoch", (int(epoch), int(steps), int(warm),
                                   [int(seeds[s.name]) for s in self.specs]))
-        self._running = True
 
     def publish(self, step: int, tag) -> None:
         """The actor's current weights are the policy of ``step``; ``tag`` names them (the
@@ -238,7 +234,6 @@ class DecoupledCollector:
     def finish(self) -> None:
         """End the epoch (every step taken): the workers' replies."""
         self._pool.replies()
-        self._running = False
 
     def close(self) -> None:
         self._pool.close()
