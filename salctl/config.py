@@ -136,10 +136,14 @@ class TrainConfig:
     """States per task kept from evaluation for the t-SNE latents (first and last epoch)."""
     affinity_every: int = 0
     """Measure the inter-task gradient affinity (TAG, `salctl.infer.tag`) every this many
-    gradient steps and store its running mean with each epoch (0: never). It changes nothing of
-    the training; ``salctl alignment infer --method affinity`` reads it."""
+    gradient steps and store its sums with each epoch, the whole run's and the epoch's own (0:
+    never). It changes nothing of the training; ``salctl alignment infer --method affinity``
+    reads it."""
+    affinity_space: str = "action"
+    """What the affinity's lookahead step moves: ``action`` (each domain's batch actions, within
+    each domain) or ``parameters`` (the weights all domains share, TAG as published)."""
     affinity_lr: float = 0.01
-    """Step size of the affinity's lookahead gradient step on the shared parameters."""
+    """Step size of the affinity's lookahead gradient step."""
     infer_method: str = "transfer"
     """``--alignment auto``: how the alignment is inferred (`salctl.infer.methods`)."""
     infer_epochs: int = 2

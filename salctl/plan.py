@@ -32,6 +32,8 @@ __all__ = [
 EVAL_GOALS = ("cycle", "random")
 """Values of ``train.eval_goals``."""
 COLLECTORS = ("inline", "parallel", "decoupled")
+AFFINITY_SPACES = ("action", "parameters")
+"""Values of ``train.affinity_space`` (`salctl.infer.tag`)."""
 """Values of ``train.collector``."""
 EVALUATORS = ("inline", "parallel")
 """Values of ``train.evaluator``."""
@@ -182,6 +184,9 @@ def _check_settings(cfg: RunConfig) -> None:
         raise SalctlError(
             f"unknown train.evaluator {t.evaluator!r}; valid: {', '.join(EVALUATORS)}"
         )
+    if t.affinity_space not in AFFINITY_SPACES:
+        raise SalctlError(f"unknown train.affinity_space {t.affinity_space!r}; valid: "
+                          f"{', '.join(AFFINITY_SPACES)}")
     if t.affinity_every < 0 or not t.affinity_lr > 0:
         raise SalctlError("train.affinity_every must not be negative and train.affinity_lr "
                           "must be positive")

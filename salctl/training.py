@@ -128,8 +128,11 @@ class Trainer:
         self._snapshot = None
         """A CPU copy of the actor evaluated, kept for the latents of a capture epoch."""
         n = len(self.task_keys)
-        self._affinity = {"sum": np.zeros((n, n)), "count": np.zeros((n, n), np.int64)}
-        """Running sum and count of the TAG measurements (``train.affinity_every``)."""
+        self._affinity = {"sum": np.zeros((n, n)), "count": np.zeros((n, n), np.int64),
+                          "epoch_sum": np.zeros((n, n)),
+                          "epoch_count": np.zeros((n, n), np.int64)}
+        """Sum and count of the TAG measurements (``train.affinity_every``): the whole run's and
+        the current epoch's."""
         self._collector = None
         """The ``parallel`` collector's worker processes (`salctl.envs.collector`)."""
         self.epoch_timings: list[dict[str, float]] = []
@@ -249,7 +252,7 @@ class Trainer:
         self.env_steps = int(state["env_steps"])
         self._pending = state.get("pending")
         if "affinity" in state:
-            self._affinity = {k: np.asarray(v).copy() for k, v in state["affinity"].items()}
+            self._affinity.update({k: np.asarray(v).copy() for k, v in state["affinity"].items()})
 
     def save_checkpoint(self) -> Path:
         """Write the replay transitions added since the last checkpoint (one chunk file per
@@ -363,6 +366,8 @@ class Trainer:
         tm = dict.fromkeys(PHASES, 0.0)
         self.epoch_timings.append(tm)
         acc = {"stats": {}, "shares": dict.fromkeys(domains, 0.0), "updates": 0}
+        for kind in ("epoch_sum", "epoch_count"):
+            self._affinity[kind][...] = 0
         if t.collector == "decoupled":
             return self._train_epoch_decoupled(epoch, seeds, start, tm, acc, on_progress)
         if self._collector is not None:
@@ -600,21 +605,29 @@ class Trainer:
             )
 
     def _measure_affinity(self, batches) -> None:
-        """One TAG measurement on this update's batches, added to the running sums."""
-        from salctl.infer.tag import lookahead_affinity
+        """One TAG measurement on this update's batches, added to the run's and the epoch's
+        sums."""
+        from salctl.infer.tag import action_affinity, lookahead_affinity
 
-        z = lookahead_affinity(self.learner, batches, self.cfg.train.affinity_lr,
-                               seed_of(self.cfg.seed, 6, self.learner.updates))
+        t = self.cfg.train
+        if t.affinity_space == "action":
+            z = action_affinity(self.learner, batches, t.affinity_lr)
+        else:
+            z = lookahead_affinity(self.learner, batches, t.affinity_lr,
+                                   seed_of(self.cfg.seed, 6, self.learner.updates))
         seen = np.isfinite(z)
-        self._affinity["sum"][seen] += z[seen]
-        self._affinity["count"] += seen
+        for kind in ("", "epoch_"):
+            self._affinity[kind + "sum"][seen] += z[seen]
+            self._affinity[kind + "count"] += seen
 
     def _save_affinity(self, epoch: int, acc: dict) -> tuple[Path, dict]:
-        """The running TAG sums up to ``epoch`` as ``affinity-EEEE.npz``: ``tasks``, ``sum``,
-        ``count`` (`salctl.infer.methods` reads it)."""
+        """The TAG sums up to ``epoch`` as ``affinity-EEEE.npz``: ``tasks``, ``space``, ``sum``
+        and ``count`` (the whole run), ``epoch_sum`` and ``epoch_count`` (this epoch alone);
+        `salctl.infer.methods` reads it."""
         path = self.run_dir / f"affinity-{epoch:04d}.npz"
         tmp = self.run_dir / f".affinity-{epoch:04d}.tmp.npz"
-        np.savez(tmp, tasks=np.array(self.task_keys), sum=acc["sum"], count=acc["count"])
+        np.savez(tmp, tasks=np.array(self.task_keys), space=np.array(self.cfg.train.affinity_space),
+                 **acc)
         os.replace(tmp, path)
         return path, {"measurements": int(acc["count"].max(initial=0)), "epoch": epoch}
 

@@ -151,6 +151,8 @@ def test_crash_marks_the_run_failed_and_resume_completes_it(cli, tmp_path, monke
         ("{warmup_steps: -5}", "train.warmup_steps and train.ratio_ramp must not be negative"),
         ("{}\nsac: {actor_update: both}", "unknown sac.actor_update 'both'; valid: per-domain, joint"),
         ("{eval_goals: all}", "unknown train.eval_goals 'all'; valid: cycle, random"),
+        ("{affinity_space: weights}",
+         "unknown train.affinity_space 'weights'; valid: action, parameters"),
     ],
 )
 def test_bad_config_values_fail_before_any_row(cli, tmp_path, train, message):

@@ -60,7 +60,7 @@ def trained(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("pair")
     db_path = str(tmp / "r.db")
     with ResultsDB(db_path) as db:
-        run_id = create_run(db, toy_config(), tmp / "runs", "cpu")
+        run_id = create_run(db, toy_config(affinity_every=10), tmp / "runs", "cpu")
         execute_run(db, run_id)
     yield db_path, run_id, tmp
     torch.set_num_threads(threads)
@@ -72,11 +72,12 @@ def infer(db_path, run_id, out, method, *extra):
                                "--method", method, "--out", str(out), "--json", *extra])
 
 
-@pytest.mark.parametrize("method", ["transfer", "latent"])
+@pytest.mark.parametrize("method", ["transfer", "latent", "affinity"])
 def test_the_method_recovers_the_true_pairing(trained, method):
     """toya and toyb are one point-mass MDP in two coordinate systems (tests/toy_pair.py): 5-d
     observations and 3-d actions against 9-d mixed observations and rotated 2-d actions, task
-    names shuffled. From 5 epochs with unique IDs the method pairs every task with its twin."""
+    names shuffled. From 5 epochs with unique IDs the method pairs every task with its twin
+    (``affinity``: TAG with the step on the action, the default space, over the last epoch)."""
     db_path, run_id, tmp = trained
     out = tmp / f"{method}.yaml"
     res = infer(db_path, run_id, out, method, "--threshold", "-10", "--plot", str(tmp / f"{method}.png"))
@@ -91,34 +92,94 @@ def test_the_method_recovers_the_true_pairing(trained, method):
     assert (tmp / f"{method}.png").stat().st_size > 10_000
 
 
-def test_tag_affinity_is_measured_stored_and_changes_no_training(tmp_path):
-    """TAG on the shared trunk is at chance on the toy pair (docs/alignment-inference.md), so no
-    pairing is asserted: the measurement must leave the training untouched, survive a resume
-    and give a file like the others."""
+@pytest.mark.parametrize("space", ["action", "parameters"])
+def test_tag_affinity_is_measured_stored_and_changes_no_training(tmp_path, space):
+    """Either space's measurement leaves the training untouched, keeps the whole run's and each
+    epoch's own sums, survives a resume and gives a file like the other methods'. (The
+    parameter space is at chance on the toy pair, docs/alignment-inference.md: no pairing is
+    asserted here.)"""
     from salctl.plan import plan_run
     from salctl.training import Trainer
 
     short = dict(epochs=2, steps_per_epoch=60, warmup_steps=30)
+    measuring = dict(affinity_every=10, affinity_space=space, **short)
     plain, measured = [], []
     Trainer(plan_run(toy_config(**short), "cpu"), tmp_path / "a").run(on_epoch=plain.append)
-    t = Trainer(plan_run(toy_config(affinity_every=10, **short), "cpu"), tmp_path / "b")
+    t = Trainer(plan_run(toy_config(**measuring), "cpu"), tmp_path / "b")
     t.run(on_epoch=measured.append, on_artifact=lambda *a: None)
     strip = [dataclasses.replace(r, wall_time_s=0.0) for r in plain]
     assert [dataclasses.replace(r, wall_time_s=0.0) for r in measured] == strip
-    with np.load(tmp_path / "b" / "affinity-0002.npz") as f:
-        count, total = f["count"], f["sum"]
-    assert (count == len(range(0, t.learner.updates, 10))).all()  # every 10th of its steps
-    assert np.isfinite(total).all() and np.abs(total).sum() > 0
-    resumed = Trainer(plan_run(toy_config(affinity_every=10, **short), "cpu"), tmp_path / "b")
+    files = [np.load(tmp_path / "b" / f"affinity-000{e}.npz") for e in (1, 2)]
+    first, last = ({k: f[k] for k in f.files} for f in files)
+    assert str(last["space"]) == space
+    doms = np.array([k.split("/")[0] for k in KEYS])
+    within = doms[:, None] == doms[None, :]
+    measures = within if space == "action" else np.ones_like(within)
+    steps = len(range(0, t.learner.updates, 10))  # every 10th of its gradient steps
+    assert (last["count"][measures] == steps).all() and (last["count"][~measures] == 0).all()
+    assert np.isfinite(last["sum"]).all() and np.abs(last["sum"]).sum() > 0
+    # Epoch 2's own sums are what it added to epoch 1's.
+    np.testing.assert_array_equal(last["epoch_count"], last["count"] - first["count"])
+    np.testing.assert_allclose(last["epoch_sum"], last["sum"] - first["sum"], atol=1e-12)
+    assert 0 < last["epoch_count"].max() < steps
+    resumed = Trainer(plan_run(toy_config(**measuring), "cpu"), tmp_path / "b")
     resumed.resume()
-    np.testing.assert_array_equal(resumed._affinity["count"], count)
+    np.testing.assert_array_equal(resumed._affinity["count"], last["count"])
     db_path = str(tmp_path / "r.db")
     with ResultsDB(db_path) as db:
-        run_id = create_run(db, toy_config(affinity_every=10, **short), tmp_path / "runs", "cpu")
+        run_id = create_run(db, toy_config(**measuring), tmp_path / "runs", "cpu")
         execute_run(db, run_id)
-    res = infer(db_path, run_id, tmp_path / "tag.yaml", "affinity", "--threshold", "-10")
-    assert res.exit_code == 0, res.output
-    assert len(json.loads(res.output)["pairs"]) == 4
+    for window in ("epoch", "run"):
+        res = infer(db_path, run_id, tmp_path / "tag.yaml", "affinity", "--threshold", "-10",
+                    "--window", window)
+        assert res.exit_code == 0, res.output
+        assert len(json.loads(res.output)["pairs"]) == 4
+        inferred = yaml.safe_load((tmp_path / "tag.yaml").read_text())["inferred"]
+        assert inferred["space"] == space and inferred["window"] == window
+
+
+def test_the_action_space_affinity_is_the_lookahead_on_each_tasks_critic():
+    """With critics that value an action by its distance to a task's target, a step towards
+    task 0's target helps a task with the same target as much as task 0 itself, hurts one with
+    the opposite target, and domains are never compared."""
+    from types import SimpleNamespace
+
+    from salctl.buffers import Batch
+    from salctl.infer.tag import action_affinity
+
+    targets = {"p": torch.tensor([[0.5, 0.0], [0.5, 0.0], [-0.5, 0.0]]),
+               "q": torch.tensor([[0.0, 0.3], [0.0, -0.3]])}
+
+    class Critic(torch.nn.Module):
+        """Twin Q of task k: minus the squared distance of the action to target k (two equal
+        nets; the observation and one-hot are ignored)."""
+
+        def __init__(self, name):
+            super().__init__()
+            self.c = targets[name]
+
+        def forward(self, x, task):
+            q = -((x[:, -2:] - self.c[task]) ** 2).sum(1) - 1.0
+            return torch.stack([q, q + 0.5])
+
+    def batch(n, obs_dim):
+        return Batch(obs=np.zeros((n, obs_dim), np.float32), action=np.zeros((n, 2), np.float32),
+                     reward=np.zeros(n, np.float32), next_obs=np.zeros((n, obs_dim), np.float32),
+                     terminated=np.zeros(n, np.float32), task_idx=np.zeros(n, np.int64))
+
+    learner = SimpleNamespace(
+        domains={"p": SimpleNamespace(n_tasks=3), "q": SimpleNamespace(n_tasks=2)},
+        task_keys=("p/a", "p/b", "p/c", "q/a", "q/b"), offsets={"p": 0, "q": 3},
+        device=torch.device("cpu"), critics={"p": Critic("p"), "q": Critic("q")},
+        actor=SimpleNamespace(one_hot=lambda name, tk: torch.zeros(len(tk), 5)))
+    z = action_affinity(learner, {"p": batch(6, 4), "q": batch(4, 3)}, lr=0.1)
+    assert np.isnan(z[:3, 3:]).all() and np.isnan(z[3:, :3]).all()
+    # L_k(a=0) = 1 + |c_k|^2; the step on L_0 moves a to 0.1 * 2 * c_0 = (0.1, 0).
+    assert z[0, 0] == pytest.approx((1.25 - (1 + 0.4**2)) / 1.25, rel=1e-5)
+    assert z[0, 1] == pytest.approx(z[0, 0], rel=1e-6)
+    assert z[0, 2] == pytest.approx((1.25 - (1 + 0.6**2)) / 1.25, rel=1e-5) and z[0, 2] < 0
+    assert z[3, 4] < 0 < z[3, 3]
+    assert not np.isnan(z[3:, 3:]).any()
 
 
 def test_refuses_a_run_without_unique_ids_or_without_the_data(tmp_path):
@@ -144,9 +205,13 @@ def test_refuses_a_run_without_unique_ids_or_without_the_data(tmp_path):
     assert not any((tmp_path / n).exists() for n in ("a.yaml", "b.yaml", "c.yaml"))
 
 
-def test_auto_calibrates_records_the_alignment_and_resumes(tmp_path):
+@pytest.mark.parametrize("method, calibration", [("transfer", 3), ("affinity", 5)])
+def test_auto_calibrates_records_the_alignment_and_resumes(tmp_path, method, calibration):
+    """(TAG needs more calibration than transfer: after 3 epochs its critics tell the toy's
+    tasks apart on 1 seed of 3, bench/align_toy.py --epochs 3.)"""
     db_path = str(tmp_path / "r.db")
-    cfg = toy_config("auto", epochs=1, infer_epochs=3, infer_threshold=-10.0)
+    cfg = toy_config("auto", epochs=1, infer_epochs=calibration, infer_threshold=-10.0,
+                     infer_method=method)
     with ResultsDB(db_path) as db:
         run_id = create_run(db, cfg, tmp_path / "runs", "cpu")
         row = db.get_run(run_id)
@@ -155,7 +220,7 @@ def test_auto_calibrates_records_the_alignment_and_resumes(tmp_path):
         row = db.get_run(run_id)
         ids = row["alignment_ids"]
         art = db.artifacts(run_id, "alignment")
-        assert len(art) == 1 and art[0]["meta"]["method"] == "transfer"
+        assert len(art) == 1 and art[0]["meta"]["method"] == method
         pairs = art[0]["meta"]["pairs"]
         assert {tuple(p) for p in pairs} == set(toy_pair.TRUE_KEYS.items())
         for a, b in pairs:
@@ -163,7 +228,7 @@ def test_auto_calibrates_records_the_alignment_and_resumes(tmp_path):
         assert len(set(ids.values())) == len(KEYS) - 4
         with open(art[0]["path"]) as f:
             doc = yaml.safe_load(f)
-        assert doc["inferred"]["method"] == "transfer" and len(doc["inferred"]["matrix"]) == 8
+        assert doc["inferred"]["method"] == method and len(doc["inferred"]["matrix"]) == 8
         run_dir = Path(row["run_dir"])
     # A resumed inference (the calibration's checkpoints are there) gives the same IDs.
     from salctl.infer.auto import calibrate
@@ -172,7 +237,7 @@ def test_auto_calibrates_records_the_alignment_and_resumes(tmp_path):
     assert again == ids
     res = runner.invoke(app, ["report", "tables", "--db", db_path, "--format", "json"])
     assert res.exit_code == 0, res.output
-    assert "auto: transfer" in res.output
+    assert f"auto: {method}" in res.output
 
 
 def test_auto_is_refused_where_it_cannot_mean_anything():

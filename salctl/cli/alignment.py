@@ -69,6 +69,7 @@ def infer(
     run: str = typer.Option(..., "--run", help="A run trained with unique IDs (see `salctl runs list`); its first epochs are enough."),
     db: str = DB_OPTION,
     method: str = typer.Option("transfer", "--method", help="transfer: within each domain, the return of task k acting with task i's ID, matched across domains by graph matching (paper 5.3); latent: CKA of the shared trunk's outputs along each task's episodes; affinity: TAG gradient affinity measured during training (train.affinity_every > 0)."),
+    window: str = typer.Option("epoch", "--window", help="affinity: average the TAG measurements of the run's newest epoch (epoch), when the critics know their tasks best, or of the whole run (run)."),
     threshold: float = typer.Option(1.0, "--threshold", help="A pair can share an ID when its affinity stands this many standard deviations above the mean cross-domain pair."),
     out: Path = typer.Option(..., "--out", help="The alignment YAML to write (usable as --alignment FILE)."),
     plot: Path | None = typer.Option(None, "--plot", help="Also draw the matrix as a labelled heatmap (PNG)."),
@@ -82,7 +83,7 @@ def infer(
     from salctl.infer.output import plot_matrix
 
     with ResultsDB(db) as store:
-        res = infer_from_run(store, run, method, threshold)
+        res = infer_from_run(store, run, method, threshold, window=window)
     name = out.name.rsplit(".", 1)[0]
     text = res.yaml(name)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -91,7 +92,7 @@ def infer(
     os.replace(tmp, out)
     if plot is not None:
         plot_matrix(plot, res.evidence.tasks, res.evidence.matrix, res.groups,
-                    f"{method} affinity, run {run} (boxed: inferred pairs)")
+                    f"{method}: task affinities of run {run} (boxed: inferred pairs)")
     if json_out:
         import yaml
 

@@ -44,7 +44,7 @@ def check_unique(run_id: str, alignment: str, ids: dict[str, int]) -> None:
                           f"{', '.join(shared[:3])} share IDs; inference needs a run with unique IDs")
 
 
-def infer_from_run(db, run_id: str, method: str, threshold: float) -> Inferred:
+def infer_from_run(db, run_id: str, method: str, threshold: float, window: str = "epoch") -> Inferred:
     """Infer an alignment from a stored run (see `salctl.infer.methods`); writes nothing."""
     from salctl.config import RunConfig
     from salctl.infer.matching import match, pairs_of
@@ -53,6 +53,7 @@ def infer_from_run(db, run_id: str, method: str, threshold: float) -> Inferred:
     row = db.get_run(run_id)
     check_unique(run_id, row["config"].get("alignment", ""), row["alignment_ids"])
     ev = evidence(method, artifacts=db.artifacts(run_id), run_dir=row["run_dir"],
-                  config=RunConfig.from_dict(row["config"]), alignment_ids=row["alignment_ids"])
+                  config=RunConfig.from_dict(row["config"]), alignment_ids=row["alignment_ids"],
+                  window=window)
     groups = match(ev.tasks, ev.matrix, threshold)
     return Inferred(run_id, ev, groups, pairs_of(ev.tasks, ev.matrix, groups), threshold)

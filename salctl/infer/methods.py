@@ -5,8 +5,11 @@
   step): how the trunk's representation moves through an episode, whatever its coordinates.
   What the paper reads off Figure 7 by eye, as a number; it can only tell apart tasks whose
   episodes differ in their time course.
-- ``affinity``: the running mean of TAG's lookahead affinity (`salctl.infer.tag`) that the run
-  measured every ``train.affinity_every`` gradient steps.
+- ``affinity``: the mean of TAG's lookahead affinity (`salctl.infer.tag`) that the run measured
+  every ``train.affinity_every`` gradient steps, over its newest epoch (``window="run"``: over
+  the whole run). With the step on the action (the default space) it is measured within each
+  domain, and two domains' blocks are matched by graph matching as for ``transfer``; with the
+  step on the shared weights its cross-domain entries are used as they are.
 - ``transfer``: the paper's own suggestion (5.3: compare what one task's behaviour does in
   another task). Within each domain, ``T[i, k]`` is the mean return in task k's environment
   acting with task i's ID; two domains' tasks are matched by graph matching, the permutation
@@ -98,11 +101,12 @@ def graph_match(ta: np.ndarray, tb: np.ndarray, seed: int = 0) -> tuple[np.ndarr
     return np.asarray(best.col_ind)[: len(ta)], float("nan")
 
 
-def transfer_matrix(tasks: Sequence[str], transfer: dict[str, np.ndarray]) -> tuple[np.ndarray, dict]:
-    """The transfer method's matrix: within a domain its z-scored ``T``; between domains A and
-    B, for task i of A and j of B, minus the squared difference of i's row and column of ``T_A``
-    and j's of ``T_B``, the other tasks put in correspondence by `graph_match`. Also the
-    matched permutations and their margins."""
+def matched_matrix(tasks: Sequence[str], transfer: dict[str, np.ndarray]) -> tuple[np.ndarray, dict]:
+    """A matrix over all tasks from one within-domain matrix ``T`` per domain (the transfer
+    returns, or TAG's action-space affinity): within a domain its z-scored ``T``; between
+    domains A and B, for task i of A and j of B, minus the squared difference of i's row and
+    column of ``T_A`` and j's of ``T_B``, the other tasks put in correspondence by
+    `graph_match`. Also the matched permutations' margins."""
     doms = list(dict.fromkeys(k.split("/", 1)[0] for k in tasks))
     offset = dict(zip(doms, np.cumsum([0, *(len(transfer[d]) for d in doms)])[:-1], strict=True))
     n = len(tasks)
@@ -127,27 +131,40 @@ def transfer_matrix(tasks: Sequence[str], transfer: dict[str, np.ndarray]) -> tu
     return m, detail
 
 
-def affinity_matrix(data: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray, int]:
-    """The mean TAG affinity in an affinity file's arrays (``tasks``, ``sum``, ``count``), and
-    the fewest measurements behind a cross-domain entry."""
+WINDOWS = ("epoch", "run")
+"""Which of a run's TAG measurements ``affinity`` averages: its newest epoch's, or all."""
+
+
+def affinity_matrix(data: dict[str, np.ndarray], window: str = "epoch"
+                    ) -> tuple[tuple[str, ...], str, np.ndarray, int]:
+    """The mean TAG affinity in an affinity file's arrays (`salctl.training` writes ``tasks``,
+    ``space``, ``sum``/``count`` and ``epoch_sum``/``epoch_count``; a file without ``space``
+    holds the parameter-space affinity of the whole run): ``(tasks, space, mean, fewest
+    measurements behind an entry the space measures)``."""
+    if window not in WINDOWS:
+        raise SalctlError(f"unknown affinity window {window!r}; valid: {', '.join(WINDOWS)}")
     tasks = tuple(np.asarray(data["tasks"]).astype(str).tolist())
-    count = np.asarray(data["count"])
+    space = str(data["space"]) if "space" in data else "parameters"
+    kind = "epoch_" if window == "epoch" and "epoch_sum" in data else ""
+    count = np.asarray(data[kind + "count"])
     doms = np.array([k.split("/", 1)[0] for k in tasks])
-    cross = doms[:, None] != doms[None, :]
-    least = int(count[cross].min()) if cross.any() else 0
+    # The action space measures pairs within a domain; the parameter space every pair.
+    needed = (doms[:, None] == doms[None, :]) if space == "action" else (doms[:, None] != doms[None, :])
+    least = int(count[needed].min()) if needed.any() else 0
     if least == 0:
-        raise SalctlError("the stored task affinities have no measurement for some pair of "
-                          "tasks; train longer or with a smaller train.affinity_every")
+        raise SalctlError(f"the stored task affinities ({window} window) have no measurement "
+                          "for some pair of tasks; train longer or with a smaller "
+                          "train.affinity_every")
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(count > 0, np.asarray(data["sum"]) / np.maximum(count, 1), 0.0)
-    return tasks, mean, least
+        mean = np.where(count > 0, np.asarray(data[kind + "sum"]) / np.maximum(count, 1), 0.0)
+    return tasks, space, mean, least
 
 
 def evidence(method: str, *, artifacts: Sequence[dict], run_dir: Path, config,
-             alignment_ids: dict[str, int], episodes: int = 4) -> Evidence:
+             alignment_ids: dict[str, int], episodes: int = 4, window: str = "epoch") -> Evidence:
     """The method's matrix for a stored run: the newest affinity file among its artifact rows
-    (``kind``, ``epoch``, ``path``), or episodes of its newest checkpoint's policy. Raises a
-    one-line `SalctlError` naming what is missing."""
+    (``kind``, ``epoch``, ``path``; ``window`` as in `affinity_matrix`), or episodes of its
+    newest checkpoint's policy. Raises a one-line `SalctlError` naming what is missing."""
     if method not in METHODS:
         raise SalctlError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     tasks = tuple(config.tasks)
@@ -162,10 +179,25 @@ def evidence(method: str, *, artifacts: Sequence[dict], run_dir: Path, config,
             raise SalctlError(f"{path}: the run's affinity file is missing")
         with np.load(path) as f:
             data = {k: f[k] for k in f.files}
-        tasks, m, least = affinity_matrix(data)
-        return Evidence(method, tasks, m, {
-            "epoch": int(rows[-1]["epoch"]), "source": path.name, "measurements": least,
-            "measure": "TAG lookahead affinity: actor loss, shared trunk, plain gradient step"})
+        tasks, space, m, least = affinity_matrix(data, window)
+        detail = {"epoch": int(rows[-1]["epoch"]), "source": path.name, "window": window,
+                  "measurements": least, "space": space}
+        if space == "action":
+            dom_of = [k.split("/", 1)[0] for k in tasks]
+            blocks = {}
+            for d in dict.fromkeys(dom_of):
+                idx = [i for i, x in enumerate(dom_of) if x == d]
+                blocks[d] = m[np.ix_(idx, idx)]
+            m, detail["matching"] = matched_matrix(tasks, blocks)
+            detail["affinities"] = {d: [[float(f"{v:.6g}") for v in row] for row in b]
+                                    for d, b in blocks.items()}
+            detail["measure"] = ("TAG lookahead affinity with the step on the action (-min Q at "
+                                 "the batch's actions) within each domain, matched across "
+                                 "domains by graph matching")
+        else:
+            detail["measure"] = ("TAG lookahead affinity: actor loss, a plain gradient step on "
+                                 "the shared weights")
+        return Evidence(method, tasks, m, detail)
     from salctl.infer.probe import probe
 
     got = probe(Path(run_dir), config, alignment_ids, trunk=method == "latent",
@@ -177,7 +209,7 @@ def evidence(method: str, *, artifacts: Sequence[dict], run_dir: Path, config,
         m = latent_matrix(order, got["trunk"])
         detail["measure"] = "linear CKA of the shared trunk's outputs along each task's own episodes"
     else:
-        m, more = transfer_matrix(order, got["transfer"])
+        m, more = matched_matrix(order, got["transfer"])
         detail["measure"] = ("ID-swap return matrices within each domain, matched across "
                              "domains by graph matching")
         detail["matching"] = more

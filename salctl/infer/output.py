@@ -12,7 +12,7 @@ from salctl.infer.matching import Pair, ids_from_groups
 
 
 def _sig(v: float) -> float:
-    """Six significant digits (TAG's affinities are of order 1e-7)."""
+    """Six significant digits (TAG's affinities on the shared weights are of order 1e-7)."""
     return float(f"{float(v):.6g}")
 
 

@@ -1,20 +1,34 @@
 """Inter-task gradient affinity (TAG: Fifty et al., NeurIPS 2021, "Efficiently Identifying
-Task Groupings for Multi-Task Learning"), measured on the learner's shared parameters.
+Task Groupings for Multi-Task Learning"): how a gradient step on task i's loss changes task j's
+loss, ``Z[i, j] = 1 - L_j(after the step on L_i) / L_j(before)``, measured by the learner during
+training on the update's own batches (`salctl.training`, every ``train.affinity_every`` gradient
+steps). ``train.affinity_space`` says what the step moves:
 
-At a gradient step with batches X, for every pair of run tasks (i, j)::
+- ``action`` (default, `action_affinity`): the action itself. Within each domain, at every row
+  ``(s, a)`` of the domain's batch (``a`` the action the row's transition took), every task's
+  loss is ``L_k(s, a) = -min Q_k(s, a)``, the part of SAC's policy objective that depends on the
+  action, and the step is ``a - lr * grad_a L_i`` (clipped to the action box)::
 
-    Z[i, j] = (L_j(X, theta) - L_j(X, theta - lr * grad_theta L_i(X, theta))) / |L_j(X, theta)|
+      Z[i, j] = (mean L_j(s, a) - mean L_j(s, a - lr * grad_a L_i(s, a))) / mean |L_j(s, a)|
 
-where theta are the parameters every domain shares (the actor's trunk, and its shared head where
-the architecture has one), L_k is task k's actor loss (``alpha_k * log pi - min Q``, the SAC
-policy objective) on its rows of X through the just-updated critics, and the lookahead is a plain
-gradient step. TAG's ``1 - L'/L``, divided by ``|L|`` because a SAC actor loss is negative
-whenever Q is positive. Z > 0: a step on task i lowers task j's loss. The training loop takes
-the measurement every ``train.affinity_every`` gradient steps, before the update, on that
-update's own batches, and keeps the running sum (`salctl.training`).
+  All tasks of a domain are judged at the same rows, TAG's setting of one shared input. The
+  entries between domains are left NaN: two domains share no action space, and the inference
+  matches their blocks by graph matching (`salctl.infer.methods`).
+- ``parameters`` (`lookahead_affinity`): TAG as published, the step on the weights every domain
+  shares (the actor's trunk, and its shared head where the architecture has one), each task's
+  actor loss on its own rows; every pair of tasks, across domains too.
 
-The measurement touches nothing of the learner: it works on float64 copies, with its own noise
-generator, so a run with it trains exactly as one without.
+Why the action: a step on shared weights moves task j's action by ``K_ji`` times task i's action
+gradient, where ``K_ji`` is the network's tangent kernel between task i's and task j's inputs.
+With the task ID an input of the translation layer, that kernel differs from pair to pair and
+drowns the relation between the tasks' gradients; on the toy pair of tests/toy_pair.py the
+parameter-space affinity is at chance while the critics' action gradients follow the goals'
+geometry (docs/alignment-inference.md has the figures). The action step is the same lookahead
+with the kernel taken as the identity.
+
+Neither measurement touches the learner: the action one only differentiates the critics with
+respect to the batch's actions; the parameter one works on float64 copies with its own noise
+generator. A run with either trains exactly as one without.
 """
 
 from __future__ import annotations
@@ -38,9 +52,53 @@ def shared_parameters(actor) -> list[torch.nn.Parameter]:
     return params
 
 
+def action_affinity(learner, batches: Mapping[str, Batch], lr: float) -> np.ndarray:
+    """``Z`` ``[n_tasks, n_tasks]`` (the learner's global task order) with the step on the
+    action: each domain's block from its batch's rows; entries between domains, and the rows and
+    columns of domains without a batch, are NaN."""
+    n = len(learner.task_keys)
+    out = np.full((n, n), np.nan)
+    for name, spec in learner.domains.items():
+        b = batches.get(name)
+        if b is None or len(b) == 0:
+            continue
+        o = learner.offsets[name]
+        out[o:o + spec.n_tasks, o:o + spec.n_tasks] = _action_block(learner, name, spec.n_tasks,
+                                                                    b, lr)
+    return out
+
+
+def _action_block(learner, name: str, k: int, b: Batch, lr: float) -> np.ndarray:
+    """One domain's ``[k, k]`` block of `action_affinity`."""
+    dev = learner.device
+    obs = torch.as_tensor(np.asarray(b.obs), dtype=torch.float32, device=dev)
+    act = torch.as_tensor(np.asarray(b.action), dtype=torch.float32, device=dev)
+    critic = learner.critics[name]
+
+    def loss(task: int, a: torch.Tensor) -> torch.Tensor:
+        tk = torch.full((len(obs),), task, dtype=torch.long, device=dev)
+        x = torch.cat([obs, learner.actor.one_hot(name, tk), a], 1)
+        return -critic(x, tk).amin(0)
+
+    grads = []
+    for i in range(k):
+        a = act.detach().requires_grad_(True)
+        (g,) = torch.autograd.grad(loss(i, a).sum(), a)
+        grads.append(g)
+    z = np.zeros((k, k))
+    with torch.no_grad():
+        for j in range(k):
+            base = loss(j, act)
+            scale = float(base.abs().mean().clamp_min(1e-12))
+            for i in range(k):
+                after = loss(j, (act - lr * grads[i]).clamp(-1.0, 1.0))
+                z[i, j] = float((base - after).mean()) / scale
+    return z
+
+
 def lookahead_affinity(learner, batches: Mapping[str, Batch], lr: float, seed: int) -> np.ndarray:
-    """``Z`` ``[n_tasks, n_tasks]`` (the learner's global task order) on ``batches``; rows and
-    columns of tasks without rows in the batches are NaN."""
+    """``Z`` ``[n_tasks, n_tasks]`` (the learner's global task order) with the step on the shared
+    weights, on ``batches``; rows and columns of tasks without rows in the batches are NaN."""
     from salctl.sac import _squash
 
     actor = copy.deepcopy(learner.actor).to(dtype=F64, device="cpu")
