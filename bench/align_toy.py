@@ -1,10 +1,12 @@
 """How often each alignment-inference method recovers the toy pair's true pairing, over seeds.
 
     .venv/bin/python bench/align_toy.py [--seeds 0-4] [--epochs 5] [--steps 400] [--goals asym]
+                                        [--space action|parameters]
 
 Each seed trains SAL with unique IDs on tests/toy_pair.py (toya: 5-d observations, 3-d
 actions; toyb: 9-d mixed observations, rotated 2-d actions; four tasks each with known
-counterparts) through the real trainer, measuring TAG every 20 gradient steps, then asks
+counterparts) through the real trainer, measuring TAG every 10 gradient steps (``--space``:
+the lookahead step on the action, or on the shared weights), then asks
 `salctl.infer.methods.evidence` for each method's matrix and matches it (two domains: the
 Hungarian method, no threshold). A seed counts as recovered when all four pairs are right (1 in
 24 by chance). A measurement, printed; not a test.
@@ -30,7 +32,7 @@ from salctl.plan import plan_run  # noqa: E402
 from salctl.training import Trainer  # noqa: E402
 
 
-def config(seed: int, epochs: int, steps: int) -> RunConfig:
+def config(seed: int, epochs: int, steps: int, space: str = "action") -> RunConfig:
     keys = (*toy_pair.DOMAIN_A.task_keys(), *toy_pair.DOMAIN_B.task_keys())
     w = 64
     return RunConfig(
@@ -41,7 +43,7 @@ def config(seed: int, epochs: int, steps: int) -> RunConfig:
         train=TrainConfig(epochs=epochs, steps_per_epoch=steps, warmup_steps=200,
                           buffer_capacity=20_000, eval_episodes=2,
                           max_episode_steps=toy_pair.MAX_STEPS, latent_states=8,
-                          affinity_every=20),
+                          affinity_every=10, affinity_space=space),
     )
 
 
@@ -58,16 +60,21 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=5)
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--goals", default="asym", choices=sorted(toy_pair.GOAL_SETS))
+    ap.add_argument("--space", default="action", choices=["action", "parameters"])
     args = ap.parse_args()
     toy_pair.register()
     toy_pair.GOALS.clear()
     toy_pair.GOALS.update(toy_pair.GOAL_SETS[args.goals])
     torch.set_num_threads(1)
     truth = set(toy_pair.TRUE_KEYS.items())
-    hits = dict.fromkeys(METHODS, 0)
+    # The affinity twice: over the newest epoch's measurements (the default) and the whole run's.
+    rows = [(m, "epoch") for m in METHODS] + [("affinity", "run")]
+    label = {r: r[0] if r[1] == "epoch" else "affinity, whole run" for r in rows}
+    hits = dict.fromkeys(rows, 0)
+    right: dict[tuple, list[int]] = {r: [] for r in rows}
     todo = seeds(args.seeds)
     for seed in todo:
-        cfg = config(seed, args.epochs, args.steps)
+        cfg = config(seed, args.epochs, args.steps, args.space)
         with tempfile.TemporaryDirectory() as tmp:
             plan = plan_run(cfg, "cpu")
             t0 = time.perf_counter()
@@ -76,19 +83,20 @@ def main() -> None:
             arts = [{"kind": "affinity", "epoch": args.epochs,
                      "path": str(Path(tmp) / f"affinity-{args.epochs:04d}.npz")}]
             line = []
-            for m in METHODS:
-                ev = evidence(m, artifacts=arts, run_dir=Path(tmp), config=cfg,
-                              alignment_ids=dict(plan.alignment_ids))
+            for r in rows:
+                ev = evidence(r[0], artifacts=arts, run_dir=Path(tmp), config=cfg,
+                              alignment_ids=dict(plan.alignment_ids), window=r[1])
                 got = {tuple(g) for g in match(ev.tasks, ev.matrix, float("-inf"))}
-                ok = got == truth
-                hits[m] += ok
-                line.append(f"{m} {len(got & truth)}/4")
+                hits[r] += got == truth
+                right[r].append(len(got & truth))
+                line.append(f"{label[r]} {len(got & truth)}/4")
         print(f"seed {seed}: trained {train_s:.0f} s | " + " | ".join(line), flush=True)
-    print(f"\n{args.goals} goals, {args.epochs} x {args.steps} steps, {len(todo)} seeds:")
-    print("| method | seeds with all four pairs right |")
-    print("|---|---:|")
-    for m in METHODS:
-        print(f"| {m} | {hits[m]}/{len(todo)} |")
+    print(f"\n{args.goals} goals, {args.epochs} x {args.steps} steps, TAG step on the "
+          f"{args.space}, seeds {args.seeds}:")
+    print("| method | seeds with all four pairs right | pairs right per seed |")
+    print("|---|---:|---|")
+    for r in rows:
+        print(f"| {label[r]} | {hits[r]}/{len(todo)} | {', '.join(map(str, right[r]))} |")
 
 
 if __name__ == "__main__":
