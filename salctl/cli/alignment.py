@@ -68,7 +68,7 @@ def random(
 def infer(
     run: str = typer.Option(..., "--run", help="A run trained with unique IDs (see `salctl runs list`); its first epochs are enough."),
     db: str = DB_OPTION,
-    method: str = typer.Option("transfer", "--method", help="transfer: within each domain, the return of task k acting with task i's ID, matched across domains by graph matching (paper 5.3); latent: CKA of the shared trunk's outputs along each task's episodes; affinity: TAG gradient affinity measured during training (train.affinity_every > 0)."),
+    method: str = typer.Option("transfer", "--method", help="transfer: within each domain, the return of task k acting with task i's ID, matched across domains by graph matching (paper 5.3); latent: CKA of the shared trunk's outputs along each task's episodes; affinity: TAG's lookahead affinity, measured during training (train.affinity_every > 0; train.affinity_space: action, within each domain and graph-matched, or parameters)."),
     window: str = typer.Option("epoch", "--window", help="affinity: average the TAG measurements of the run's newest epoch (epoch), when the critics know their tasks best, or of the whole run (run)."),
     threshold: float = typer.Option(1.0, "--threshold", help="A pair can share an ID when its affinity stands this many standard deviations above the mean cross-domain pair."),
     out: Path = typer.Option(..., "--out", help="The alignment YAML to write (usable as --alignment FILE)."),
