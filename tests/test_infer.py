@@ -202,7 +202,9 @@ def test_refuses_a_run_without_unique_ids_or_without_the_data(tmp_path):
     assert "unique IDs" in msg and "share IDs" in msg
     assert "no stored affinity" in refused(infer(db_path, plain, tmp_path / "b.yaml", "affinity"))
     assert "unknown method" in refused(infer(db_path, plain, tmp_path / "c.yaml", "gradients"))
-    assert not any((tmp_path / n).exists() for n in ("a.yaml", "b.yaml", "c.yaml"))
+    msg = refused(infer(db_path, plain, tmp_path / "d.yaml", "latent", "--window", "last"))
+    assert "unknown affinity window 'last'" in msg
+    assert not any((tmp_path / n).exists() for n in ("a.yaml", "b.yaml", "c.yaml", "d.yaml"))
 
 
 @pytest.mark.parametrize("method, calibration", [("transfer", 3), ("affinity", 5)])

@@ -167,6 +167,8 @@ def evidence(method: str, *, artifacts: Sequence[dict], run_dir: Path, config,
     newest checkpoint's policy. Raises a one-line `SalctlError` naming what is missing."""
     if method not in METHODS:
         raise SalctlError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
+    if window not in WINDOWS:
+        raise SalctlError(f"unknown affinity window {window!r}; valid: {', '.join(WINDOWS)}")
     tasks = tuple(config.tasks)
     if method == "affinity":
         rows = sorted((a for a in artifacts if a["kind"] == "affinity"),

@@ -74,26 +74,25 @@ def _action_block(learner, name: str, k: int, b: Batch, lr: float) -> np.ndarray
     obs = torch.as_tensor(np.asarray(b.obs), dtype=torch.float32, device=dev)
     act = torch.as_tensor(np.asarray(b.action), dtype=torch.float32, device=dev)
     critic = learner.critics[name]
+    tasks = [torch.full((len(obs),), t, dtype=torch.long, device=dev) for t in range(k)]
+    inputs = [torch.cat([obs, learner.actor.one_hot(name, tk)], 1) for tk in tasks]
 
     def loss(task: int, a: torch.Tensor) -> torch.Tensor:
-        tk = torch.full((len(obs),), task, dtype=torch.long, device=dev)
-        x = torch.cat([obs, learner.actor.one_hot(name, tk), a], 1)
-        return -critic(x, tk).amin(0)
+        return -critic(torch.cat([inputs[task], a], 1), tasks[task]).amin(0)
 
     grads = []
     for i in range(k):
         a = act.detach().requires_grad_(True)
         (g,) = torch.autograd.grad(loss(i, a).sum(), a)
         grads.append(g)
-    z = np.zeros((k, k))
+    z = torch.zeros((k, k), device=dev)
     with torch.no_grad():
         for j in range(k):
             base = loss(j, act)
-            scale = float(base.abs().mean().clamp_min(1e-12))
             for i in range(k):
-                after = loss(j, (act - lr * grads[i]).clamp(-1.0, 1.0))
-                z[i, j] = float((base - after).mean()) / scale
-    return z
+                z[i, j] = (base - loss(j, (act - lr * grads[i]).clamp(-1.0, 1.0))).mean()
+            z[:, j] /= base.abs().mean().clamp_min(1e-12)
+    return z.double().cpu().numpy()  # one device sync per domain
 
 
 def lookahead_affinity(learner, batches: Mapping[str, Batch], lr: float, seed: int) -> np.ndarray:
