@@ -12,7 +12,7 @@ every collector, one after the other in the same process:
   where the simulators dominate;
 - ``cpu``: the ``cpu`` preset (2 tasks, 2 x 256 networks, 128 per domain), epochs cut to
   ``--steps`` vector steps and 2 evaluation episodes;
-- ``paper``: the paper preset's networks and batch (3 + 6 + 3 layers of 400, 640 per domain,
+- ``paper``: the paper preset's networks and batch (3 + 6 + 3 layers of 400, 1280 per domain,
   per-domain steps) on all twenty tasks, on short epochs (``--paper-steps`` vector steps, one
   500-step evaluation episode per task, a 10k replay capacity).
 

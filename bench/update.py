@@ -11,7 +11,7 @@ has per-task output slices and per-task temperatures (MT-SAC), SB3's a single he
 Target: at least 1.0x stable-baselines3's updates per second.
 
 ``--compile``: salctl alone at the paper's size instead (the ``paper`` preset: ``sal`` with
-translation 3, trunk 6 and head 3 layers of 400, critics 3 x 400, per-domain steps of 640
+translation 3, trunk 6 and head 3 layers of 400, critics 3 x 400, per-domain steps of 1280
 samples per domain, Meta-World and the kitchen with 10 tasks each), eager (``sac.compile: off``)
 beside compiled (``on``) updates per second, with the compiled learner's warm-up (compilation)
 time. The batches are fixed random ones, so only the gradient steps are timed.
@@ -89,7 +89,7 @@ def bench_sb3(updates: int, device: str) -> float:
 
 
 def paper_learner(device: str, compile: str):
-    """The paper preset's learner on all twenty tasks, and fixed batches of 640 per domain."""
+    """The paper preset's learner on all twenty tasks, and fixed batches of its size per domain."""
     from salctl.buffers import Batch
     from salctl.plan import plan_run
     from salctl.presets import PRESETS, make_config
@@ -142,8 +142,10 @@ def main_compile(args) -> None:
     for _ in range(args.rounds):  # alternate, so background load hits both alike
         for mode in ("off", "on"):
             best[mode] = max(best[mode], bench_paper(args.updates, args.device, setups[mode]))
+    from salctl.presets import PRESETS
+
     res = {"device": args.device, "threads": torch.get_num_threads(), "preset": "paper",
-           "batch_per_domain": 640, "eager_updates_per_s": round(best["off"], 3),
+           "batch_per_domain": PRESETS["paper"].sac.batch_size, "eager_updates_per_s": round(best["off"], 3),
            "compiled_updates_per_s": round(best["on"], 3),
            "speedup": round(best["on"] / best["off"], 3),
            "compiled_warmup_s": round(warm["on"], 1), "eager_warmup_s": round(warm["off"], 1)}
@@ -151,7 +153,7 @@ def main_compile(args) -> None:
         print(json.dumps(res, indent=2))
         return
     print(f"salctl updates/s at the paper's size (sal, 3 + 6 + 3 x 400, critics 3 x 400, "
-          f"2 domains x 10 tasks, 640 per domain, per-domain steps), {args.device}, "
+          f"2 domains x 10 tasks, {res['batch_per_domain']} per domain, per-domain steps), {args.device}, "
           f"{res['threads']} threads (best of {args.rounds} alternating rounds of {args.updates}):")
     print(f"  eager      {res['eager_updates_per_s']:8.3f}")
     print(f"  compiled   {res['compiled_updates_per_s']:8.3f}   "

@@ -54,21 +54,24 @@ PRESETS: dict[str, RunConfig] = {
     ),
     # The paper's scale; every value and its source is listed in docs/protocol.md. Networks:
     # the prototype's (translation 400-400-400, trunk 6 x 400, heads 400-400 + per-task slice,
-    # critics 3 x 400). SAC: 640 transitions per domain per gradient step and per-domain actor
-    # optimizers (paper 3.3, prototype). Schedule (paper appendix D): an evaluation of 100
-    # episodes per task every 50,000 gradient steps, 40 of them (2M env steps per task).
+    # critics 3 x 400). SAC: 1280 transitions per domain per gradient step (128 per task, the
+    # standard MT10 batch) and per-domain actor optimizers (paper 3.3, prototype). Schedule
+    # (paper appendix D): an evaluation of 100 episodes per task every 50,000 gradient steps,
+    # 40 of them (2M env steps per task). 50,000 x 128 = 6.4M samples of a task per epoch: the
+    # paper's Tables 4 and 5 are 3-seed means of such epochs (docs/protocol.md, "The paper's
+    # grid"), and 40 epochs reach every value they print.
     "paper": RunConfig(
         preset="paper",
         net=NetConfig(),
-        sac=SACConfig(batch_size=640, actor_update="per-domain"),
+        sac=SACConfig(batch_size=1280, actor_update="per-domain"),
         train=TrainConfig(
             epochs=40, steps_per_epoch=50_000, warmup_steps=1000, buffer_capacity=1_000_000,
             eval_episodes=100, eval_goals="cycle", max_episode_steps=500, latent_states=256,
             evaluator="parallel",
         ),
     ),
-    # The paper preset with the prototype's evaluation cadence: 50 episodes per task every
-    # 10,000 vector steps (200 evaluations over the same 2M env steps per task).
+    # The prototype's cadence and batch: 50 episodes per task every 10,000 vector steps (200
+    # evaluations over the same 2M env steps per task), 640 transitions per domain.
     "paper-proto": RunConfig(
         preset="paper-proto",
         net=NetConfig(),
@@ -156,12 +159,18 @@ def load_config(name_or_path: str) -> RunConfig:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise SalctlError(f"{path}: YAML syntax error: {getattr(e, 'problem', e)}") from None
+    return config_from_mapping(data, str(path))
+
+
+def config_from_mapping(data: Any, source: str) -> RunConfig:
+    """A configuration written as a mapping (a YAML file's, or a sweep spec's inline
+    ``config:``): ``preset:`` (default ``mini``) and the fields it overrides."""
     if not isinstance(data, dict):
-        raise SalctlError(f"{path}: expected a mapping of config fields")
+        raise SalctlError(f"{source}: expected a mapping of config fields")
     preset = data.get("preset", "mini")
     if preset not in PRESETS:
-        raise SalctlError(f"{path}: unknown preset {preset!r}; presets: {', '.join(PRESETS)}")
-    return apply_overrides(PRESETS[preset], data, str(path))
+        raise SalctlError(f"{source}: unknown preset {preset!r}; presets: {', '.join(PRESETS)}")
+    return apply_overrides(PRESETS[preset], data, source)
 
 
 def make_config(base: RunConfig, **overrides) -> RunConfig:

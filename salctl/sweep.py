@@ -10,6 +10,17 @@ strings (one task set each)::
     seed: [0, 1]
     tasks: "mw/reach-v3,fk/microwave"
 
+A spec may also list several grids under ``grids:``, each a mapping of the same keys; the keys
+at the top are shared by every grid, and a grid's own value wins. ``config`` is a preset name, a
+YAML path, or the config itself as a mapping (``preset:`` and the fields it overrides, as in a
+config file), so a spec can hold everything a study needs (`salctl.studies` writes such specs)::
+
+    config: {preset: cpu, train: {epochs: 8}}
+    seed: [0, 1, 2]
+    grids:
+      - {arch: single, alignment: unique, tasks: "mw/drawer-close-v3"}
+      - {arch: sal, alignment: manual, ratio: [50-50, high-fk], tasks: "mw/drawer-close-v3,fk/slide-cabinet"}
+
 `plan` validates every combination before anything is written; `ensure_runs` adds a pending run
 for each combination not already in the database (same config hash), so running a sweep twice
 adds nothing. Both backends start the same unit, ``salctl worker RUN_ID --db URL``, in its own
@@ -42,8 +53,9 @@ SPEC_KEYS = ("config", "arch", "alignment", "ratio", "seed", "tasks", "epochs")
 BACKENDS = ("local", "ray")
 
 
-def read_spec(path: str | Path) -> dict[str, list]:
-    """The spec file as key -> list of values; unknown keys and bad YAML refused."""
+def read_spec(path: str | Path) -> list[dict[str, list]]:
+    """The spec file as its grids, each key -> list of values; unknown keys and bad YAML
+    refused."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -51,36 +63,61 @@ def read_spec(path: str | Path) -> dict[str, list]:
         raise SalctlError(f"{path}: sweep spec not found") from None
     except yaml.YAMLError as e:
         raise SalctlError(f"{path}: YAML syntax error: {getattr(e, 'problem', e)}") from None
+    return parse_spec(data, str(path))
+
+
+def parse_spec(data: Any, source: str) -> list[dict[str, list]]:
+    """A spec mapping (module docstring) as its grids: one, or one per entry of ``grids``
+    with the top-level keys filled in."""
     if not isinstance(data, dict) or not data:
-        raise SalctlError(f"{path}: a sweep spec is a mapping of {', '.join(SPEC_KEYS)} to values")
+        raise SalctlError(f"{source}: a sweep spec is a mapping of {', '.join(SPEC_KEYS)} to values")
+    shared = _grid({k: v for k, v in data.items() if k != "grids"}, source)
+    if "grids" not in data:
+        return [shared]
+    grids = data["grids"]
+    if not isinstance(grids, list) or not grids or not all(isinstance(g, dict) for g in grids):
+        raise SalctlError(f"{source}: grids must be a list of mappings of {', '.join(SPEC_KEYS)}")
+    out = []
+    for i, g in enumerate(grids):
+        own = _grid(g, f"{source}: grids[{i}]")
+        out.append({k: own.get(k, shared.get(k)) for k in SPEC_KEYS if k in own or k in shared})
+    return out
+
+
+def _grid(data: dict, source: str) -> dict[str, list]:
     unknown = [k for k in data if k not in SPEC_KEYS]
     if unknown:
-        raise SalctlError(f"{path}: unknown key {unknown[0]!r}; valid keys: {', '.join(SPEC_KEYS)}")
+        raise SalctlError(f"{source}: unknown key {unknown[0]!r}; valid keys: grids, {', '.join(SPEC_KEYS)}")
     spec = {}
     for key in SPEC_KEYS:
         if key in data:
             values = data[key] if isinstance(data[key], list) else [data[key]]
             if not values:
-                raise SalctlError(f"{path}: {key} has no values")
+                raise SalctlError(f"{source}: {key} has no values")
             spec[key] = values
     return spec
 
 
 def plan(
-    spec: dict[str, list], source: str, device: str = "auto", allow_oversize: bool = False
+    spec: dict[str, list] | Sequence[dict[str, list]], source: str, device: str = "auto",
+    allow_oversize: bool = False,
 ) -> list[RunPlan]:
-    """Every combination of ``spec`` as a checked `salctl.plan.RunPlan`, before anything is
-    created (its replay buffers within this machine's memory unless ``allow_oversize``)."""
+    """Every combination of ``spec`` (one grid, or the grids of `read_spec`, in order) as a
+    checked `salctl.plan.RunPlan`, before anything is created (its replay buffers within this
+    machine's memory unless ``allow_oversize``)."""
     from salctl.envs.registry import parse_task_keys
     from salctl.plan import check_device, check_memory, plan_run
-    from salctl.presets import load_config, make_config
+    from salctl.presets import config_from_mapping, load_config, make_config
 
     check_device(device)
-    keys = list(spec)
+    grids = [spec] if isinstance(spec, dict) else list(spec)
+    combos = [
+        dict(zip(list(g), combo, strict=True))
+        for g in grids for combo in itertools.product(*g.values())
+    ]
     plans: list[RunPlan] = []
-    for combo in itertools.product(*(spec[k] for k in keys)):
-        values: dict[str, Any] = dict(zip(keys, combo, strict=True))
-        where = ", ".join(f"{k}={v}" for k, v in values.items())
+    for values in combos:
+        where = ", ".join(f"{k}={v}" for k, v in values.items() if not isinstance(v, dict))
         try:
             for k in ("seed", "epochs"):
                 if k in values and (isinstance(values[k], bool) or not isinstance(values[k], int)):
@@ -88,8 +125,11 @@ def plan(
             tasks = values.get("tasks")
             if tasks is not None and not isinstance(tasks, str):
                 raise SalctlError(f"tasks must be a comma-separated string, got {tasks!r}")
+            base = values.get("config", "mini")
+            base = (config_from_mapping(base, "config") if isinstance(base, dict)
+                    else load_config(str(base)))
             cfg = make_config(
-                load_config(str(values.get("config", "mini"))),
+                base,
                 arch=values.get("arch"), alignment=values.get("alignment"),
                 ratio=values.get("ratio"), seed=values.get("seed"), epochs=values.get("epochs"),
                 tasks=parse_task_keys(tasks) if tasks else None,

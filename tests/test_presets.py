@@ -61,6 +61,7 @@ def test_single_defaults_to_one_hot_task_ids_and_others_to_manual(tmp_path):
     assert make_config(load_config(str(p))).alignment == "unique"
 
 
-def test_paper_preset_batch_is_640_per_domain_with_per_domain_updates():
+def test_paper_preset_batch_is_1280_per_domain_with_per_domain_updates():
     sac = PRESETS["paper"].sac
-    assert sac.batch_size == 640 and sac.actor_update == "per-domain"
+    assert sac.batch_size == 1280 and sac.actor_update == "per-domain"
+    assert PRESETS["paper-proto"].sac.batch_size == 640  # the prototype's

@@ -20,7 +20,7 @@ from salctl.cli._out import console, print_json
 
 
 def sweep(
-    spec: Path = typer.Argument(..., help="YAML spec: values (one or a list) for config, arch, alignment, ratio, seed, tasks, epochs."),
+    spec: Path = typer.Argument(..., help="YAML spec: values (one or a list) for config, arch, alignment, ratio, seed, tasks, epochs; several grids under grids:."),
     db: str = DB_OPTION,
     backend: str = typer.Option("local", "--backend", help="local (worker processes on this machine) or ray."),
     workers: int = typer.Option(1, "--workers", min=1, help="Local backend: worker processes at once."),
@@ -36,6 +36,23 @@ def sweep(
 ) -> None:
     """Create the spec's runs that are not in the database yet, then run every unfinished one."""
     from salctl import sweep as sw
+
+    plans = sw.plan(sw.read_spec(spec), str(spec), device, allow_oversize)
+    run_sweep(plans, str(spec), db, backend=backend, workers=workers, address=address,
+              cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
+              runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
+              json_out=json_out)
+
+
+def run_sweep(
+    plans, source: str, db: str, *, backend: str, workers: int, address: str | None,
+    cpus_per_run: float, gpus_per_run: float, device: str, runs_dir: Path | None,
+    stale_after: float, retry_failed: bool, json_out: bool,
+) -> None:
+    """Create the planned runs not in ``db`` yet and run every unfinished one on ``backend``,
+    with a live table on stderr; exit 1 when a worker failed. `salctl sweep` and `salctl study
+    run` both end here."""
+    from salctl import sweep as sw
     from salctl.db import ResultsDB
     from salctl.errors import SalctlError
     from salctl.launch import default_runs_dir
@@ -43,12 +60,11 @@ def sweep(
 
     if backend not in sw.BACKENDS:
         raise SalctlError(f"unknown backend {backend!r}; valid: {', '.join(sw.BACKENDS)}")
-    plans = sw.plan(sw.read_spec(spec), str(spec), device, allow_oversize)
     with ResultsDB(db) as store:
         run_ids, created = sw.ensure_runs(store, plans, runs_dir or default_runs_dir(db))
         todo = sw.runnable(store, run_ids, stale_after, retry_failed)
         err = console(stderr=True)
-        err.print(f"sweep {spec}: {len(run_ids)} runs ({created} new), {len(todo)} to run on {backend}",
+        err.print(f"sweep {source}: {len(run_ids)} runs ({created} new), {len(todo)} to run on {backend}",
                   soft_wrap=True)
         table = LiveTable(store, run_ids)
         with table:

@@ -102,14 +102,14 @@ class Table:
     aggregates: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
 
 
-def _first_reach(frame: Any, threshold: float) -> dict[tuple[str, str], float]:
+def first_reach(frame: Any, threshold: float) -> dict[tuple[str, str], float]:
     """(run, task) -> samples_updated in millions at the first epoch with success >= threshold."""
     hit = frame[frame["success_rate"] >= threshold].sort_values("epoch")
     first = hit.groupby(["run_id", "task"], sort=False).first()
     return {k: float(v) / 1e6 for k, v in first["samples_updated"].items()}
 
 
-def _threshold_table(
+def threshold_table(
     name: str, title: str, tasks: list[str], cols: list[Column], headers: list[str],
     reach: dict[tuple[str, str], float],
 ) -> Table:
@@ -191,7 +191,7 @@ def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
     when it has rows and columns."""
     if not 0.0 < threshold <= 1.0:
         raise SalctlError(f"--threshold must be in (0, 1], not {threshold}")
-    reach = _first_reach(sel.frame, threshold)
+    reach = first_reach(sel.frame, threshold)
     pct = f"{threshold * 100:g}%"
     out: dict[str, Table] = {}
     for domain in DOMAINS.values():
@@ -203,7 +203,7 @@ def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
                 f"up to the first evaluation with success >= {pct}: mean over the seeds that "
                 f"reached it (n/N seeds); 0 where none did"
             )
-            out[name] = _threshold_table(name, title, tasks, cols, [c.label for c in cols], reach)
+            out[name] = threshold_table(name, title, tasks, cols, [c.label for c in cols], reach)
     # Table 1: the single-domain baseline beside SAL with the manual alignment (paper Table 1).
     singles = [c for c in sel.columns if c.arch in ARCHS and ARCHS[c.arch].single_domain]
     sal = [c for c in sel.columns if c.arch == METHOD and c.alignment == MANUAL]
@@ -216,7 +216,7 @@ def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
             f"evaluation with success >= {pct} (n/N seeds); bold: fewer than the "
             f"single-domain baseline"
         )
-        table = _threshold_table("table1", title, list(sel.tasks), cols, headers, reach)
+        table = threshold_table("table1", title, list(sel.tasks), cols, headers, reach)
         if singles:
             _mark_beats(table, headers[0])
         out["table1"] = table
@@ -238,7 +238,7 @@ def _domains(col: Column) -> list[str]:
 # -- rendering -------------------------------------------------------------------------------
 
 
-def _millions(v: float | None) -> str:
+def millions(v: float | None) -> str:
     """1 decimal as the paper (2.133M per epoch); small CPU-run values keep 3 digits."""
     if v is None:
         return "-"
@@ -270,12 +270,12 @@ def _display_rows(table: Table, bold: tuple[str, str]) -> list[list[str]]:
         row = [task]
         for head in table.headers:
             c = table.cells[task, head]
-            text = _millions(c.value)
+            text = millions(c.value)
             if c.bold:
                 text = f"{bold[0]}{text}{bold[1]}"
             row.append(text if c.value is None else f"{text} ({c.reached}/{c.seeds})")
         rows.append(row)
-    rows.append(["total", *[_millions(table.totals[h][0]) for h in table.headers]])
+    rows.append(["total", *[millions(table.totals[h][0]) for h in table.headers]])
     return rows
 
 

@@ -1,0 +1,271 @@
+"""`salctl study`: the paper's experiments by name, planned, run, followed and reported."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from salctl.cli._options import DB_OPTION, OVERSIZE_OPTION, STALE_OPTION, device_option, runs_dir_option
+from salctl.cli._out import console, print_json
+
+app = typer.Typer(
+    help="The paper's studies (fig2, fig3, fig6, table1, fig7) as named grids of runs, at scale "
+    "mini, cpu or paper.", no_args_is_help=True,
+)
+
+SCALE_OPTION = typer.Option("cpu", "--scale", help="mini (seconds, tests), cpu (a 2-core machine) or paper (the paper preset, all twenty tasks).")
+SEEDS_OPTION = typer.Option(None, "--seeds", help="Seeds per procedure, 0..N-1. (default: the study's, as the paper says)")
+NAME_ARG = typer.Argument(..., help="Study name: fig2, fig3, fig6, table1 or fig7 (salctl study list).")
+
+
+def _resolve(name: str, scale: str, seeds: int | None):
+    from salctl.studies import check_seeds, get_scale, get_study
+
+    study = get_study(name)
+    sc = get_scale(scale)
+    return study, sc, check_seeds(seeds, study)
+
+
+@app.command("list")
+def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies as JSON.")) -> None:
+    """Every study with its source in the paper, its procedures, seeds and scales."""
+    from salctl.studies import SCALES, STUDIES
+
+    rows = [
+        {"study": s.name, "source": s.source, "summary": s.summary, "seeds": s.seeds,
+         "seeds_source": s.seeds_source, "report": s.report,
+         "procedures": [{"key": p.key, "label": p.label, "arch": p.arch, "alignment": p.alignment,
+                         "ratio": p.ratio, "domains": list(p.domains)} for p in s.procedures]}
+        for s in STUDIES.values()
+    ]
+    if json_out:
+        print_json({"studies": rows, "scales": {k: {"summary": v.summary, "config": v.config,
+                                                    "tasks": v.tasks} for k, v in SCALES.items()}})
+        return
+    from rich.table import Table
+
+    t = Table(title="salctl studies")
+    for col in ("study", "paper", "procedures (arch / alignment / ratio)", "seeds", "report"):
+        t.add_column(col)
+    for s in STUDIES.values():
+        procs = "\n".join(f"{p.label}: {p.arch} / {p.alignment} / {p.ratio}"
+                          + ("" if p.domains == ("mw", "fk") else f" ({'+'.join(p.domains)} only)")
+                          for p in s.procedures)
+        t.add_row(s.name, f"{s.source}\n{s.summary}", procs, f"{s.seeds}\n({s.seeds_source})", s.report)
+    out = console()
+    out.print(t)
+    for k, v in SCALES.items():
+        tasks = "all twenty tasks" if v.tasks is None else ", ".join(v.tasks)
+        out.print(f"[bold]--scale {k}[/]: {v.summary}; {tasks}", soft_wrap=True)
+
+
+@app.command("plan")
+def plan(
+    name: str = NAME_ARG,
+    scale: str = SCALE_OPTION,
+    seeds: int | None = SEEDS_OPTION,
+    workers: int = typer.Option(2, "--workers", min=1, help="Runs at once, for the wall-time estimate."),
+    out: Path | None = typer.Option(None, "--out", help="Write the study's sweep spec here (salctl sweep takes it as is)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the plan and estimate as JSON."),
+) -> None:
+    """The study's runs, what they cost on this machine (the dry run's calibration, a few
+    seconds per procedure) and the sweep spec it runs. Nothing is written but --out."""
+    from salctl.studies import estimate_study, spec, spec_yaml
+
+    study, sc, n = _resolve(name, scale, seeds)
+    err = console(stderr=True)
+    with err.status(f"calibrating {study.name} at {sc.name} ...") as status:
+        est = estimate_study(study, sc, n, workers,
+                             on_procedure=lambda k: status.update(f"calibrated {k} ..."))
+    if out is not None:
+        out.write_text(spec_yaml(study, sc, n))
+    if json_out:
+        for p in est["procedures"]:
+            p.pop("estimate")
+        print_json({**est, "spec": spec(study, sc, n), "out": str(out) if out else None})
+        return
+    from rich.table import Table
+
+    def hours(s: float) -> str:
+        return f"{s / 3600:.1f} h" if s >= 3600 else f"{s / 60:.1f} min"
+
+    t = Table(title=f"salctl study plan {study.name} --scale {sc.name}: {est['runs']} runs "
+                    f"({n} seed(s) each), nothing written")
+    for col in ("procedure", "runs", "tasks", "gradient steps per run", "per run"):
+        t.add_column(col, justify="left" if col == "procedure" else "right")
+    for p in est["procedures"]:
+        t.add_row(f"{p['label']} ({p['procedure']})", str(p["runs"]), str(p["tasks"]),
+                  f"{p['gradient_steps']:,}", hours(p["wall_time_s"]))
+    out_con = console()
+    out_con.print(t)
+    out_con.print(
+        f"gradient steps in all: {est['gradient_steps']:,}; run time in all {hours(est['run_time_s'])}; "
+        f"estimated wall time with --workers {workers} on {est['cores']} cores "
+        f"({est['threads_per_run']} thread(s) per run): [bold]{hours(est['wall_time_s'])}[/] "
+        f"(evaluation counted without early success)", soft_wrap=True)
+    if out is not None:
+        out_con.print(f"wrote {out}")
+
+
+@app.command("run")
+def run(
+    name: str = NAME_ARG,
+    scale: str = SCALE_OPTION,
+    seeds: int | None = SEEDS_OPTION,
+    db: str = DB_OPTION,
+    backend: str = typer.Option("local", "--backend", help="local (worker processes on this machine) or ray."),
+    workers: int = typer.Option(1, "--workers", min=1, help="Local backend: worker processes at once."),
+    address: str | None = typer.Option(None, "--address", help="Ray backend: cluster address; a local Ray when omitted."),
+    cpus_per_run: float = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray backend: CPUs each run declares."),
+    gpus_per_run: float = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares."),
+    device: str = device_option("auto, cpu or cuda, for every run."),
+    runs_dir: Path | None = runs_dir_option(),
+    stale_after: float = STALE_OPTION,
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Also restart runs that failed."),
+    allow_oversize: bool = OVERSIZE_OPTION,
+    json_out: bool = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout."),
+) -> None:
+    """Run the study: its sweep, idempotent and resumable (a second call adds no run and
+    resumes the unfinished ones from their checkpoints)."""
+    from salctl import sweep as sw
+    from salctl.cli.sweep import run_sweep
+    from salctl.studies import spec
+
+    study, sc, n = _resolve(name, scale, seeds)
+    source = f"study {study.name} --scale {sc.name}"
+    plans = sw.plan(sw.parse_spec(spec(study, sc, n), source), source, device, allow_oversize)
+    run_sweep(plans, source, db, backend=backend, workers=workers, address=address,
+              cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
+              runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
+              json_out=json_out)
+
+
+def _open_study(name: str, scale: str | None, db: str):
+    """The study, its scale (asked for when the database holds it at several) and its runs."""
+    from salctl.db import ResultsDB
+    from salctl.errors import SalctlError
+    from salctl.studies import get_scale, get_study, scales_present, study_runs
+
+    study = get_study(name)
+    if scale is not None:
+        get_scale(scale)
+    if "://" not in db and not Path(db).expanduser().exists():
+        raise SalctlError(f"no database {db}; run the study with salctl study run {name}")
+    with ResultsDB(db) as store:
+        present = scales_present(store, study)
+        if scale is None:
+            if not present:
+                raise SalctlError(f"{db} holds no run of study {name}; salctl study run {name} --scale ...")
+            if len(present) > 1:
+                raise SalctlError(f"{db} holds study {name} at scales {', '.join(present)}; "
+                                  f"pass --scale to choose one")
+            scale = present[0]
+        sc = get_scale(scale)
+        runs = study_runs(store, study, sc)
+    return study, sc, runs
+
+
+@app.command("status")
+def status(
+    name: str = NAME_ARG,
+    scale: str | None = typer.Option(None, "--scale", help="The scale to show. (default: the one the database holds)"),
+    db: str = DB_OPTION,
+    json_out: bool = typer.Option(False, "--json", help="Print each procedure's runs as JSON."),
+) -> None:
+    """What is done: each procedure's runs with their status and epochs."""
+    study, sc, runs = _open_study(name, scale, db)
+    rows = [
+        {"procedure": p.key, "label": p.label,
+         "runs": [{"run_id": r["run_id"], "seed": r["seed"], "status": r["status"],
+                   "epochs_done": r["epochs_done"], "epochs_planned": r["epochs_planned"],
+                   "mean_success": r["mean_success"]} for r in runs[p.key]]}
+        for p in study.procedures
+    ]
+    if json_out:
+        print_json({"study": study.name, "scale": sc.name, "procedures": rows})
+        return
+    from rich.table import Table
+
+    t = Table(title=f"study {study.name} at scale {sc.name} in {db}")
+    for col in ("procedure", "run_id", "seed", "status", "epoch", "success"):
+        t.add_column(col, no_wrap=col == "run_id")
+    done = total = 0
+    for row in rows:
+        if not row["runs"]:
+            t.add_row(row["label"], "-", "-", "not created", "-", "-")
+        for r in row["runs"]:
+            total += 1
+            done += r["status"] == "completed"
+            success = "-" if r["mean_success"] is None else f"{r['mean_success']:.3f}"
+            t.add_row(f"{row['label']} ({row['procedure']})", r["run_id"], str(r["seed"]), r["status"],
+                      f"{r['epochs_done']}/{r['epochs_planned']}", success)
+    out = console()
+    out.print(t)
+    out.print(f"{done}/{total} runs completed", soft_wrap=True)
+
+
+@app.command("report")
+def report(
+    name: str = NAME_ARG,
+    scale: str | None = typer.Option(None, "--scale", help="The scale to report. (default: the one the database holds; asked for when it holds several)"),
+    db: str = DB_OPTION,
+    out: Path = typer.Option(Path("figures"), "--out", help="Directory for the tables, curves or t-SNE."),
+    threshold: float = typer.Option(0.9, "--threshold", help="Success rate a task must reach (paper: 0.9)."),
+    json_out: bool = typer.Option(False, "--json", help="Print the report's rows (tables) or written paths as JSON."),
+) -> None:
+    """The study's table or figure from the database: for table1, Tables 1, 4 and 5 with the
+    paper's value beside ours in every cell and whether each task's procedures rank as in the
+    paper; for figures, success curves and the final-success table; for fig7, the t-SNE."""
+    from salctl.errors import SalctlError
+    from salctl.reports import study as rs
+    from salctl.reports.tables import build_tables, render, select
+
+    study, sc, runs = _open_study(name, scale, db)
+    labels = {r["run_id"]: p.label for p in study.procedures for r in runs[p.key]}
+    finished = [rid for p in study.procedures for r in runs[p.key] if r["epochs_done"] > 0
+                for rid in [r["run_id"]]]
+    if not finished:
+        raise SalctlError(f"no run of study {name} at scale {sc.name} in {db} has finished an epoch")
+    if study.report == "tsne":
+        from salctl.db import ResultsDB
+        from salctl.reports.tsne import TsneParams, draw
+
+        run_id = sorted((r for k in runs for r in runs[k] if r["epochs_done"] > 0),
+                        key=lambda r: (r["seed"], r["run_id"]))[0]["run_id"]
+        with ResultsDB(db) as store:
+            paths = draw(store, run_id, out, TsneParams())
+        _paths(paths, json_out)
+        return
+    sel = select(db, runs=finished)
+    rs.relabel(sel, labels)
+    if study.report == "tables":
+        tables = rs.study_tables(study, sel, labels, threshold)
+        written = rs.write(tables, out)
+        if json_out:
+            typer.echo(rs.to_json(tables), nl=False)
+            return
+        header = f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n\n"
+        typer.echo(header + rs.render_md(tables), nl=False)
+        console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
+        return
+    from salctl.reports.curves import plot_curves
+
+    paths = plot_curves(sel, out, "range")
+    success = build_tables(sel, threshold)["success"]
+    path = out / "success.md"
+    path.write_text(render(success, "md"))
+    if json_out:
+        print_json([str(p) for p in [*paths, path]])
+        return
+    typer.echo(f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n")
+    typer.echo(render(success, "md"), nl=False)
+    console(stderr=True).print(f"wrote {', '.join(str(p) for p in [*paths, path])}", soft_wrap=True)
+
+
+def _paths(paths, json_out: bool) -> None:
+    if json_out:
+        print_json([str(p) for p in paths])
+    else:
+        for p in paths:
+            console().print(f"wrote {p}")

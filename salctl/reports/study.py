@@ -1,0 +1,226 @@
+"""A study's figure or table from the results database (``salctl study report``).
+
+Table studies (``table1``) give the paper's Tables 1, 4 and 5 with the paper's published value
+beside ours in every cell: rows in the paper's order, the paper's task names beside our keys
+(`salctl/data/paper_tables.yaml`), each of our cells the mean over the seeds that reached the
+threshold with n/N, as `salctl report tables` computes it (`salctl.reports.tables`), and per
+task whether the procedures rank as in the paper: which procedure learned the task first
+(fewest samples; one that never learned it ranks last). Figure studies give the success curves
+of their procedures (`salctl.reports.curves`) and the final-success table; ``fig7`` draws the
+t-SNE of its run (`salctl.reports.tsne`). Columns and lines carry the study's names for its
+procedures (the paper's), not the generic labels.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from salctl.errors import SalctlError
+from salctl.studies import Study
+
+__all__ = ["PaperTable", "StudyTable", "paper_tables", "study_tables", "render_md", "long_form"]
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    paper: str
+    """The paper's task name."""
+    task: str
+    values: dict[str, float]
+    """Paper column key (``single``, ``50-50``, ``high-fk``, ``high-mw``) -> millions."""
+
+
+@dataclass(frozen=True)
+class PaperTable:
+    name: str
+    title: str
+    domain: str
+    rows: tuple[PaperRow, ...]
+    total: dict[str, float]
+
+
+@cache
+def paper_tables() -> tuple[dict[str, str], dict[str, PaperTable]]:
+    """The paper's column names and its Tables 4 and 5, from the package data."""
+    import yaml
+
+    text = resources.files("salctl").joinpath("data/paper_tables.yaml").read_text()
+    data = yaml.safe_load(text)
+    columns = {str(k): str(v) for k, v in data["columns"].items()}
+    tables = {}
+    for name, t in data["tables"].items():
+        rows = tuple(
+            PaperRow(r["paper"], r["task"], {c: float(r[c]) for c in columns}) for r in t["rows"]
+        )
+        tables[name] = PaperTable(name, t["title"], t["domain"], rows,
+                                  {c: float(t["total"][c]) for c in columns})
+    return columns, tables
+
+
+@dataclass
+class StudyTable:
+    """One table of a table study: rows (paper name, task), columns (procedure labels)."""
+
+    name: str
+    title: str
+    rows: list[tuple[str, str]]
+    headers: list[str]
+    """Our column labels, in the study's order."""
+    paper_columns: list[str | None]
+    """Each header's column key in the paper's tables (None: the paper has none)."""
+    ours: dict[tuple[str, str], tuple[float | None, int, int]] = field(default_factory=dict)
+    """(task, header) -> (millions or None if untrained, seeds, seeds reached)."""
+    paper: dict[tuple[str, str], float] = field(default_factory=dict)
+    """(task, header) -> the paper's millions."""
+
+    def ranking(self, task: str, paper: bool) -> list[str]:
+        """Headers ordered by who learned ``task`` first; those that never did (0) are left out."""
+        values = []
+        for h in self.headers:
+            v = self.paper.get((task, h)) if paper else self.ours[task, h][0]
+            if v:
+                values.append((v, h))
+        return [h for _, h in sorted(values)]
+
+    def agrees(self, task: str) -> bool:
+        """Our first learner is the paper's (both: none learned it)."""
+        ours, theirs = self.ranking(task, False), self.ranking(task, True)
+        return (ours[:1] == theirs[:1])
+
+
+def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) -> list[StudyTable]:
+    """Table 1 (every task), then one table per domain (4: Meta-World, 5: the kitchen), of the
+    selection ``sel`` (`salctl.reports.selection.select` over the study's runs) whose runs
+    ``labels`` maps to procedure labels."""
+    from salctl.reports.tables import first_reach
+
+    columns, paper = paper_tables()
+    procs = [p for p in study.procedures]
+    headers = list(dict.fromkeys(p.label for p in procs))
+    paper_cols = [next(p.paper_column for p in procs if p.label == h) for h in headers]
+    reach = first_reach(sel.frame, threshold)
+    runs_of: dict[str, list] = {h: [] for h in headers}
+    for col in sel.columns:
+        for r in col.runs:
+            runs_of[labels[r.run_id]].append(r)
+    trained = set(sel.tasks)
+    pct = f"{threshold * 100:g}%"
+
+    def fill(name: str, title: str, rows: list[tuple[str, str]]) -> StudyTable:
+        t = StudyTable(name, title, rows, headers, paper_cols)
+        values = {row.task: row.values for pt in paper.values() for row in pt.rows}
+        for _, task in rows:
+            for h, pc in zip(headers, paper_cols, strict=True):
+                runs = [r for r in runs_of[h] if task in r.tasks]
+                got = [reach[r.run_id, task] for r in runs if (r.run_id, task) in reach]
+                value = (sum(got) / len(got) if got else 0.0) if runs else None
+                t.ours[task, h] = (value, len(runs), len(got))
+                if pc is not None and task in values:
+                    t.paper[task, h] = values[task][pc]
+        return t
+
+    what = (f"millions of the task's samples consumed by gradient updates up to its first "
+            f"evaluation with success >= {pct} (ours: mean over the seeds that reached it, n/N; "
+            f"0 where none did), the paper's value beside each")
+    out = []
+    every = [(f"{row.paper} ({pt.domain.upper()})", row.task)
+             for pt in paper.values() for row in pt.rows if row.task in trained]
+    if every:
+        out.append(fill("table1", f"Table 1: {what}", every))
+    for pt in paper.values():
+        rows = [(row.paper, row.task) for row in pt.rows if row.task in trained]
+        if rows:
+            out.append(fill(pt.name, f"{pt.title.split(':')[0]}: {what}", rows))
+    return out
+
+
+def _m(v: float | None) -> str:
+    from salctl.reports.tables import millions
+
+    return millions(v)
+
+
+def render_md(tables: list[StudyTable]) -> str:
+    """Markdown: per procedure our value (n/N) and the paper's; the rank columns last."""
+    parts = []
+    for t in tables:
+        head = ["paper task", "task"]
+        for h, pc in zip(t.headers, t.paper_columns, strict=True):
+            head += [h] + (["paper"] if pc else [])
+        head += ["first (ours)", "first (paper)", "as paper"]
+        lines = [f"### {t.name}: {t.title}", "", "| " + " | ".join(head) + " |",
+                 "|" + "|".join(["---", "---"] + ["---:"] * (len(head) - 5) + ["---"] * 3) + "|"]
+        sums = {h: [0.0, 0.0] for h in t.headers}
+        for paper_name, task in t.rows:
+            row = [paper_name, f"`{task}`"]
+            for h, pc in zip(t.headers, t.paper_columns, strict=True):
+                value, seeds, reached = t.ours[task, h]
+                row.append("-" if value is None else f"{_m(value)} ({reached}/{seeds})")
+                sums[h][0] += value or 0.0
+                if pc:
+                    row.append(_m(t.paper.get((task, h))))
+                    sums[h][1] += t.paper.get((task, h), 0.0)
+            ours, theirs = t.ranking(task, False), t.ranking(task, True)
+            row += [ours[0] if ours else "none", theirs[0] if theirs else "none",
+                    "yes" if t.agrees(task) else "no"]
+            lines.append("| " + " | ".join(row) + " |")
+        total = ["total", ""]
+        for h, pc in zip(t.headers, t.paper_columns, strict=True):
+            total.append(_m(sums[h][0]))
+            if pc:
+                total.append(_m(sums[h][1]))
+        agree = sum(t.agrees(task) for _, task in t.rows)
+        total += ["", "", f"{agree}/{len(t.rows)}"]
+        lines.append("| " + " | ".join(total) + " |")
+        parts.append("\n".join(lines) + "\n")
+    return "\n".join(parts)
+
+
+def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
+    """One object per (table, task, procedure), with the paper's value and the rank check."""
+    rows = []
+    for t in tables:
+        for paper_name, task in t.rows:
+            first_ours, first_paper = t.ranking(task, False), t.ranking(task, True)
+            for h in t.headers:
+                value, seeds, reached = t.ours[task, h]
+                rows.append({
+                    "table": t.name, "task": task, "paper_task": paper_name, "procedure": h,
+                    "value": value, "seeds": seeds, "seeds_reached": reached,
+                    "paper_value": t.paper.get((task, h)),
+                    "first_ours": first_ours[0] if first_ours else None,
+                    "first_paper": first_paper[0] if first_paper else None,
+                    "as_paper": t.agrees(task),
+                })
+    return rows
+
+
+def to_json(tables: list[StudyTable]) -> str:
+    return json.dumps(long_form(tables), indent=2, allow_nan=False) + "\n"
+
+
+def write(tables: list[StudyTable], out: Path) -> list[Path]:
+    """``table1.md`` ... and ``tables.json`` under ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for t in tables:
+        p = out / f"{t.name}.md"
+        p.write_text(render_md([t]))
+        paths.append(p)
+    p = out / "tables.json"
+    p.write_text(to_json(tables))
+    return [*paths, p]
+
+
+def relabel(sel, labels: dict[str, str]) -> None:
+    """Give every column of ``sel`` the study's label of its runs' procedure."""
+    for col in sel.columns:
+        names = {labels[r.run_id] for r in col.runs}
+        if len(names) != 1:  # cannot happen: a column is one configuration
+            raise SalctlError(f"a report column mixes procedures {sorted(names)}")
+        col.label = names.pop()

@@ -1,0 +1,316 @@
+"""The paper's experiments as named, reproducible grids of runs (``salctl study``).
+
+A study is a set of procedures (arch, alignment, ratio, and the domains it trains) with a number
+of seeds, the paper's figure or table it rebuilds, and what its report draws. A *scale* gives
+every study the same base configuration and task set: ``paper`` the paper preset on all twenty
+tasks, ``cpu`` a configuration a 2-core machine finishes, ``mini`` seconds for tests. A study at
+a scale is one sweep spec (`salctl.sweep`, several grids): `spec` writes it, and ``salctl sweep``
+runs that file as it is, so a study is resumable and idempotent as sweeps are.
+
+Which runs belong to a study at a scale is decided by configuration, not by a tag: a run belongs
+to procedure P when its stored configuration, without its seed, is the one P plans
+(`procedure_hash`). So ``study status`` and ``study report`` find a study's runs in any
+database, whoever created them, and a run is shared by every study that plans it (Figure 7's run
+is Table 1's SAL run). docs/protocol.md, "The paper's studies", says where each study's grid
+comes from in the paper and which readings are ours.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from salctl.errors import SalctlError
+
+__all__ = [
+    "SCALES",
+    "STUDIES",
+    "Procedure",
+    "Scale",
+    "Study",
+    "get_scale",
+    "get_study",
+    "plan_procedure",
+    "procedure_hash",
+    "spec",
+]
+
+PAPER_DOMAINS = ("mw", "fk")
+"""The paper's two domains: every study trains their tasks."""
+
+
+@dataclass(frozen=True)
+class Procedure:
+    """One line of a figure or one column of a table."""
+
+    key: str
+    """Short name, unique in its study (``single-mw``, ``high-fk``)."""
+    label: str
+    """The paper's name for it (``Single domain``, ``High FK``, ``SAL``)."""
+    arch: str
+    alignment: str
+    ratio: str = "50-50"
+    domains: tuple[str, ...] = PAPER_DOMAINS
+    """Domains whose tasks it trains (the single-domain baseline: one)."""
+    paper_column: str | None = None
+    """Its column in the paper's Tables 4 and 5 (`salctl/data/paper_tables.yaml`)."""
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    source: str
+    """Where the paper shows it."""
+    summary: str
+    procedures: tuple[Procedure, ...]
+    seeds: int
+    seeds_source: str
+    report: str
+    """What ``study report`` makes: ``tables`` (Tables 1, 4, 5 beside the paper's values),
+    ``curves`` (success curves and the final-success table) or ``tsne`` (Figure 7)."""
+
+
+@dataclass(frozen=True)
+class Scale:
+    name: str
+    summary: str
+    config: dict[str, Any]
+    """The base configuration, written as a config file is (``preset:`` and overrides)."""
+    tasks: tuple[str, ...] | None
+    """The task set of every study at this scale (None: every task of the paper's domains)."""
+
+
+def _sal(key: str, label: str, alignment: str, ratio: str = "50-50",
+         paper_column: str | None = None) -> Procedure:
+    return Procedure(key, label, "sal", alignment, ratio, PAPER_DOMAINS, paper_column)
+
+
+_SINGLES = (
+    Procedure("single-mw", "Single domain", "single", "unique", domains=("mw",), paper_column="single"),
+    Procedure("single-fk", "Single domain", "single", "unique", domains=("fk",), paper_column="single"),
+)
+
+STUDIES: dict[str, Study] = {
+    s.name: s
+    for s in (
+        Study(
+            "fig2", "Figure 2, section 4.2",
+            "SAL against the padded baselines, before any alignment: unique IDs, 50/50",
+            (
+                Procedure("sal", "SAL", "sal", "unique"),
+                Procedure("pad-heads", "Padded inputs, action heads", "pad-heads", "unique"),
+                Procedure("pad-max", "Padded inputs, largest action space", "pad-max", "unique"),
+                Procedure("trans-max", "Translation layers, largest action space", "trans-max", "unique"),
+            ),
+            2, "appendix D: 2 seeds", "curves",
+        ),
+        Study(
+            "fig3", "Figure 3a-c, section 4.3-4.4",
+            "SAL under two random task alignments and the manual one, 50/50",
+            (
+                _sal("random-0", "random-0", "random-0"),
+                _sal("random-1", "random-1", "random-1"),
+                _sal("manual", "MTA", "manual"),
+            ),
+            3, "Figure 3 caption: 3 seeds", "curves",
+        ),
+        Study(
+            "fig6", "Figure 6, appendix G",
+            "SAL under three further random alignments (random-2..4), 50/50",
+            (
+                _sal("random-2", "random-2", "random-2"),
+                _sal("random-3", "random-3", "random-3"),
+                _sal("random-4", "random-4", "random-4"),
+            ),
+            3, "read as Figure 3's: 3 training seeds for each further alignment", "curves",
+        ),
+        Study(
+            "table1", "Tables 1, 4 and 5, sections 4.4-4.5",
+            "single-domain baselines against SAL with the manual alignment at 50/50, High FK, High MW",
+            (
+                *_SINGLES,
+                _sal("50-50", "FK&MW(50/50)", "manual", "50-50", "50-50"),
+                _sal("high-fk", "High FK", "manual", "high-fk", "high-fk"),
+                _sal("high-mw", "High MW", "manual", "high-mw", "high-mw"),
+            ),
+            3, "3 seeds: the tables' values are means of 3 seeds (docs/protocol.md); "
+               "appendix D says 2", "tables",
+        ),
+        Study(
+            "fig7", "Figure 7, section 4.6",
+            "t-SNE of a table1 SAL run's translation and trunk latents, first and last epoch",
+            (_sal("50-50", "FK&MW(50/50)", "manual", "50-50"),),
+            1, "one run: table1's SAL run at 50/50, seed 0", "tsne",
+        ),
+    )
+}
+
+# Every scale trains the same tasks in every study, so a scale's figures compare. The cpu task
+# set is the two manual pairs the paper shows moving (Tables 4 and 5): drawer-close ~
+# slide-cabinet, door-open ~ microwave.
+_CPU_TASKS = ("mw/door-open-v3", "mw/drawer-close-v3", "fk/microwave", "fk/slide-cabinet")
+
+SCALES: dict[str, Scale] = {
+    s.name: s
+    for s in (
+        Scale(
+            "mini", "seconds per run: the mini preset on one aligned pair (tests, CI)",
+            {"preset": "mini"}, ("mw/drawer-close-v3", "fk/slide-cabinet"),
+        ),
+        Scale(
+            "cpu", "a 2-core machine: 2 x 256 networks, 40k env steps per task, two aligned pairs",
+            {
+                "preset": "cpu",
+                "sac": {"batch_size": 256},
+                "train": {"epochs": 8, "steps_per_epoch": 5000, "eval_episodes": 10,
+                          "max_episode_steps": 500, "buffer_capacity": 100_000,
+                          "latent_states": 64},
+            },
+            _CPU_TASKS,
+        ),
+        Scale(
+            "paper", "the paper preset on all twenty tasks (GPU hours per run)",
+            {"preset": "paper"}, None,
+        ),
+    )
+}
+
+
+def get_study(name: str) -> Study:
+    if name not in STUDIES:
+        raise SalctlError(f"unknown study {name!r}; valid studies: {', '.join(STUDIES)}")
+    return STUDIES[name]
+
+
+def get_scale(name: str) -> Scale:
+    if name not in SCALES:
+        raise SalctlError(f"unknown scale {name!r}; valid scales: {', '.join(SCALES)}")
+    return SCALES[name]
+
+
+def check_seeds(seeds: int | None, study: Study) -> int:
+    """The study's seed count, or ``seeds`` when given (at least 1)."""
+    if seeds is None:
+        return study.seeds
+    if seeds < 1:
+        raise SalctlError(f"--seeds must be at least 1, not {seeds}")
+    return seeds
+
+
+def _tasks(scale: Scale, proc: Procedure) -> str:
+    from salctl.envs.registry import DOMAINS
+
+    every = scale.tasks or tuple(f"{d}/{t}" for d in PAPER_DOMAINS for t in DOMAINS[d].tasks)
+    return ",".join(t for t in every if t.split("/", 1)[0] in proc.domains)
+
+
+def _grid(scale: Scale, proc: Procedure) -> dict[str, Any]:
+    return {"arch": proc.arch, "alignment": proc.alignment, "ratio": proc.ratio,
+            "tasks": _tasks(scale, proc)}
+
+
+def spec(study: Study, scale: Scale, seeds: int) -> dict[str, Any]:
+    """The sweep spec of ``study`` at ``scale``: the scale's config, seeds 0..seeds-1, one
+    grid per procedure (`salctl.sweep.parse_spec` reads it)."""
+    return {
+        "config": scale.config,
+        "seed": list(range(seeds)),
+        "grids": [_grid(scale, p) for p in study.procedures],
+    }
+
+
+def spec_yaml(study: Study, scale: Scale, seeds: int) -> str:
+    """`spec` as a YAML file that says what made it."""
+    import yaml
+
+    head = (f"# salctl study {study.name} ({study.source}) at scale {scale.name}, {seeds} seed(s).\n"
+            f"# Run it with `salctl sweep FILE` or `salctl study run {study.name} --scale {scale.name}`.\n")
+    return head + yaml.safe_dump(spec(study, scale, seeds), sort_keys=False, width=100)
+
+
+def plan_procedure(scale: Scale, proc: Procedure, seeds: Sequence[int], device: str = "cpu",
+                   allow_oversize: bool = True) -> list:
+    """The checked `salctl.plan.RunPlan` of each seed of ``proc`` at ``scale``."""
+    from salctl.sweep import plan
+
+    grid = {"config": [scale.config], "seed": list(seeds),
+            **{k: [v] for k, v in _grid(scale, proc).items()}}
+    return plan(grid, f"{scale.name}/{proc.key}", device, allow_oversize)
+
+
+def procedure_hash(config: dict[str, Any]) -> str:
+    """What the runs of one procedure share: the hash of a stored config without its seed."""
+    from salctl.config import config_dict_hash
+
+    return config_dict_hash({k: v for k, v in config.items() if k != "seed"})
+
+
+def procedure_hashes(study: Study, scale: Scale) -> dict[str, str]:
+    """procedure_hash -> procedure key, for every procedure of ``study`` at ``scale``."""
+    return {procedure_hash(plan_procedure(scale, p, [0])[0].config.to_dict()): p.key
+            for p in study.procedures}
+
+
+def study_runs(store, study: Study, scale: Scale) -> dict[str, list[dict[str, Any]]]:
+    """Procedure key -> the runs of ``store`` that belong to it (`salctl.db.ResultsDB.get_run`
+    dicts), in creation order."""
+    hashes = procedure_hashes(study, scale)
+    out: dict[str, list[dict[str, Any]]] = {p.key: [] for p in study.procedures}
+    for summary in store.list_runs():
+        run = store.get_run(summary["run_id"])
+        key = hashes.get(procedure_hash(run["config"]))
+        if key is not None:
+            out[key].append(run)
+    return out
+
+
+def scales_present(store, study: Study) -> list[str]:
+    """The scales at which ``store`` holds at least one run of ``study``."""
+    found = set()
+    wanted = {scale: procedure_hashes(study, SCALES[scale]) for scale in SCALES}
+    for summary in store.list_runs():
+        h = procedure_hash(store.get_run(summary["run_id"])["config"])
+        found.update(s for s, hs in wanted.items() if h in hs)
+    return [s for s in SCALES if s in found]
+
+
+def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
+                   budget_s: float = 0.5, on_procedure=None) -> dict[str, Any]:
+    """What the study costs here: each procedure's dry-run estimate (`salctl.estimate`, calibrated
+    on this machine with the threads a sweep of ``workers`` gives each run), and the study's wall
+    time with ``workers`` runs at once, longest runs first onto the least-loaded worker. Where
+    the workers outnumber the cores, they share them."""
+    import os
+
+    import torch
+
+    from salctl.estimate import estimate
+
+    cores = os.cpu_count() or 1
+    threads = max(1, cores // max(1, workers))
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    procs = []
+    try:
+        for proc in study.procedures:
+            planned = plan_procedure(scale, proc, [0])[0]
+            est = estimate(planned, budget_s)
+            procs.append({"procedure": proc.key, "label": proc.label, "runs": seeds,
+                          "tasks": est["tasks"], "gradient_steps": est["gradient_steps"],
+                          "wall_time_s": est["wall_time_s"]["total"], "estimate": est})
+            if on_procedure is not None:
+                on_procedure(proc.key)
+    finally:
+        torch.set_num_threads(before)
+    times = sorted((p["wall_time_s"] for p in procs for _ in range(seeds)), reverse=True)
+    loads = [0.0] * max(1, workers)
+    for t in times:
+        loads[loads.index(min(loads))] += t
+    share = max(1.0, workers / cores)
+    return {
+        "study": study.name, "scale": scale.name, "seeds": seeds, "workers": workers,
+        "cores": cores, "threads_per_run": threads, "runs": len(times),
+        "gradient_steps": sum(p["gradient_steps"] * seeds for p in procs),
+        "run_time_s": sum(times), "wall_time_s": max(loads) * share, "procedures": procs,
+    }
