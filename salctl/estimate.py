@@ -126,6 +126,11 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
         if t.eval_overlap:
             per_eval, per_epoch = eval_s / t.epochs, train_s / t.epochs
             eval_s = (t.epochs - 1) * max(0.0, per_eval - per_epoch) + per_eval
+    # Samples of a task per epoch once a ratio is at equal shares: the unit of the tables
+    # (docs/protocol.md, "The paper's grid").
+    even = batch_counts(cfg.sac.batch_size, cfg.ratio, {d.name: d.n_tasks for d in plan.domains},
+                        progress=1.0, ramp=t.ratio_ramp)
+    per_task = float(np.mean(np.concatenate(list(even.values()))))
     replay = plan.replay_bytes()
     from salctl.checkpoints import disk_rows_bound
     from salctl.plan import transition_bytes
@@ -144,6 +149,8 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
         "learner_state_bytes": int(state_bytes),
         "checkpoint_disk_bytes": int(chunks + 2 * state_bytes),
         "gradient_steps": int(gradient_steps),
+        "evaluations": t.epochs,
+        "samples_per_task_epoch": t.steps_per_epoch * t.updates_per_step * per_task,
         "eval_episodes_per_task": t.epochs * t.eval_episodes,
         "eval_episodes": t.epochs * t.eval_episodes * len(plan.task_keys),
         "calibration": {"vector_step_s": step_s, "act_s": act_s, "update_s": update_s,

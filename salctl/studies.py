@@ -298,6 +298,8 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
             est = estimate(planned, budget_s)
             procs.append({"procedure": proc.key, "label": proc.label, "runs": seeds,
                           "tasks": est["tasks"], "gradient_steps": est["gradient_steps"],
+                          "evaluations": est["evaluations"],
+                          "samples_per_task_epoch": est["samples_per_task_epoch"],
                           "wall_time_s": est["wall_time_s"]["total"], "estimate": est})
             if on_procedure is not None:
                 on_procedure(proc.key)

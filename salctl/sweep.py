@@ -53,6 +53,11 @@ SPEC_KEYS = ("config", "arch", "alignment", "ratio", "seed", "tasks", "epochs")
 BACKENDS = ("local", "ray")
 
 
+def check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise SalctlError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+
+
 def read_spec(path: str | Path) -> list[dict[str, list]]:
     """The spec file as its grids, each key -> list of values; unknown keys and bad YAML
     refused."""
@@ -87,7 +92,7 @@ def parse_spec(data: Any, source: str) -> list[dict[str, list]]:
 def _grid(data: dict, source: str) -> dict[str, list]:
     unknown = [k for k in data if k not in SPEC_KEYS]
     if unknown:
-        raise SalctlError(f"{source}: unknown key {unknown[0]!r}; valid keys: grids, {', '.join(SPEC_KEYS)}")
+        raise SalctlError(f"{source}: unknown key {unknown[0]!r}; valid keys: {', '.join(SPEC_KEYS)}, grids")
     spec = {}
     for key in SPEC_KEYS:
         if key in data:

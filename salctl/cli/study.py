@@ -6,7 +6,13 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION, OVERSIZE_OPTION, STALE_OPTION, device_option, runs_dir_option
+from salctl.cli._options import (
+    DB_OPTION,
+    OVERSIZE_OPTION,
+    STALE_OPTION,
+    device_option,
+    runs_dir_option,
+)
 from salctl.cli._out import console, print_json
 
 app = typer.Typer(
@@ -92,11 +98,12 @@ def plan(
 
     t = Table(title=f"salctl study plan {study.name} --scale {sc.name}: {est['runs']} runs "
                     f"({n} seed(s) each), nothing written")
-    for col in ("procedure", "runs", "tasks", "gradient steps per run", "per run"):
+    for col in ("procedure", "runs", "tasks", "gradient steps per run", "evaluations, M samples/task each", "per run"):
         t.add_column(col, justify="left" if col == "procedure" else "right")
     for p in est["procedures"]:
         t.add_row(f"{p['label']} ({p['procedure']})", str(p["runs"]), str(p["tasks"]),
-                  f"{p['gradient_steps']:,}", hours(p["wall_time_s"]))
+                  f"{p['gradient_steps']:,}", f"{p['evaluations']} x {p['samples_per_task_epoch'] / 1e6:.4g}",
+                  hours(p["wall_time_s"]))
     out_con = console()
     out_con.print(t)
     out_con.print(
@@ -133,6 +140,7 @@ def run(
     from salctl.studies import spec
 
     study, sc, n = _resolve(name, scale, seeds)
+    sw.check_backend(backend)
     source = f"study {study.name} --scale {sc.name}"
     plans = sw.plan(sw.parse_spec(spec(study, sc, n), source), source, device, allow_oversize)
     run_sweep(plans, source, db, backend=backend, workers=workers, address=address,
@@ -212,6 +220,7 @@ def report(
     db: str = DB_OPTION,
     out: Path = typer.Option(Path("figures"), "--out", help="Directory for the tables, curves or t-SNE."),
     threshold: float = typer.Option(0.9, "--threshold", help="Success rate a task must reach (paper: 0.9)."),
+    perplexity: float = typer.Option(30.0, "--perplexity", min=1.0, help="fig7: t-SNE perplexity (below the number of stored states)."),
     json_out: bool = typer.Option(False, "--json", help="Print the report's rows (tables) or written paths as JSON."),
 ) -> None:
     """The study's table or figure from the database: for table1, Tables 1, 4 and 5 with the
@@ -234,7 +243,7 @@ def report(
         run_id = sorted((r for k in runs for r in runs[k] if r["epochs_done"] > 0),
                         key=lambda r: (r["seed"], r["run_id"]))[0]["run_id"]
         with ResultsDB(db) as store:
-            paths = draw(store, run_id, out, TsneParams())
+            paths = draw(store, run_id, out, TsneParams(perplexity=perplexity))
         _paths(paths, json_out)
         return
     sel = select(db, runs=finished)

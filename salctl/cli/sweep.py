@@ -37,6 +37,7 @@ def sweep(
     """Create the spec's runs that are not in the database yet, then run every unfinished one."""
     from salctl import sweep as sw
 
+    sw.check_backend(backend)  # before planning, which may take a while
     plans = sw.plan(sw.read_spec(spec), str(spec), device, allow_oversize)
     run_sweep(plans, str(spec), db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
@@ -54,12 +55,9 @@ def run_sweep(
     run` both end here."""
     from salctl import sweep as sw
     from salctl.db import ResultsDB
-    from salctl.errors import SalctlError
     from salctl.launch import default_runs_dir
     from salctl.status import RunStatus
 
-    if backend not in sw.BACKENDS:
-        raise SalctlError(f"unknown backend {backend!r}; valid: {', '.join(sw.BACKENDS)}")
     with ResultsDB(db) as store:
         run_ids, created = sw.ensure_runs(store, plans, runs_dir or default_runs_dir(db))
         todo = sw.runnable(store, run_ids, stale_after, retry_failed)

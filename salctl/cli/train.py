@@ -101,6 +101,8 @@ def _show_estimate(est: dict, json_out: bool) -> None:
     t.add_row("replay memory", f"{size(est['replay_bytes'])} when full (machine: {size(est['machine_memory'])})")
     t.add_row("checkpoint disk", f"about {size(est['checkpoint_disk_bytes'])} (replay and learner state)")
     t.add_row("gradient steps", f"{est['gradient_steps']:,}")
+    unit = est["samples_per_task_epoch"] / 1e6
+    t.add_row("evaluations", f"{est['evaluations']}, one every {unit:.4g}M samples of each task at equal shares ({unit * est['evaluations']:.4g}M in all)")
     t.add_row("evaluation episodes", f"{est['eval_episodes_per_task']:,} per task, {est['eval_episodes']:,} in all")
     c = est["calibration"]
     t.add_row("measured here", f"vector step {c['vector_step_s'] * 1e3:.1f} ms, acting {c['act_s'] * 1e3:.1f} ms, gradient step {c['update_s'] * 1e3:.1f} ms on {est['device']}")

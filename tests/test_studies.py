@@ -1,0 +1,216 @@
+"""`salctl study`: the paper's studies by name, their grids, the paper's values and reports."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from salctl import studies
+from salctl.db import ResultsDB
+from salctl.presets import PRESETS
+from salctl.reports.study import StudyTable, paper_tables
+
+PAPER_TEXT = Path(__file__).parent / "data" / "paper_tables_4_5.txt"
+"""The lines of the paper's Tables 4 and 5 as its text prints them (appendix H)."""
+
+
+def _paper_text_tables() -> list[list[tuple[str, list[float]]]]:
+    tables, rows = [], None
+    for line in PAPER_TEXT.read_text().splitlines():
+        cells = line.split("\t")
+        if "Task" in cells[0]:
+            rows = []
+            tables.append(rows)
+            continue
+        rows.append((cells[0], [float(c) for c in cells[1:]]))
+    return tables
+
+
+def test_package_values_are_the_papers_text():
+    columns, tables = paper_tables()
+    assert list(columns.values()) == ["Single domain", "FK&MW(50/50)", "High FK", "High MW"]
+    for text, name in zip(_paper_text_tables(), ("table4", "table5"), strict=True):
+        table = tables[name]
+        *body, (total_name, total) = text
+        assert total_name == "Total Network Updates"
+        assert [r.paper for r in table.rows] == [n for n, _ in body]  # the paper's order
+        for row, (_, values) in zip(table.rows, body, strict=True):
+            assert [row.values[c] for c in columns] == values, row.paper
+        assert [table.total[c] for c in columns] == total
+
+
+def test_rows_name_every_task_of_their_domain_once_and_cross_the_hinge_cabinets():
+    from salctl.envs.registry import DOMAINS
+
+    _, tables = paper_tables()
+    for table in tables.values():
+        keys = [r.task for r in table.rows]
+        assert sorted(keys) == sorted(f"{table.domain}/{t}" for t in DOMAINS[table.domain].tasks)
+    by_name = {r.paper: r.task for r in tables["table5"].rows}
+    assert by_name["Top Left Hinge Cabinet"] == "fk/right-hinge-cabinet"  # the one in reach
+    assert by_name["Top Right Hinge Cabinet"] == "fk/left-hinge-cabinet"
+
+
+def test_the_paper_preset_reaches_every_value_of_tables_4_and_5():
+    # Single-domain and 50/50 values are 3-seed means of whole epochs of 50,000 gradient steps
+    # at 128 samples per task: multiples of 6.4M / 3 (docs/protocol.md, "The paper's grid").
+    from salctl.ratio import batch_counts
+
+    t, batch = PRESETS["paper"].train, PRESETS["paper"].sac.batch_size
+    epoch = t.steps_per_epoch * t.updates_per_step * batch / 10 / 1e6
+    assert epoch == pytest.approx(6.4)
+    _, tables = paper_tables()
+    for table in tables.values():
+        for row in table.rows:
+            for col in ("single", "50-50"):
+                k = row.values[col] / (epoch / 3)
+                assert abs(k - round(k)) < 0.05 and round(k) <= 3 * t.epochs, (row.paper, col)
+            # Under a ratio the task's samples per step move; the run's whole count still
+            # exceeds every value the paper prints for it.
+            for col in ("high-fk", "high-mw"):
+                total = sum(
+                    t.steps_per_epoch * batch_counts(batch, col, {"mw": 10, "fk": 10},
+                                                     (e + 0.5) / t.epochs, t.ratio_ramp)[table.domain][0]
+                    for e in range(t.epochs)
+                ) / 1e6
+                assert row.values[col] <= total, (row.paper, col, total)
+
+
+def test_studies_are_the_papers_grids():
+    s = studies.STUDIES
+    assert list(s) == ["fig2", "fig3", "fig6", "table1", "fig7"]
+    assert [p.arch for p in s["fig2"].procedures] == ["sal", "pad-heads", "pad-max", "trans-max"]
+    assert {p.alignment for p in s["fig2"].procedures} == {"unique"}
+    assert [p.alignment for p in s["fig3"].procedures] == ["random-0", "random-1", "manual"]
+    assert s["fig3"].seeds == 3
+    assert [p.alignment for p in s["fig6"].procedures] == ["random-2", "random-3", "random-4"]
+    t1 = s["table1"].procedures
+    assert [(p.arch, p.alignment, p.ratio, p.domains) for p in t1] == [
+        ("single", "unique", "50-50", ("mw",)), ("single", "unique", "50-50", ("fk",)),
+        ("sal", "manual", "50-50", ("mw", "fk")), ("sal", "manual", "high-fk", ("mw", "fk")),
+        ("sal", "manual", "high-mw", ("mw", "fk")),
+    ]
+    assert all(p.ratio == "50-50" for name in ("fig2", "fig3", "fig6") for p in s[name].procedures)
+
+
+@pytest.mark.parametrize("scale", ["mini", "cpu", "paper"])
+def test_a_written_spec_is_the_sweep_the_study_runs(tmp_path, scale):
+    from salctl import sweep as sw
+
+    study, sc = studies.get_study("table1"), studies.get_scale(scale)
+    path = tmp_path / "spec.yaml"
+    path.write_text(studies.spec_yaml(study, sc, 2))
+    plans = sw.plan(sw.read_spec(path), str(path), "cpu", allow_oversize=True)
+    expected = [p.config.config_hash() for proc in study.procedures
+                for p in studies.plan_procedure(sc, proc, [0, 1])]
+    assert [p.config.config_hash() for p in plans] == expected
+    singles = [p for p in plans if p.config.arch == "single"]
+    assert {d.name for p in singles for d in p.domains} == {"mw", "fk"}
+    assert all(len(p.domains) == 1 for p in singles)
+    if scale == "paper":
+        assert all(len(p.task_keys) == (10 if p.config.arch == "single" else 20) for p in plans)
+        assert all(p.config.preset == "paper" for p in plans)
+
+
+def test_sweep_specs_with_grids_refuse_bad_grids(tmp_path, cli):
+    bad = {
+        "grids: []\n": "grids must be a list of mappings",
+        "seed: 0\ngrids: [{arch: sal, colour: red}]\n": "grids[0]: unknown key 'colour'",
+        "config: {preset: nope}\n": "unknown preset 'nope'",
+        "config: {preset: mini, train: {epochs: many}}\n": "train.epochs must be a int",
+    }
+    for text, message in bad.items():
+        path = tmp_path / "s.yaml"
+        path.write_text(text)
+        res = cli("sweep", str(path), "--db", str(tmp_path / "r.db"))
+        assert res.code == 2 and message in res.err, (text, res.err)
+        assert res.err.count("\n") == 1
+    assert not (tmp_path / "r.db").exists()
+
+
+def test_bad_study_input_is_one_line_and_writes_nothing(cli, tmp_path):
+    out = tmp_path / "spec.yaml"
+    cases = [
+        (("plan", "fig9"), "unknown study 'fig9'; valid studies: fig2, fig3, fig6, table1, fig7"),
+        (("plan", "table1", "--scale", "huge"), "unknown scale 'huge'; valid scales: mini, cpu, paper"),
+        (("plan", "table1", "--seeds", "0"), "--seeds must be at least 1"),
+        (("run", "table1", "--scale", "mini", "--seeds", "-1"), "--seeds must be at least 1"),
+        (("report", "fig9"), "unknown study 'fig9'"),
+        (("report", "table1", "--db", str(tmp_path / "none.db")), "no database"),
+    ]
+    for args, message in cases:
+        res = cli("study", *args, "--out" if args[0] == "plan" else "--db",
+                  str(out) if args[0] == "plan" else str(tmp_path / "r.db"))
+        assert res.code == 2 and message in res.err, (args, res.err)
+        assert res.err.count("\n") == 1
+    assert not out.exists() and not (tmp_path / "r.db").exists()
+
+
+def test_ranking_puts_the_first_learner_first_and_never_learned_last():
+    t = StudyTable("t", "", [("Door Open", "mw/a")], ["S", "E", "H"], ["single", "50-50", "high-fk"])
+    t.ours = {("mw/a", "S"): (3.0, 2, 2), ("mw/a", "E"): (0.0, 2, 0), ("mw/a", "H"): (1.0, 2, 1)}
+    t.paper = {("mw/a", "S"): 32.0, ("mw/a", "E"): 168.5, ("mw/a", "H"): 46.9}
+    assert t.ranking("mw/a", paper=False) == ["H", "S"]
+    assert t.ranking("mw/a", paper=True) == ["S", "H", "E"]
+    assert not t.agrees("mw/a")
+    t.ours["mw/a", "H"] = (40.0, 2, 1)
+    assert t.agrees("mw/a")
+
+
+@pytest.mark.slow
+def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path):
+    db = str(tmp_path / "r.db")
+    args = ("--scale", "mini", "--seeds", "2", "--db", db)
+    res = cli("study", "run", "table1", *args, "--workers", "2", "--device", "cpu", "--json")
+    assert res.code == 0, res.err
+    assert len(json.loads(res.out)) == 10 and "10 runs (10 new)" in res.err
+    # Idempotent: nothing new, nothing to run; the written spec is the same sweep.
+    res = cli("study", "run", "table1", *args, "--json")
+    assert res.code == 0 and "10 runs (0 new), 0 to run" in res.err
+    spec = tmp_path / "spec.yaml"
+    studies_spec = studies.spec_yaml(studies.get_study("table1"), studies.get_scale("mini"), 2)
+    spec.write_text(studies_spec)
+    res = cli("sweep", str(spec), "--db", db, "--json")
+    assert res.code == 0 and "10 runs (0 new)" in res.err
+
+    res = cli("study", "status", "table1", "--db", db, "--json")
+    status = json.loads(res.out)
+    assert status["scale"] == "mini"
+    assert [len(p["runs"]) for p in status["procedures"]] == [2] * 5
+    assert all(r["status"] == "completed" for p in status["procedures"] for r in p["runs"])
+
+    res = cli("study", "report", "table1", "--db", db, "--out", str(tmp_path / "rep"), "--json")
+    assert res.code == 0, res.err
+    rows = json.loads(res.out)
+    _, paper = paper_tables()
+    values = {r.task: r.values for t in paper.values() for r in t.rows}
+    columns = {"Single domain": "single", "FK&MW(50/50)": "50-50", "High FK": "high-fk",
+               "High MW": "high-mw"}
+    assert {r["table"] for r in rows} == {"table1", "table4", "table5"}
+    for r in rows:
+        assert r["paper_value"] == values[r["task"]][columns[r["procedure"]]]
+        assert r["seeds"] == 2 and r["value"] is not None
+    assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
+    md = (tmp_path / "rep" / "table4.md").read_text()
+    assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| [\d.]+ \(\d/2\) \| 6\.4 \|", md)
+
+    # Figure 7 is table1's SAL run at 50/50: the same database draws it.
+    res = cli("study", "report", "fig7", "--db", db, "--out", str(tmp_path / "t"),
+              "--perplexity", "4", "--json")
+    assert res.code == 0, res.err
+    assert any(p.endswith(".png") for p in json.loads(res.out))
+
+    # The same study at another scale in the same database: the report asks which.
+    from salctl.launch import create_run
+
+    with ResultsDB(db) as store:
+        proc = studies.get_study("table1").procedures[0]
+        create_run(store, studies.plan_procedure(studies.get_scale("cpu"), proc, [0])[0],
+                   tmp_path / "runs")
+    res = cli("study", "report", "table1", "--db", db)
+    assert res.code == 2 and "at scales mini, cpu; pass --scale" in res.err
+    res = cli("study", "report", "table1", "--db", db, "--scale", "mini", "--out", str(tmp_path / "r2"))
+    assert res.code == 0 and "Drawer Close" in res.out
