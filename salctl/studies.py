@@ -134,8 +134,8 @@ STUDIES: dict[str, Study] = {
                 _sal("high-fk", "High FK", "manual", "high-fk", "high-fk"),
                 _sal("high-mw", "High MW", "manual", "high-mw", "high-mw"),
             ),
-            3, "3 seeds: the tables' values are means of 3 seeds (docs/protocol.md); "
-               "appendix D says 2", "tables",
+            3, "the tables' values are 3-seed means (docs/protocol.md); appendix D says 2",
+            "tables",
         ),
         Study(
             "fig7", "Figure 7, section 4.6",

@@ -37,3 +37,13 @@ OVERSIZE_OPTION = typer.Option(
     False, "--allow-oversize",
     help="Start runs whose full replay buffers exceed this machine's memory (refused otherwise).",
 )
+
+
+# The options of a sweep's launch (`salctl sweep`, `salctl study run`).
+BACKEND_OPTION = typer.Option("local", "--backend", help="local (worker processes on this machine) or ray.")
+WORKERS_OPTION = typer.Option(1, "--workers", min=1, help="Local backend: worker processes at once.")
+ADDRESS_OPTION = typer.Option(None, "--address", help="Ray backend: cluster address (e.g. ray://head:10001); a local Ray when omitted.")
+CPUS_PER_RUN_OPTION = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray backend: CPUs each run declares.")
+GPUS_PER_RUN_OPTION = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares.")
+RETRY_FAILED_OPTION = typer.Option(False, "--retry-failed", help="Also restart runs that failed.")
+SWEEP_JSON_OPTION = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout.")

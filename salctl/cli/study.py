@@ -7,9 +7,16 @@ from pathlib import Path
 import typer
 
 from salctl.cli._options import (
+    ADDRESS_OPTION,
+    BACKEND_OPTION,
+    CPUS_PER_RUN_OPTION,
     DB_OPTION,
+    GPUS_PER_RUN_OPTION,
     OVERSIZE_OPTION,
+    RETRY_FAILED_OPTION,
     STALE_OPTION,
+    SWEEP_JSON_OPTION,
+    WORKERS_OPTION,
     device_option,
     runs_dir_option,
 )
@@ -49,18 +56,15 @@ def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies
         print_json({"studies": rows, "scales": {k: {"summary": v.summary, "config": v.config,
                                                     "tasks": v.tasks} for k, v in SCALES.items()}})
         return
-    from rich.table import Table
-
-    t = Table(title="salctl studies")
-    for col in ("study", "paper", "procedures (arch / alignment / ratio)", "seeds", "report"):
-        t.add_column(col)
-    for s in STUDIES.values():
-        procs = "\n".join(f"{p.label}: {p.arch} / {p.alignment} / {p.ratio}"
-                          + ("" if p.domains == ("mw", "fk") else f" ({'+'.join(p.domains)} only)")
-                          for p in s.procedures)
-        t.add_row(s.name, f"{s.source}\n{s.summary}", procs, f"{s.seeds}\n({s.seeds_source})", s.report)
     out = console()
-    out.print(t)
+    for s in STUDIES.values():
+        out.print(f"[bold]{s.name:<7}[/] {s.source}: {s.summary}", soft_wrap=True)
+        out.print(f"        seeds {s.seeds} ({s.seeds_source}); report: {s.report}", soft_wrap=True)
+        width = max(len(p.label) for p in s.procedures)
+        for p in s.procedures:
+            only = "" if p.domains == ("mw", "fk") else f"  ({'+'.join(p.domains)} tasks only)"
+            out.print(f"        {p.label:<{width}}  {p.arch} / {p.alignment} / {p.ratio}{only}",
+                      soft_wrap=True, highlight=False)
     for k, v in SCALES.items():
         tasks = "all twenty tasks" if v.tasks is None else ", ".join(v.tasks)
         out.print(f"[bold]--scale {k}[/]: {v.summary}; {tasks}", soft_wrap=True)
@@ -121,17 +125,17 @@ def run(
     scale: str = SCALE_OPTION,
     seeds: int | None = SEEDS_OPTION,
     db: str = DB_OPTION,
-    backend: str = typer.Option("local", "--backend", help="local (worker processes on this machine) or ray."),
-    workers: int = typer.Option(1, "--workers", min=1, help="Local backend: worker processes at once."),
-    address: str | None = typer.Option(None, "--address", help="Ray backend: cluster address; a local Ray when omitted."),
-    cpus_per_run: float = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray backend: CPUs each run declares."),
-    gpus_per_run: float = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares."),
+    backend: str = BACKEND_OPTION,
+    workers: int = WORKERS_OPTION,
+    address: str | None = ADDRESS_OPTION,
+    cpus_per_run: float = CPUS_PER_RUN_OPTION,
+    gpus_per_run: float = GPUS_PER_RUN_OPTION,
     device: str = device_option("auto, cpu or cuda, for every run."),
     runs_dir: Path | None = runs_dir_option(),
     stale_after: float = STALE_OPTION,
-    retry_failed: bool = typer.Option(False, "--retry-failed", help="Also restart runs that failed."),
+    retry_failed: bool = RETRY_FAILED_OPTION,
     allow_oversize: bool = OVERSIZE_OPTION,
-    json_out: bool = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout."),
+    json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
     """Run the study: its sweep, idempotent and resumable (a second call adds no run and
     resumes the unfinished ones from their checkpoints)."""

@@ -9,10 +9,17 @@ from pathlib import Path
 import typer
 
 from salctl.cli._options import (
+    ADDRESS_OPTION,
+    BACKEND_OPTION,
+    CPUS_PER_RUN_OPTION,
     DB_OPTION,
     DEVICE_OPTION,
+    GPUS_PER_RUN_OPTION,
     OVERSIZE_OPTION,
+    RETRY_FAILED_OPTION,
     STALE_OPTION,
+    SWEEP_JSON_OPTION,
+    WORKERS_OPTION,
     device_option,
     runs_dir_option,
 )
@@ -22,17 +29,17 @@ from salctl.cli._out import console, print_json
 def sweep(
     spec: Path = typer.Argument(..., help="YAML spec: values (one or a list) for config, arch, alignment, ratio, seed, tasks, epochs; several grids under grids:."),
     db: str = DB_OPTION,
-    backend: str = typer.Option("local", "--backend", help="local (worker processes on this machine) or ray."),
-    workers: int = typer.Option(1, "--workers", min=1, help="Local backend: worker processes at once."),
-    address: str | None = typer.Option(None, "--address", help="Ray backend: cluster address (e.g. ray://head:10001); a local Ray when omitted."),
-    cpus_per_run: float = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray backend: CPUs each run declares."),
-    gpus_per_run: float = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares."),
+    backend: str = BACKEND_OPTION,
+    workers: int = WORKERS_OPTION,
+    address: str | None = ADDRESS_OPTION,
+    cpus_per_run: float = CPUS_PER_RUN_OPTION,
+    gpus_per_run: float = GPUS_PER_RUN_OPTION,
     device: str = device_option("auto, cpu or cuda, for every run."),
     runs_dir: Path | None = runs_dir_option(),
     stale_after: float = STALE_OPTION,
-    retry_failed: bool = typer.Option(False, "--retry-failed", help="Also restart runs that failed."),
+    retry_failed: bool = RETRY_FAILED_OPTION,
     allow_oversize: bool = OVERSIZE_OPTION,
-    json_out: bool = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout."),
+    json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
     """Create the spec's runs that are not in the database yet, then run every unfinished one."""
     from salctl import sweep as sw
