@@ -49,6 +49,8 @@ class WorkerPool:
         self.what = what
         ctx = mp.get_context("forkserver")
         self._conns, self._procs = [], []
+        self._early: dict[int, tuple[str, object]] = {}
+        """Answers `check` read before `replies` asked for them, by worker index."""
         for a in args:
             parent, child = ctx.Pipe()
             p = ctx.Process(target=target, args=(child, *a), daemon=True)
@@ -71,26 +73,37 @@ class WorkerPool:
         except EOFError:
             return "error", f"{self.what} worker {proc.pid} died (exit {proc.exitcode})"
 
-    def _fail(self, msg: str):
+    def fail(self, msg: str):
+        """Close the pool and raise one line about ``msg``."""
         self.close()
         raise SalctlError(f"{self.what} worker failed: {msg.splitlines()[0]}")
 
     def replies(self) -> list:
         """Every worker's answer, in order; an error (or a dead worker) closes the pool and
         raises."""
-        answers = [self._read(c, p) for c, p in zip(self._conns, self._procs, strict=True)]
+        answers = [self._early.pop(i) if i in self._early else self._read(c, p)
+                   for i, (c, p) in enumerate(zip(self._conns, self._procs, strict=True))]
         errors = [msg for status, msg in answers if status == "error"]
         if errors:
-            self._fail(errors[0])
+            self.fail(errors[0])
         return [msg for _, msg in answers]
 
     def check(self) -> None:
-        """Raise as `replies` would if a worker has died or spoken (mid-task, only an error
-        can come), without waiting for the workers that are still busy."""
-        for conn, proc in zip(self._conns, self._procs, strict=True):
+        """Raise as `replies` would if a worker has died or reported an error, without waiting
+        for the workers that are still busy. A worker that has already answered (it finished
+        its part while another is held up) keeps its answer for `replies`."""
+        for i, (conn, proc) in enumerate(zip(self._conns, self._procs, strict=True)):
+            if i in self._early:
+                continue
             if conn.poll() or not proc.is_alive():
                 status, msg = self._read(conn, proc)
-                self._fail(msg if status == "error" else f"answered {status!r} out of turn")
+                if status == "error":
+                    self.fail(msg)
+                self._early[i] = (status, msg)
+
+    def pid(self, i: int) -> int | None:
+        """Process id of worker ``i``."""
+        return self._procs[i].pid
 
     def close(self) -> None:
         for conn in self._conns:
@@ -101,3 +114,4 @@ class WorkerPool:
             if p.is_alive():
                 p.kill()
         self._conns, self._procs = [], []
+        self._early = {}

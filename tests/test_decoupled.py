@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -116,4 +118,54 @@ def test_a_killed_worker_ends_the_epoch_with_one_line():
                 coll.take(t)
         assert len(coll._pool) == 0
     finally:
+        coll.close()
+
+
+@pytest.mark.sim
+def test_a_worker_stopped_for_two_seconds_is_waited_for(monkeypatch):
+    """SIGSTOP of one worker for 2 s (a suspend, Ctrl-Z then fg) while the other hands in its
+    steps: the epoch goes on; the other worker's end-of-epoch answer waiting is no failure."""
+    _, _, coll = _setup(workers=2)
+    try:
+        coll.start(1, 6, 0, {"mw": 1, "fk": 2}, tag=0)
+        coll.take(0)
+        for t in range(1, 5):
+            coll.publish(t, tag=0)
+            coll.take(t)
+        # Stopped before the last step: the other worker hands it in and answers the epoch's
+        # end while the learner still waits.
+        pid = coll._pool._procs[1].pid
+        os.kill(pid, signal.SIGSTOP)
+        wake = threading.Timer(2.0, os.kill, (pid, signal.SIGCONT))
+        wake.start()
+        start = time.monotonic()
+        try:
+            coll.publish(5, tag=0)
+            coll.take(5)
+        finally:
+            wake.join()
+            os.kill(pid, signal.SIGCONT)
+        assert time.monotonic() - start >= 1.9  # it did wait for the stopped worker
+        coll.finish()
+    finally:
+        coll.close()
+
+
+@pytest.mark.sim
+def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name(monkeypatch):
+    from salctl.envs import decoupled
+
+    monkeypatch.setattr(decoupled, "STALL_S", 1.0)
+    _, _, coll = _setup(workers=2)
+    pid = coll._pool.pid(0)
+    try:
+        coll.start(1, 50, 0, {"mw": 1, "fk": 2}, tag=0)
+        coll.take(0)
+        os.kill(pid, signal.SIGSTOP)
+        coll.publish(1, tag=0)
+        with pytest.raises(SalctlError, match=rf"^collector worker failed: collector worker 0 \(pid {pid}\) "
+                                              r"handed in no transition of step 1 for 1 s$"):
+            coll.take(1)
+    finally:
+        os.kill(pid, signal.SIGCONT)
         coll.close()

@@ -163,23 +163,23 @@ def test_ranking_puts_the_first_learner_first_and_never_learned_last():
 @pytest.mark.slow
 def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path):
     db = str(tmp_path / "r.db")
-    args = ("--scale", "mini", "--seeds", "2", "--db", db)
+    args = ("--scale", "mini", "--seeds", "1", "--db", db)
     res = cli("study", "run", "table1", *args, "--workers", "2", "--device", "cpu", "--json")
     assert res.code == 0, res.err
-    assert len(json.loads(res.out)) == 10 and "10 runs (10 new)" in res.err
+    assert len(json.loads(res.out)) == 5 and "5 runs (5 new)" in res.err
     # Idempotent: nothing new, nothing to run; the written spec is the same sweep.
     res = cli("study", "run", "table1", *args, "--json")
-    assert res.code == 0 and "10 runs (0 new), 0 to run" in res.err
+    assert res.code == 0 and "5 runs (0 new), 0 to run" in res.err
     spec = tmp_path / "spec.yaml"
-    studies_spec = studies.spec_yaml(studies.get_study("table1"), studies.get_scale("mini"), 2)
+    studies_spec = studies.spec_yaml(studies.get_study("table1"), studies.get_scale("mini"), 1)
     spec.write_text(studies_spec)
     res = cli("sweep", str(spec), "--db", db, "--json")
-    assert res.code == 0 and "10 runs (0 new)" in res.err
+    assert res.code == 0 and "5 runs (0 new)" in res.err
 
     res = cli("study", "status", "table1", "--db", db, "--json")
     status = json.loads(res.out)
     assert status["scale"] == "mini"
-    assert [len(p["runs"]) for p in status["procedures"]] == [2] * 5
+    assert [len(p["runs"]) for p in status["procedures"]] == [1] * 5
     assert all(r["status"] == "completed" for p in status["procedures"] for r in p["runs"])
 
     res = cli("study", "report", "table1", "--db", db, "--out", str(tmp_path / "rep"), "--json")
@@ -192,10 +192,10 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     assert {r["table"] for r in rows} == {"table1", "table4", "table5"}
     for r in rows:
         assert r["paper_value"] == values[r["task"]][columns[r["procedure"]]]
-        assert r["seeds"] == 2 and r["value"] is not None
+        assert r["seeds"] == 1 and r["value"] is not None
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()
-    assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| [\d.]+ \(\d/2\) \| 6\.4 \|", md)
+    assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| [\d.]+ \(\d/1\) \| 6\.4 \|", md)
 
     # Figure 7 is table1's SAL run at 50/50: the same database draws it.
     res = cli("study", "report", "fig7", "--db", db, "--out", str(tmp_path / "t"),

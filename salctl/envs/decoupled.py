@@ -28,6 +28,7 @@ in, so a checkpoint after an epoch resumes exactly.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from multiprocessing import shared_memory
 
@@ -43,6 +44,10 @@ SLOTS = 2
 """Weight and data slots (see the module docstring for why two suffice)."""
 POLL_S = 0.5
 """How long either side waits on a semaphore before it looks whether the other is still there."""
+STALL_S = float(os.environ.get("SALCTL_STALL_S", "600"))
+"""A living worker that hands in no step for this long (counted in ``POLL_S`` waits, so a
+suspended machine does not count) is taken as hung: the run fails naming it, its finished
+epochs kept, and resumes from its last checkpoint. ``$SALCTL_STALL_S`` sets it."""
 
 
 class _Gone(Exception):
@@ -221,9 +226,14 @@ class DecoupledCollector:
     def take(self, step: int) -> dict[str, tuple[np.ndarray, ...]]:
         """Wait for every worker's transitions of ``step``; by domain, fresh arrays of what a
         replay buffer's ``add`` takes: ``(obs, action, reward, next_obs, terminated)``."""
-        for s in self._dsem:
+        for w, s in enumerate(self._dsem):
+            waited = 0.0
             while not s.acquire(timeout=POLL_S):
                 self._pool.check()
+                waited += POLL_S
+                if waited >= STALL_S:
+                    self._pool.fail(f"collector worker {w} (pid {self._pool.pid(w)}) handed in "
+                                    f"no transition of step {step} for {waited:.0f} s")
         slot = step % SLOTS
         out = {}
         for spec, v in zip(self.specs, self._views, strict=True):
