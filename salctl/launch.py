@@ -100,12 +100,15 @@ def execute_run(
     device: str | None = None,
     stale_after_s: float | None = None,
     force: bool = False,
+    restart: bool = False,
     heartbeat_s: float = HEARTBEAT_S,
     on_progress: Callable | None = None,
     on_notice: Callable[[str], None] | None = None,
 ) -> dict:
     """Claim ``run_id``, train it to its planned epochs, and return ``{"run_id", "status",
-    "final"}``. A failure marks the run failed (finished epochs stay) and re-raises."""
+    "final"}``. A failure marks the run failed (finished epochs stay) and re-raises. A run
+    with recorded epochs but no readable checkpoint is refused, its rows kept, unless
+    ``restart``: then it is trained again from its first epoch."""
     from salctl.training import Trainer
 
     notice = on_notice or (lambda _msg: None)
@@ -129,6 +132,12 @@ def execute_run(
         ckpt = trainer.resume(notice)
         if ckpt is not None:
             notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")
+        elif db.last_epoch(run_id) > 0 and not restart:
+            raise SalctlError(
+                f"run {run_id} has {db.last_epoch(run_id)} recorded epoch(s) but no readable "
+                f"checkpoint; nothing was changed. `salctl runs resume {run_id} --restart` "
+                "deletes those epochs and trains it again from the start"
+            )
         removed = db.delete_epochs_after(run_id, trainer.recorded_epoch)
         if removed:
             notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")

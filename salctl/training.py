@@ -24,6 +24,7 @@ resumed run evaluates that epoch again from the restored policy, which is the on
 from __future__ import annotations
 
 import copy
+import hashlib
 import logging
 import math
 import os
@@ -268,6 +269,9 @@ class Trainer:
             torch.save(state, f)
             f.flush()
             os.fsync(f.fileno())
+        # Its length and checksum, so a resume tells a damaged file from one it cannot load
+        # for another reason (`resume`). Written before the checkpoint appears under its name.
+        write_digest(tmp, digest_path(path))
         os.replace(tmp, path)
         fsync_dir(self.run_dir)
         store.remember(path.name, state["replay"])
@@ -278,20 +282,35 @@ class Trainer:
         for old in checkpoints(self.run_dir):
             if old not in kept:
                 old.unlink(missing_ok=True)
-        for stale in self.run_dir.glob("checkpoint-*.pt.tmp"):
+                digest_path(old).unlink(missing_ok=True)
+        for stale in [*self.run_dir.glob("checkpoint-*.pt.tmp"),
+                      *self.run_dir.glob("checkpoint-*.sha256.tmp")]:
             stale.unlink(missing_ok=True)
         store.collect(kept)
         return path
 
     def resume(self, on_notice: Callable[[str], None] | None = None) -> Path | None:
-        """Load the newest usable checkpoint; fall back to an older one if it is cut short, or a
-        replay chunk it lists is missing, cut short or altered (and say so through
-        ``on_notice``, else the log)."""
+        """Load the newest usable checkpoint; fall back to an older one only if it is damaged:
+        cut short or altered (its length or checksum, or for a checkpoint written without one,
+        an unpickling error), or a replay chunk it lists is missing, cut short or altered (and
+        say so through ``on_notice``, else the log). An intact checkpoint that fails to load
+        for any other reason (out of memory on the device, a library that cannot read it)
+        raises one line and changes nothing: falling back would throw its epochs away."""
         notice = on_notice or log.warning
         for path in reversed(checkpoints(self.run_dir)):
+            damage = check_digest(path, digest_path(path))
+            if damage is not None:
+                notice(f"checkpoint {path.name} is unreadable ({damage}); falling back to the previous one")
+                continue
             try:
                 state = torch.load(path, map_location=self.device, weights_only=False)
-            except Exception as e:  # a truncated or corrupt file: any unpickling error
+            except Exception as e:
+                if digest_path(path).exists() or not _damaged(e):
+                    raise SalctlError(
+                        f"checkpoint {path.name} is intact but could not be loaded "
+                        f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+                        "nothing was changed: mend the cause and resume again"
+                    ) from None
                 notice(f"checkpoint {path.name} is unreadable ({type(e).__name__}); falling back to the previous one")
                 continue
             try:
@@ -658,6 +677,58 @@ class Trainer:
         os.replace(tmp, path)
         meta = {"points": len(tasks), "arch": self.cfg.arch, "epoch": epoch}
         return path, meta
+
+
+def digest_path(checkpoint: Path) -> Path:
+    """Where a checkpoint's length and checksum are kept: ``checkpoint-EEEE.sha256``."""
+    return checkpoint.with_suffix(".sha256")
+
+
+def write_digest(data: Path, out: Path) -> None:
+    """``out`` holds ``data``'s byte length and sha256, written atomically and fsynced."""
+    digest = hashlib.sha256()
+    with open(data, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    tmp = out.with_suffix(".sha256.tmp")
+    with open(tmp, "w") as f:
+        f.write(f"{data.stat().st_size} {digest.hexdigest()}\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, out)
+
+
+def check_digest(data: Path, digest: Path) -> str | None:
+    """What is wrong with ``data`` against its recorded length and checksum (None: intact, or
+    no record: a checkpoint of an older salctl)."""
+    try:
+        size, want = digest.read_text().split()
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):
+        return f"its checksum file {digest.name} is unreadable"
+    have = data.stat().st_size
+    if have != int(size):
+        return f"cut short or grown: {have} of {size} bytes"
+    h = hashlib.sha256()
+    with open(data, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return None if h.hexdigest() == want else "altered: its checksum differs"
+
+
+def _damaged(e: Exception) -> bool:
+    """Whether ``torch.load``'s error says the file itself is damaged (for checkpoints written
+    before they had checksums): an unpickling or archive error."""
+    import pickle
+    import zipfile
+
+    if isinstance(e, pickle.UnpicklingError | EOFError | zipfile.BadZipFile):
+        return True
+    text = str(e)
+    return isinstance(e, RuntimeError) and any(
+        k in text for k in ("PytorchStreamReader", "zip archive", "invalid load key", "unexpected EOF")
+    )
 
 
 def checkpoints(run_dir: Path) -> list[Path]:

@@ -434,3 +434,71 @@ def test_worker_collectors_are_deterministic_and_resume_exactly(tmp_path, collec
     before = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, collector=other))
     earlier = strip(Trainer(plan_run(before, "cpu"), tmp_path / other).run())
     assert [r.stats for r in earlier] != [r.stats for r in full]
+
+
+def _stored_run(tmp_path):
+    """A toy run trained to its end through the database, then marked failed (as a killed
+    worker's run reads to the next one), with its run directory."""
+    from salctl.db import ResultsDB
+    from salctl.launch import create_run, execute_run
+    from salctl.status import RunStatus
+
+    db = ResultsDB(str(tmp_path / "r.db"))
+    run_id = create_run(db, plan_run(toy_config(), "cpu", ALIGN.ids), tmp_path / "runs")
+    execute_run(db, run_id)
+    db.finish_run(run_id, RunStatus.FAILED, error="killed")
+    return db, run_id, Path(db.get_run(run_id)["run_dir"])
+
+
+def _files(run_dir: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
+
+
+def test_an_intact_checkpoint_that_fails_to_load_fails_the_resume_and_changes_nothing(tmp_path, monkeypatch):
+    from salctl.errors import SalctlError
+    from salctl.launch import execute_run
+
+    db, run_id, run_dir = _stored_run(tmp_path)
+    files, rows = _files(run_dir), db.run_epochs(run_id)
+
+    def out_of_memory(*a, **k):
+        raise RuntimeError("CUDA out of memory. Tried to allocate 2.00 GiB")
+
+    monkeypatch.setattr(torch, "load", out_of_memory)
+    with pytest.raises(SalctlError, match=r"^checkpoint checkpoint-0003\.pt is intact but could not be "
+                                          r"loaded \(RuntimeError: CUDA out of memory\. .*nothing was changed"):
+        execute_run(db, run_id, force=True)
+    assert _files(run_dir) == files and db.run_epochs(run_id) == rows
+    db.close()
+
+
+def test_a_run_with_no_readable_checkpoint_is_restarted_only_when_asked(tmp_path):
+    from salctl.errors import SalctlError
+    from salctl.launch import execute_run
+
+    db, run_id, run_dir = _stored_run(tmp_path)
+    rows = db.run_epochs(run_id)
+    for ckpt in checkpoints(run_dir):  # altered in place: same length, one byte changed
+        data = bytearray(ckpt.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        ckpt.write_bytes(bytes(data))
+    files = _files(run_dir)
+    with pytest.raises(SalctlError, match=rf"^run {run_id} has 3 recorded epoch\(s\) but no readable "
+                                          rf"checkpoint; nothing was changed\. `salctl runs resume {run_id} --restart`"):
+        execute_run(db, run_id, force=True)
+    assert _files(run_dir) == files and db.run_epochs(run_id) == rows
+    execute_run(db, run_id, force=True, restart=True)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rs]  # noqa: E731
+    assert strip(db.run_epochs(run_id)) == strip(rows)  # trained again, the same epochs
+    db.close()
+
+
+def test_an_altered_checkpoint_of_the_same_length_falls_back(tmp_path, caplog):
+    trainer, records, _ = run(toy_config(), tmp_path, "a")
+    newest = checkpoints(tmp_path / "a")[-1]
+    data = bytearray(newest.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    newest.write_bytes(bytes(data))
+    again = Trainer(plan_run(toy_config(), "cpu", ALIGN.ids), tmp_path / "a")
+    assert again.resume().name == "checkpoint-0002.pt"
+    assert "checkpoint-0003.pt is unreadable (altered: its checksum differs)" in caplog.text

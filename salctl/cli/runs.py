@@ -94,6 +94,7 @@ def resume(
     device: str = DEVICE_OPTION,
     stale_after: float = STALE_OPTION,
     force: bool = typer.Option(False, "--force", help="Do not wait for a stale heartbeat: take the run now."),
+    restart: bool = typer.Option(False, "--restart", help="When no checkpoint of the run can be read: delete its recorded epochs and train it again from the start (refused otherwise)."),
     json_out: bool = typer.Option(False, "--json", help="Print {run_id, status, final} as JSON."),
 ) -> None:
     """Resume a failed or abandoned run from its last checkpoint, in this process."""
@@ -103,7 +104,7 @@ def resume(
 
     with ResultsDB(db) as store, TrainProgress(run_id) as progress:
         result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
-                             on_progress=progress.update, on_notice=progress.notice)
+                             restart=restart, on_progress=progress.update, on_notice=progress.notice)
     if json_out:
         print_json(result)
     else:
