@@ -136,6 +136,10 @@ class Trainer:
         the current epoch's."""
         self._collector = None
         """The ``parallel`` collector's worker processes (`salctl.envs.collector`)."""
+        self.collector_workers: int | None = None
+        """The ``decoupled`` collector's worker count once the run has started: its records
+        depend on it (each worker acts for its tasks in one batched forward pass), so it is
+        checkpointed and a resume uses it, whatever this machine's cores (``workers: 0``)."""
         self.epoch_timings: list[dict[str, float]] = []
         """Seconds each epoch of this process spent in each of `PHASES` (measurements only:
         not checkpointed)."""
@@ -161,8 +165,10 @@ class Trainer:
 
                 self._collector = DecoupledCollector(
                     ActorRecipe(tuple(self.specs), self.num_ids, self.cfg.arch, self.cfg.net),
-                    self.learner.actor, self.cfg.seed, t.max_episode_steps, t.workers or cores,
+                    self.learner.actor, self.cfg.seed, t.max_episode_steps,
+                    self.collector_workers or t.workers or cores,
                 )
+                self.collector_workers = self._collector.workers
             # The workers take the cores: a learner with as many threads again would only
             # make both wait (on 2 cores, 2 threads beside 2 workers quadruple a CPU update).
             threads = max(1, cores - self._collector.workers)
@@ -230,6 +236,7 @@ class Trainer:
             "rng": self._rng.bit_generator.state,
             "pending": self._pending,
             "affinity": self._affinity,
+            "collector_workers": self.collector_workers,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -252,6 +259,7 @@ class Trainer:
         self.epoch = int(state["epoch"])
         self.env_steps = int(state["env_steps"])
         self._pending = state.get("pending")
+        self.collector_workers = state.get("collector_workers")
         if "affinity" in state:
             self._affinity.update({k: np.asarray(v).copy() for k, v in state["affinity"].items()})
 

@@ -502,3 +502,32 @@ def test_an_altered_checkpoint_of_the_same_length_falls_back(tmp_path, caplog):
     again = Trainer(plan_run(toy_config(), "cpu", ALIGN.ids), tmp_path / "a")
     assert again.resume().name == "checkpoint-0002.pt"
     assert "checkpoint-0003.pt is unreadable (altered: its checksum differs)" in caplog.text
+
+
+@pytest.mark.slow
+def test_a_decoupled_run_resumed_on_a_machine_with_other_cores_keeps_its_worker_count(
+        tmp_path, monkeypatch):
+    """``workers: 0`` is one worker per core; a run started on 2 cores and resumed where
+    there is 1 goes on with the 2 workers it started with (recorded in its checkpoints), and
+    ends as the uninterrupted run."""
+    import os
+
+    from salctl.presets import PRESETS, make_config
+
+    base = make_config(PRESETS["mini"], tasks=("mw/reach-v3", "mw/push-v3", "fk/microwave"))
+    cfg = dataclasses.replace(base, train=dataclasses.replace(
+        base.train, collector="decoupled", workers=0))
+    strip = lambda recs: [dataclasses.replace(r, wall_time_s=0.0) for r in recs]  # noqa: E731
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    full = strip(Trainer(plan_run(cfg, "cpu"), tmp_path / "full").run())
+    first: list = []
+    cut = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
+    with pytest.raises(Stop):
+        cut.run(on_epoch=stop_after(cut, 1, first))
+    assert cut.collector_workers == 2
+    monkeypatch.setattr(os, "cpu_count", lambda: 1)
+    resumed = Trainer(plan_run(cfg, "cpu"), tmp_path / "cut")
+    resumed.resume()
+    assert strip(first + resumed.run()) == full
+    assert resumed.collector_workers == 2  # its pool had 2 workers, not this machine's 1
+    assert torch.load(checkpoints(tmp_path / "cut")[-1], weights_only=False)["collector_workers"] == 2
