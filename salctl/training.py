@@ -349,9 +349,9 @@ class Trainer:
         the checkpoint after it."""
         t = self.cfg.train
         overlap = t.evaluator == "parallel" and t.eval_overlap
-        self._open_envs()
         records = []
         try:
+            self._open_envs()  # inside: a set-up that fails part-way is closed too
             if self._pending is not None:  # resumed with an evaluation due: the learner was
                 self._submit()             # restored as it was when that epoch ended
             while self.epoch < t.epochs:

@@ -169,3 +169,35 @@ def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name(monkeypatc
     finally:
         os.kill(pid, signal.SIGCONT)
         coll.close()
+
+
+@pytest.mark.sim
+def test_a_set_up_that_fails_leaves_no_shared_memory_threads_or_processes(tmp_path, monkeypatch):
+    """A worker that cannot start fails the run in one line; the run's shared memory is
+    unlinked, its worker processes are gone and torch has its threads back."""
+    import multiprocessing as mp
+
+    from salctl.training import Trainer
+    from salctl.workers import WorkerPool
+
+    def shm() -> set[str]:
+        return {p for p in os.listdir("/dev/shm") if p.startswith("psm_")}
+
+    real = WorkerPool.replies
+
+    def refuse(self):
+        real(self)  # every worker ready, then one reports it could not build its simulators
+        self.fail("RuntimeError: no MuJoCo for worker 1")
+
+    monkeypatch.setattr(WorkerPool, "replies", refuse)
+    cfg = make_config(PRESETS["mini"], tasks=TASKS)
+    import dataclasses
+
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, collector="decoupled", workers=2))
+    before, threads = shm(), torch.get_num_threads()
+    trainer = Trainer(plan_run(cfg, "cpu"), tmp_path / "run")
+    with pytest.raises(SalctlError, match="^collector worker failed: RuntimeError: no MuJoCo"):
+        trainer.run()
+    assert shm() <= before
+    assert torch.get_num_threads() == threads
+    assert not [c for c in mp.active_children() if c.is_alive()]

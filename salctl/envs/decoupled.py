@@ -189,20 +189,25 @@ class DecoupledCollector:
         self.workers = len(shares)
         self._params = list(actor.parameters())
         n_params = sum(p.numel() for p in self._params)
-        self._blocks = _blocks(self.specs, owner=True)
-        self._views = _data_views(self.specs, self._blocks)
-        self._wblock = shared_memory.SharedMemory(create=True, size=SLOTS * n_params * 4)
-        self._weights = _weight_view(self._wblock, n_params)
-        self._slot_of = [None] * SLOTS  # what each weight slot holds (see `publish`)
-        ctx = mp.get_context("forkserver")
-        self._wsem = [ctx.Semaphore(0) for _ in range(self.workers)]
-        self._dsem = [ctx.Semaphore(0) for _ in range(self.workers)]
-        names = [{k: b.name for k, b in bl.items()} for bl in self._blocks]
-        self._pool = WorkerPool(_worker, [
-            (recipe, names, self._wblock.name, n_params, mine, seed, max_episode_steps,
-             self._wsem[w], self._dsem[w])
-            for w, mine in enumerate(shares)], "collector")
-        self._pool.replies()
+        self._blocks, self._views, self._wblock, self._weights, self._pool = [], [], None, None, None
+        try:  # a failure part-way (a worker that cannot start) leaves no shared memory behind
+            self._blocks = _blocks(self.specs, owner=True)
+            self._views = _data_views(self.specs, self._blocks)
+            self._wblock = shared_memory.SharedMemory(create=True, size=SLOTS * n_params * 4)
+            self._weights = _weight_view(self._wblock, n_params)
+            self._slot_of = [None] * SLOTS  # what each weight slot holds (see `publish`)
+            ctx = mp.get_context("forkserver")
+            self._wsem = [ctx.Semaphore(0) for _ in range(self.workers)]
+            self._dsem = [ctx.Semaphore(0) for _ in range(self.workers)]
+            names = [{k: b.name for k, b in bl.items()} for bl in self._blocks]
+            self._pool = WorkerPool(_worker, [
+                (recipe, names, self._wblock.name, n_params, mine, seed, max_episode_steps,
+                 self._wsem[w], self._dsem[w])
+                for w, mine in enumerate(shares)], "collector")
+            self._pool.replies()
+        except BaseException:
+            self.close()
+            raise
 
     def start(self, epoch: int, steps: int, warm: int, seeds: Mapping[str, int], tag) -> None:
         """Begin an epoch of ``steps`` vector steps, the first ``warm`` of them with uniform
@@ -246,11 +251,13 @@ class DecoupledCollector:
         self._pool.replies()
 
     def close(self) -> None:
-        self._pool.close()
+        if self._pool is not None:
+            self._pool.close()
         self._views = []
         self._weights = None
         for b in [*(x for bl in self._blocks for x in bl.values()), self._wblock]:
-            b.close()
-            b.unlink()
-        self._blocks = []
+            if b is not None:
+                b.close()
+                b.unlink()
+        self._blocks, self._wblock = [], None
 
