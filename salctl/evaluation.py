@@ -38,8 +38,12 @@ __all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "epi
            "evaluate_units", "task_units"]
 
 def seed_of(*parts: int) -> int:
-    """A 31-bit seed that depends only on ``parts``."""
-    return int(np.random.SeedSequence(list(parts)).generate_state(1)[0] & 0x7FFFFFFF)
+    """A 31-bit seed that depends only on ``parts``, their number included: a SeedSequence
+    reads its entropy as one integer, so ``(s, 6, u)`` and ``(s, 6, u, 0)`` would otherwise
+    be the same stream. Each random stream of a run has a tag of its own as ``parts[1]``: 1
+    learner, 2 loop, 3 training resets, 4 evaluation resets, 5 evaluation noise, 6 and 7
+    decoupled noise and warm-up, 8 TAG's lookahead, 9 inference probes."""
+    return int(np.random.SeedSequence([*parts, len(parts)]).generate_state(1)[0] & 0x7FFFFFFF)
 
 
 def episode_seed(seed: int, epoch: int, domain_index: int, episode: int) -> int:

@@ -538,8 +538,13 @@ class Trainer:
             self._evaluator.submit(self.learner.actor.state_dict(), sched)
         else:
             offsets = [self.learner.offsets[s.name] for s in self.specs]
+            actor = self.learner.actor
+            if next(actor.parameters()).device.type != "cpu":
+                # A CPU copy, as the parallel evaluator's workers act: the same records
+                # whichever evaluator runs (salctl/evaluation.py).
+                actor = self._snapshot or copy.deepcopy(actor).cpu().requires_grad_(False)
             self._result = evaluate_units(
-                self.learner.actor, self.specs, task_units(self.specs, sched.episodes),
+                actor, self.specs, task_units(self.specs, sched.episodes),
                 self._eval_envs, sched, offsets,
             )
         self._pending["eval_s"] = time.perf_counter() - t0
@@ -641,7 +646,7 @@ class Trainer:
             z = action_affinity(self.learner, batches, t.affinity_lr)
         else:
             z = lookahead_affinity(self.learner, batches, t.affinity_lr,
-                                   seed_of(self.cfg.seed, 6, self.learner.updates))
+                                   seed_of(self.cfg.seed, 8, self.learner.updates))
         seen = np.isfinite(z)
         for kind in ("", "epoch_"):
             self._affinity[kind + "sum"][seen] += z[seen]

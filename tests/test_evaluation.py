@@ -121,3 +121,12 @@ def test_an_overlapping_evaluator_works_in_the_background():
             assert [os.getpriority(os.PRIO_PROCESS, p.pid) for p in ev._pool._procs] == [want] * 2
         finally:
             ev.close()
+
+
+def test_seed_streams_differ_in_the_number_of_parts():
+    from salctl.evaluation import seed_of
+
+    # A SeedSequence alone ignores trailing zeros: (s, 6, u) would be (s, 6, u, 0)'s stream.
+    assert seed_of(3, 6, 5) != seed_of(3, 6, 5, 0)
+    assert seed_of(3, 6, 5) == seed_of(3, 6, 5)
+    assert len({seed_of(3, tag, 1, 0) for tag in range(1, 10)}) == 9

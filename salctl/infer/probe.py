@@ -47,7 +47,7 @@ def rollouts(actor, specs: list[DomainSpec], d: int, ids: np.ndarray, episodes: 
     trunk = []
     ids_t = torch.as_tensor(np.asarray(ids, np.int64))
     for e in range(episodes):
-        obs = np.stack([envs[(d, k)].reset(seed=seed_of(seed, 7, d, e))[0] for k in range(n)])
+        obs = np.stack([envs[(d, k)].reset(seed=seed_of(seed, 9, d, e))[0] for k in range(n)])
         for _ in range(steps):
             with torch.no_grad():
                 (out,), _, hs = actor.forward_with_latents(
