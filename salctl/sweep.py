@@ -31,6 +31,7 @@ is stale.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import subprocess
@@ -200,7 +201,7 @@ def run_local(
     workers are spread over them round-robin (``CUDA_VISIBLE_DEVICES``).
     """
     gpus = _visible_gpus() if device in ("auto", "cuda") else 0
-    threads = max(1, (os.cpu_count() or 1) // max(1, workers))
+    threads = worker_threads(max(1, (os.cpu_count() or 1) // max(1, workers)))
     queue = list(run_ids)
     live: dict[str, tuple[subprocess.Popen, int, Any]] = {}
     codes: dict[str, int | None] = dict.fromkeys(run_ids)
@@ -208,7 +209,7 @@ def run_local(
     while queue or live:
         while queue and free_slots:
             run_id, slot = queue.pop(0), free_slots.pop(0)
-            env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+            env = dict(os.environ, OMP_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
             if gpus:
                 env["CUDA_VISIBLE_DEVICES"] = str(slot % gpus)
             # A file, not a pipe: a chatty worker must never block on a full pipe.
@@ -232,6 +233,12 @@ def run_local(
     if on_tick is not None:
         on_tick(codes)
     return [WorkerResult(r, int(codes[r])) for r in run_ids]
+
+
+def worker_threads(share: int) -> str:
+    """Torch threads of each worker: the user's ``OMP_NUM_THREADS`` when set (two sweeps on
+    one machine are the user's to share out), else this sweep's share of the cores."""
+    return os.environ.get("OMP_NUM_THREADS") or str(share)
 
 
 def relay(run_id: str, text: str) -> None:
@@ -288,11 +295,21 @@ def run_ray(
         ray.shutdown()
 
 
+def normal_priority() -> None:
+    """In the worker process, before it starts: back to the ordinary priority. Ray runs its
+    workers at niceness 15 (ray-project/ray#24928), which would starve training beside any
+    ordinary process; where lowering it is not allowed, the worker keeps Ray's."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, 0)
+
+
 def _ray_worker(run_id: str, db_url: str, device: str, stale_after_s: float, threads: int) -> tuple[int, str]:
     """Body of a Ray task: one ``salctl worker`` process on whatever node Ray chose."""
-    env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
+    n = worker_threads(threads)
+    env = dict(os.environ, OMP_NUM_THREADS=n, MKL_NUM_THREADS=n)
     proc = subprocess.run(
         worker_argv(run_id, db_url, device, stale_after_s), env=env,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False,
+        preexec_fn=normal_priority,
     )
     return proc.returncode, proc.stderr[-4000:]

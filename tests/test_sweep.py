@@ -194,3 +194,23 @@ def test_four_workers_share_one_sqlite_file(cli, tmp_path):
     for o in out:
         assert o["status"] == "completed"
         assert [e["epoch"] for e in epochs_of(db, o["run_id"])] == [1, 2]
+
+
+def test_worker_threads_keep_the_users_setting(monkeypatch):
+    from salctl.sweep import worker_threads
+
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    assert worker_threads(2) == "2"
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert worker_threads(2) == "1"  # a second sweep beside the first: the user's share
+
+
+def test_a_ray_worker_starts_at_the_ordinary_priority():
+    """Ray's workers run at niceness 15; the salctl worker it starts is put back at 0."""
+    import os
+
+    code = ("import os, salctl.sweep as s; os.nice(15); s.normal_priority(); "
+            "print(os.getpriority(os.PRIO_PROCESS, 0))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    expected = "0" if os.geteuid() == 0 else "15"  # lowering needs the privilege to
+    assert out.stdout.strip() == expected
