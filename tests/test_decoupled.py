@@ -201,3 +201,19 @@ def test_a_set_up_that_fails_leaves_no_shared_memory_threads_or_processes(tmp_pa
     assert shm() <= before
     assert torch.get_num_threads() == threads
     assert not [c for c in mp.active_children() if c.is_alive()]
+
+
+def test_weights_are_loaded_only_into_an_actor_of_the_same_layout():
+    from salctl.envs.decoupled import check_layout, layout
+
+    cfg = make_config(PRESETS["mini"], tasks=TASKS)
+    plan = plan_run(cfg, "cpu")
+    specs = tuple(plan.domains)
+    a = Actor(specs, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(1))
+    check_layout(Actor(specs, plan.num_ids, cfg.arch, cfg.net, torch.Generator()), layout(a))
+    import dataclasses
+
+    wider = dataclasses.replace(cfg.net, latent_dim=cfg.net.latent_dim + 1)
+    b = Actor(specs, plan.num_ids, cfg.arch, wider, torch.Generator())
+    with pytest.raises(SalctlError, match="^a worker's actor differs from the learner's: "):
+        check_layout(b, layout(a))

@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from salctl.envs.collector import _FIELDS, deal_tasks
+from salctl.errors import SalctlError
 from salctl.workers import WorkerPool, report_failure, serve
 
 __all__ = ["DecoupledCollector"]
@@ -84,8 +85,24 @@ def _weight_view(block, n_params: int) -> np.ndarray:
     return np.ndarray((SLOTS, n_params), np.float32, buffer=block.buf)
 
 
-def _worker(conn, recipe, names, weight_name: str, n_params: int, mine: list[tuple[int, int]],
-            seed: int, max_episode_steps: int, weights_ready, data_ready) -> None:
+def layout(actor: torch.nn.Module) -> list[tuple[str, tuple[int, ...]]]:
+    """Each parameter's name and shape, in the order weights are published (`publish`)."""
+    return [(name, tuple(p.shape)) for name, p in actor.named_parameters()]
+
+
+def check_layout(actor: torch.nn.Module, expected: list[tuple[str, tuple[int, ...]]]) -> None:
+    """Refuse to load published weights into an actor whose parameters differ from the
+    learner's in name, shape or order: the flat weights would land in the wrong places."""
+    got = layout(actor)
+    if got != [(n, tuple(s)) for n, s in expected]:
+        diff = next((f"{a} against the learner's {b}" for a, b in zip(got, expected, strict=False)
+                     if a != tuple(b)), f"{len(got)} parameters against {len(expected)}")
+        raise SalctlError(f"a worker's actor differs from the learner's: {diff}")
+
+
+def _worker(conn, recipe, names, weight_name: str, n_params: int, expected: list,
+            mine: list[tuple[int, int]], seed: int, max_episode_steps: int, weights_ready,
+            data_ready) -> None:
     """Act and step this worker's tasks (``(domain index, task index)`` pairs) each epoch."""
     torch.set_num_threads(1)
     from salctl.evaluation import Unit, open_envs, seed_of
@@ -103,6 +120,7 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, mine: list[tup
         for r in range(SLOTS):
             actor = Actor(specs, recipe.num_ids, recipe.arch, recipe.net,
                           torch.Generator().manual_seed(0)).eval().requires_grad_(False)
+            check_layout(actor, expected)
             at = 0
             for p in actor.parameters():
                 p.data = slots[r, at:at + p.numel()].view_as(p)
@@ -201,7 +219,8 @@ class DecoupledCollector:
             self._dsem = [ctx.Semaphore(0) for _ in range(self.workers)]
             names = [{k: b.name for k, b in bl.items()} for bl in self._blocks]
             self._pool = WorkerPool(_worker, [
-                (recipe, names, self._wblock.name, n_params, mine, seed, max_episode_steps,
+                (recipe, names, self._wblock.name, n_params, layout(actor), mine, seed,
+                 max_episode_steps,
                  self._wsem[w], self._dsem[w])
                 for w, mine in enumerate(shares)], "collector")
             self._pool.replies()
