@@ -49,7 +49,8 @@ from pathlib import Path
 
 from salctl.db import ResultsDB
 from salctl.launch import create_run
-from salctl.plan import COLLECTORS, plan_run
+from salctl.names import COLLECTORS
+from salctl.plan import plan_run
 from salctl.presets import PRESETS, make_config
 from salctl.training import PHASES, Trainer
 

@@ -116,7 +116,7 @@ class TrainConfig:
     every task of every domain steps in ``workers`` processes (shared memory) while the learner
     takes the step's gradient steps on the transitions up to the previous step; ``decoupled``:
     the same, and the workers act too, each with CPU copies of the policy the learner
-    publishes for every step (salctl/envs/decoupled.py). All are deterministic for a seed (and,
+    publishes for every step (salctl/decoupled.py). All are deterministic for a seed (and,
     for ``decoupled``, a worker count) and resume exactly; they are different runs
     (docs/protocol.md)."""
     workers: int = 0
@@ -135,7 +135,7 @@ class TrainConfig:
     latent_states: int = 64
     """States per task kept from evaluation for the t-SNE latents (first and last epoch)."""
     affinity_every: int = 0
-    """Measure the inter-task gradient affinity (TAG, `salctl.infer.tag`) every this many
+    """Measure the inter-task gradient affinity (TAG, `salctl.affinity`) every this many
     gradient steps and store its sums with each epoch, the whole run's and the epoch's own (0:
     never). It changes nothing of the training; ``salctl alignment infer --method affinity``
     reads it."""

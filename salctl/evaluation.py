@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from salctl.networks import squash
 from salctl.plan import DomainSpec
-from salctl.sac import _squash
 from salctl.workers import WorkerPool, report_failure, serve
 
 __all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "episode_seed", "seed_of",
@@ -133,7 +133,7 @@ def _act_row(actor, spec: DomainSpec, obs: np.ndarray, task_index: int,
     obs_t = torch.as_tensor(np.asarray(obs, np.float32).reshape(1, -1), device=dev)
     task_t = torch.tensor([task_index], device=dev)
     ((mean, log_std),) = actor([(spec.name, obs_t, task_t)])
-    a = torch.tanh(mean) if eps is None else _squash(mean, log_std, eps.to(dev))[0]
+    a = torch.tanh(mean) if eps is None else squash(mean, log_std, eps.to(dev))[0]
     return a[0].cpu().numpy()
 
 

@@ -59,6 +59,7 @@ __all__ = [
     "ArchSpec",
     "DomainSpec",
     "TwinQ",
+    "squash",
     "tanh_gaussian_log_prob",
 ]
 
@@ -108,6 +109,12 @@ def tanh_gaussian_log_prob(
     gauss = -0.5 * eps.pow(2) - log_std - 0.5 * LOG_2PI
     jac = 2.0 * (LOG_2 - pre_tanh - F.softplus(-2.0 * pre_tanh))
     return (gauss - jac).sum(-1)
+
+
+def squash(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """`Actor.sample` for given standard-normal noise ``eps``: ``(action, log_prob)``."""
+    u = mean + log_std.exp() * eps
+    return torch.tanh(u), tanh_gaussian_log_prob(eps, log_std, u)
 
 
 class MultiHead(nn.Module):

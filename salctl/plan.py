@@ -22,6 +22,7 @@ from salctl.archs import ACTOR_UPDATES, ARCHS, COMPILE_SETTINGS
 from salctl.config import RunConfig
 from salctl.envs.registry import DOMAINS, VECTOR_MODES, split_key
 from salctl.errors import SalctlError
+from salctl.names import AFFINITY_SPACES, COLLECTORS, EVAL_GOALS, EVALUATORS, INFER_METHODS
 from salctl.ratio import check_ratio
 
 __all__ = [
@@ -29,14 +30,6 @@ __all__ = [
     "machine_memory", "plan_run", "transition_bytes",
 ]
 
-EVAL_GOALS = ("cycle", "random")
-"""Values of ``train.eval_goals``."""
-COLLECTORS = ("inline", "parallel", "decoupled")
-AFFINITY_SPACES = ("action", "parameters")
-"""Values of ``train.affinity_space`` (`salctl.infer.tag`)."""
-"""Values of ``train.collector``."""
-EVALUATORS = ("inline", "parallel")
-"""Values of ``train.evaluator``."""
 DEVICES = ("auto", "cpu", "cuda")
 """Device names (``cuda:N`` too)."""
 
@@ -209,16 +202,15 @@ def _check_settings(cfg: RunConfig) -> None:
 def _check_auto(cfg: RunConfig, by_domain: dict[str, list[str]]) -> None:
     """``--alignment auto`` needs tasks of two domains or more, an architecture that shares IDs
     across domains, and a known method."""
-    from salctl.infer.methods import METHODS
 
     t = cfg.train
     if ARCHS[cfg.arch].single_domain:
         raise SalctlError(f"--alignment auto infers shared IDs, which arch {cfg.arch!r} never has")
     if len(by_domain) < 2:
         raise SalctlError("--alignment auto needs tasks of at least two domains")
-    if t.infer_method not in METHODS:
+    if t.infer_method not in INFER_METHODS:
         raise SalctlError(
-            f"unknown train.infer_method {t.infer_method!r}; valid: {', '.join(METHODS)}"
+            f"unknown train.infer_method {t.infer_method!r}; valid: {', '.join(INFER_METHODS)}"
         )
     if t.infer_epochs < 1:
         raise SalctlError("train.infer_epochs must be at least 1")

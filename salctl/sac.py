@@ -69,7 +69,7 @@ from torch import nn
 from salctl.archs import ACTOR_UPDATES, COMPILE_SETTINGS
 from salctl.buffers import Batch
 from salctl.config import NetConfig, SACConfig
-from salctl.networks import Actor, DomainSpec, TwinQ, tanh_gaussian_log_prob
+from salctl.networks import Actor, DomainSpec, TwinQ, squash
 
 __all__ = ["ACTOR_UPDATES", "COMPILE_SETTINGS", "MultiTaskSAC", "compile_mode"]
 
@@ -87,14 +87,6 @@ def compile_mode(setting: str, device: torch.device) -> str | None:
     if setting == "off" or (setting == "auto" and device.type != "cuda"):
         return None
     return "max-autotune-no-cudagraphs" if device.type == "cuda" else "default"
-
-
-def _squash(
-    mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """`Actor.sample` for given standard-normal noise ``eps``: ``(action, log_prob)``."""
-    u = mean + log_std.exp() * eps
-    return torch.tanh(u), tanh_gaussian_log_prob(eps, log_std, u)
 
 
 class MultiTaskSAC:
@@ -246,7 +238,7 @@ class MultiTaskSAC:
     ) -> torch.Tensor:
         """``tanh(mean)`` where ``eps`` is None, else the tanh-Gaussian action of noise ``eps``."""
         ((mean, log_std),) = self.actor([(domain, obs, task)])
-        return torch.tanh(mean) if eps is None else _squash(mean, log_std, eps)[0]
+        return torch.tanh(mean) if eps is None else squash(mean, log_std, eps)[0]
 
     def _noise(self, domain: str, n: int, gen: torch.Generator) -> torch.Tensor:
         """Standard-normal ``[n, action_dim]`` from ``gen``: `Actor.sample`'s draw."""
@@ -403,7 +395,7 @@ class MultiTaskSAC:
             next_out = self.actor([(nm, g["nobs"], g["task"]) for nm, g in pairs])
             ys = []
             for nm, g, (mean, log_std), e in zip(names, gs, next_out, next_eps, strict=True):
-                a2, logp2 = _squash(mean, log_std, e)
+                a2, logp2 = squash(mean, log_std, e)
                 q_targ = self.critic_targets[nm](torch.cat([g["nx"], a2], dim=1), g["task"])
                 soft = q_targ.amin(0) - alpha[g["gidx"]] * logp2
                 ys.append(g["rew"] + gamma * (1.0 - g["term"]) * soft)
@@ -429,7 +421,7 @@ class MultiTaskSAC:
         actor_sum = 0.0
         logps = []
         for nm, g, (mean, log_std), e in zip(names, gs, outs, eps, strict=True):
-            a, logp = _squash(mean, log_std, e)
+            a, logp = squash(mean, log_std, e)
             q_pi = self.critics[nm](torch.cat([g["x"], a], dim=1), g["task"]).amin(0)
             actor_sum = actor_sum + (alpha[g["gidx"]] * logp - q_pi).sum()
             logps.append(logp.detach())

@@ -161,7 +161,7 @@ class Trainer:
                     self.cfg.seed, t.max_episode_steps, t.workers or cores,
                 )
             else:
-                from salctl.envs.decoupled import DecoupledCollector
+                from salctl.decoupled import DecoupledCollector
 
                 self._collector = DecoupledCollector(
                     ActorRecipe(tuple(self.specs), self.num_ids, self.cfg.arch, self.cfg.net),
@@ -479,7 +479,7 @@ class Trainer:
 
     def _train_epoch_decoupled(self, epoch: int, seeds: dict, start: float, tm: dict, acc: dict,
                                on_progress) -> dict:
-        """`_train_epoch` with ``train.collector: decoupled`` (`salctl.envs.decoupled`): the
+        """`_train_epoch` with ``train.collector: decoupled`` (`salctl.decoupled`): the
         workers act and step; the learner stores step t-1, takes step t's gradient steps and
         publishes the policy of step t+1."""
         t = self.cfg.train
@@ -639,7 +639,7 @@ class Trainer:
     def _measure_affinity(self, batches) -> None:
         """One TAG measurement on this update's batches, added to the run's and the epoch's
         sums."""
-        from salctl.infer.tag import action_affinity, lookahead_affinity
+        from salctl.affinity import action_affinity, lookahead_affinity
 
         t = self.cfg.train
         if t.affinity_space == "action":

@@ -1,5 +1,5 @@
 """``train.collector: decoupled``: workers that act with the published policy and step the real
-simulators, meeting the learner through shared memory (salctl/envs/decoupled.py). Its runs'
+simulators, meeting the learner through shared memory (salctl/decoupled.py). Its runs'
 determinism and exact resume are tested with the other collectors' in test_training.py."""
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ TASKS = ("mw/reach-v3", "mw/push-v3", "mw/door-open-v3", "fk/microwave", "fk/ket
 
 
 def _setup(workers: int):
-    from salctl.envs.decoupled import DecoupledCollector
+    from salctl.decoupled import DecoupledCollector
 
     cfg = make_config(PRESETS["mini"], tasks=TASKS)
     plan = plan_run(cfg, "cpu")
@@ -41,7 +41,7 @@ def test_workers_act_with_the_policy_published_for_each_step():
     weights published for that very step, with each task's own noise: after step 3 the
     weights change, and steps 4 on follow the new ones."""
     from salctl.envs import make_env
-    from salctl.sac import _squash
+    from salctl.networks import squash
 
     specs, actor, coll = _setup(workers=2)
     offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
@@ -82,7 +82,7 @@ def test_workers_act_with_the_policy_published_for_each_step():
                     x = torch.as_tensor(np.asarray(o, np.float32)[None])
                     with torch.no_grad():
                         ((mean, log_std),) = reference([(s.name, x, torch.tensor([i]))])
-                        want = _squash(mean, log_std, eps)[0][0].numpy()
+                        want = squash(mean, log_std, eps)[0][0].numpy()
                     np.testing.assert_allclose(a, want, rtol=0, atol=1e-5)
                 n2, r2, term2, trunc2, _ = env.step(a)
                 np.testing.assert_array_equal(nxt, n2)
@@ -153,7 +153,7 @@ def test_a_worker_stopped_for_two_seconds_is_waited_for(monkeypatch):
 
 @pytest.mark.sim
 def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name(monkeypatch):
-    from salctl.envs import decoupled
+    from salctl import decoupled
 
     monkeypatch.setattr(decoupled, "STALL_S", 1.0)
     _, _, coll = _setup(workers=2)
@@ -204,7 +204,7 @@ def test_a_set_up_that_fails_leaves_no_shared_memory_threads_or_processes(tmp_pa
 
 
 def test_weights_are_loaded_only_into_an_actor_of_the_same_layout():
-    from salctl.envs.decoupled import check_layout, layout
+    from salctl.decoupled import check_layout, layout
 
     cfg = make_config(PRESETS["mini"], tasks=TASKS)
     plan = plan_run(cfg, "cpu")

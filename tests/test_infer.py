@@ -144,8 +144,8 @@ def test_the_action_space_affinity_is_the_lookahead_on_each_tasks_critic():
     the opposite target, and domains are never compared."""
     from types import SimpleNamespace
 
+    from salctl.affinity import action_affinity
     from salctl.buffers import Batch
-    from salctl.infer.tag import action_affinity
 
     targets = {"p": torch.tensor([[0.5, 0.0], [0.5, 0.0], [-0.5, 0.0]]),
                "q": torch.tensor([[0.0, 0.3], [0.0, -0.3]])}

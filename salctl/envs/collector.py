@@ -44,7 +44,7 @@ def deal_tasks(domains: Sequence[str], counts: Sequence[int], workers: int) -> l
         out[w].append((d, i))
     return [sorted(x) for x in out]
 
-_FIELDS = (
+TRANSITION_FIELDS = (
     # name, dtype, per-task shape given (obs_dim, action_dim)
     ("obs", np.float64, lambda o, a: (o,)),
     ("next_obs", np.float64, lambda o, a: (o,)),
@@ -72,7 +72,7 @@ def _views(layout: _Layout, shms: dict[str, shared_memory.SharedMemory]) -> dict
     return {
         name: np.ndarray((n, *shape(layout.obs_dim, layout.action_dim)), dtype,
                          buffer=shms[name].buf)
-        for name, dtype, shape in _FIELDS
+        for name, dtype, shape in TRANSITION_FIELDS
     }
 
 
@@ -137,7 +137,7 @@ class ParallelCollector:
             obs_dim, action_dim = dims[name]
             n = len(domains[name])
             blocks = {}
-            for field, dtype, shape in _FIELDS:
+            for field, dtype, shape in TRANSITION_FIELDS:
                 size = max(1, n * int(np.prod(shape(obs_dim, action_dim), dtype=np.int64))
                            * np.dtype(dtype).itemsize)
                 blocks[field] = shared_memory.SharedMemory(create=True, size=int(size))

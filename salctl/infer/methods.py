@@ -5,7 +5,7 @@
   step): how the trunk's representation moves through an episode, whatever its coordinates.
   What the paper reads off Figure 7 by eye, as a number; it can only tell apart tasks whose
   episodes differ in their time course.
-- ``affinity``: the mean of TAG's lookahead affinity (`salctl.infer.tag`) that the run measured
+- ``affinity``: the mean of TAG's lookahead affinity (`salctl.affinity`) that the run measured
   every ``train.affinity_every`` gradient steps, over its newest epoch (``window="run"``: over
   the whole run). With the step on the action (the default space) it is measured within each
   domain, and two domains' blocks are matched by graph matching as for ``transfer``; with the
@@ -29,9 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from salctl.errors import SalctlError
+from salctl.names import INFER_METHODS
 
-METHODS = ("transfer", "latent", "affinity")
-"""Names for ``--method``."""
+METHODS = INFER_METHODS
+"""Names for ``--method`` (`salctl.names`)."""
 
 
 @dataclass(frozen=True)

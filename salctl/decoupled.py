@@ -35,7 +35,7 @@ from multiprocessing import shared_memory
 import numpy as np
 import torch
 
-from salctl.envs.collector import _FIELDS, deal_tasks
+from salctl.envs.collector import TRANSITION_FIELDS, deal_tasks
 from salctl.errors import SalctlError
 from salctl.workers import WorkerPool, report_failure, serve
 
@@ -64,7 +64,7 @@ def _blocks(specs, owner: bool, names: dict | None = None):
     out = []
     for i, s in enumerate(specs):
         blocks = {}
-        for field, dtype, shape in _FIELDS:
+        for field, dtype, shape in TRANSITION_FIELDS:
             if owner:
                 size = int(np.prod(_shape(shape, s.obs_dim, s.action_dim, s.n_tasks))) * np.dtype(dtype).itemsize
                 blocks[field] = shared_memory.SharedMemory(create=True, size=max(1, size))
@@ -77,7 +77,7 @@ def _blocks(specs, owner: bool, names: dict | None = None):
 def _data_views(specs, blocks) -> list[dict[str, np.ndarray]]:
     return [{field: np.ndarray(_shape(shape, s.obs_dim, s.action_dim, s.n_tasks), dtype,
                                buffer=b[field].buf)
-             for field, dtype, shape in _FIELDS}
+             for field, dtype, shape in TRANSITION_FIELDS}
             for s, b in zip(specs, blocks, strict=True)]
 
 

@@ -98,7 +98,7 @@ def _action_block(learner, name: str, k: int, b: Batch, lr: float) -> np.ndarray
 def lookahead_affinity(learner, batches: Mapping[str, Batch], lr: float, seed: int) -> np.ndarray:
     """``Z`` ``[n_tasks, n_tasks]`` (the learner's global task order) with the step on the shared
     weights, on ``batches``; rows and columns of tasks without rows in the batches are NaN."""
-    from salctl.sac import _squash
+    from salctl.networks import squash
 
     actor = copy.deepcopy(learner.actor).to(dtype=F64, device="cpu")
     critics = copy.deepcopy(learner.critics).to(dtype=F64, device="cpu").requires_grad_(False)
@@ -124,7 +124,7 @@ def lookahead_affinity(learner, batches: Mapping[str, Batch], lr: float, seed: i
     def loss(item) -> torch.Tensor:
         name, o, tk, x, e, gi = item
         ((mean, log_std),) = actor([(name, o, tk)])
-        a, logp = _squash(mean, log_std, e)
+        a, logp = squash(mean, log_std, e)
         q = critics[name](torch.cat([x, a], 1), tk).amin(0)
         return (alpha[gi] * logp - q).mean()
 

@@ -1,0 +1,123 @@
+"""The package's rooms import one way: no cycle among salctl's modules (imports inside
+functions counted), no module takes another's underscore name, and the environments know
+nothing of the learner. Read from the source with `ast`, so the rule holds for code no test
+runs."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import salctl
+
+ROOT = Path(salctl.__file__).parent
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in ROOT.rglob("*.py"):
+        parts = p.relative_to(ROOT.parent).with_suffix("").parts
+        name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        out[name] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name: str) -> list[tuple[str, str | None]]:
+    """(module imported, name taken from it or None) for every import in ``name``'s source."""
+    path = MODULES[name]
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(a.name, None) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                pkg = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                base = ".".join([*pkg, base] if base else pkg)
+            out += [(base, a.name) for a in node.names]
+    return out
+
+
+def _target(base: str, taken: str | None) -> str | None:
+    """The salctl module an import reaches (a name that is a module counts as that module)."""
+    if taken and f"{base}.{taken}" in MODULES:
+        return f"{base}.{taken}"
+    while base and base not in MODULES:
+        base = base.rpartition(".")[0]
+    return base or None
+
+
+def graph() -> dict[str, set[str]]:
+    g: dict[str, set[str]] = {m: set() for m in MODULES}
+    for m in MODULES:
+        for base, taken in _imports(m):
+            if base.split(".")[0] != "salctl":
+                continue
+            t = _target(base, taken)
+            if t is not None and t != m:
+                g[m].add(t)
+                # Importing salctl.a.b runs salctl/a/__init__.py first.
+                parent = t.rpartition(".")[0]
+                while parent and parent != m and not m.startswith(parent + "."):
+                    g[m].add(parent)
+                    parent = parent.rpartition(".")[0]
+    return g
+
+
+def _cycles(g: dict[str, set[str]]) -> list[list[str]]:
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(g[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(g):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_cycle_among_salctl_modules():
+    assert _cycles(graph()) == []
+
+
+def test_no_module_takes_another_modules_underscore_name():
+    taken = [(m, base, name) for m in MODULES for base, name in _imports(m)
+             if base.startswith("salctl") and name and name.startswith("_")
+             and not name.startswith("__") and _target(base, name) != m]
+    assert taken == []
+
+
+def test_the_environments_import_nothing_of_the_learner():
+    above = ("salctl.sac", "salctl.networks", "salctl.evaluation", "salctl.training",
+             "salctl.decoupled", "salctl.infer", "salctl.launch")
+    g = graph()
+    reached = {m: sorted(t for t in g[m] if t.startswith(above))
+               for m in g if m.startswith("salctl.envs")}
+    assert {m: t for m, t in reached.items() if t} == {}
