@@ -20,12 +20,14 @@ from salctl.plan import plan_run
 from salctl.presets import PRESETS, make_config
 
 TASKS = ("mw/reach-v3", "mw/push-v3", "mw/door-open-v3", "fk/microwave", "fk/kettle")
+FAST = ("mw/reach-v3", "mw/push-v3")
+"""Two quick simulators, where the test is about the plumbing."""
 
 
-def _setup(workers: int):
+def _setup(workers: int, tasks=TASKS):
     from salctl.decoupled import DecoupledCollector
 
-    cfg = make_config(PRESETS["mini"], tasks=TASKS)
+    cfg = make_config(PRESETS["mini"], tasks=tasks)
     plan = plan_run(cfg, "cpu")
     specs = tuple(plan.domains)
     actor = Actor(specs, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(1))
@@ -156,7 +158,7 @@ def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name(monkeypatc
     from salctl import decoupled
 
     monkeypatch.setattr(decoupled, "STALL_S", 1.0)
-    _, _, coll = _setup(workers=2)
+    _, _, coll = _setup(workers=2, tasks=FAST)
     pid = coll._pool.pid(0)
     try:
         coll.start(1, 50, 0, {"mw": 1, "fk": 2}, tag=0)
@@ -190,7 +192,7 @@ def test_a_set_up_that_fails_leaves_no_shared_memory_threads_or_processes(tmp_pa
         self.fail("RuntimeError: no MuJoCo for worker 1")
 
     monkeypatch.setattr(WorkerPool, "replies", refuse)
-    cfg = make_config(PRESETS["mini"], tasks=TASKS)
+    cfg = make_config(PRESETS["mini"], tasks=FAST)
     import dataclasses
 
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, collector="decoupled", workers=2))

@@ -386,7 +386,8 @@ def test_a_checkpoint_with_its_buffers_inside_still_resumes(tmp_path, tmp_path_f
     state = cut.state_dict()
     state.update(format=1, buffers={d: b.state_dict() for d, b in cut.buffers.items()})
     state.pop("replay")
-    for p in [*checkpoints(tmp_path / "old"), *(tmp_path / "old" / CHUNK_DIR).iterdir()]:
+    old = tmp_path / "old"  # as an older salctl left it: no chunk files, no checksum files
+    for p in [*checkpoints(old), *old.glob("*.sha256"), *(old / CHUNK_DIR).iterdir()]:
         p.unlink()
     torch.save(state, tmp_path / "old" / "checkpoint-0003.pt")
     resumed = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / "old")
