@@ -169,7 +169,7 @@ def render_md(tables: list[StudyTable]) -> str:
             row += [ours[0] if ours else "none", theirs[0] if theirs else "none",
                     "yes" if t.agrees(task) else "no"]
             lines.append("| " + " | ".join(row) + " |")
-        total = [f"total ({len(t.rows)} tasks)", ""]
+        total = [f"total ({len(t.rows)} task{'s' * (len(t.rows) != 1)})", ""]
         for h, pc in zip(t.headers, t.paper_columns, strict=True):
             total.append(_m(sums[h][0]))
             if pc:
