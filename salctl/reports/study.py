@@ -90,7 +90,7 @@ class StudyTable:
     def agrees(self, task: str) -> bool:
         """Our first learner is the paper's (both: none learned it)."""
         ours, theirs = self.ranking(task, False), self.ranking(task, True)
-        return (ours[:1] == theirs[:1])
+        return ours[:1] == theirs[:1]
 
 
 def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) -> list[StudyTable]:
@@ -100,7 +100,7 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
     from salctl.reports.tables import first_reach
 
     columns, paper = paper_tables()
-    procs = [p for p in study.procedures]
+    procs = study.procedures
     headers = list(dict.fromkeys(p.label for p in procs))
     paper_cols = [next(p.paper_column for p in procs if p.label == h) for h in headers]
     reach = first_reach(sel.frame, threshold)
