@@ -14,13 +14,14 @@ import contextlib
 import os
 import socket
 import threading
+import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
 
 from salctl.alignments import AUTO
 from salctl.config import RunConfig
-from salctl.db import ResultsDB, new_run_id
+from salctl.db import DatabaseBusy, ResultsDB, new_run_id
 from salctl.errors import SalctlError
 from salctl.plan import RunPlan, check_device, check_memory, plan_run
 from salctl.status import RunStatus
@@ -36,11 +37,13 @@ def default_runs_dir(db_url: str) -> Path:
 
 def create_run(
     db: ResultsDB, run: RunConfig | RunPlan, runs_dir: Path, device: str | None = None,
-    *, allow_oversize: bool = False,
+    *, allow_oversize: bool = False, if_absent: bool = False, run_id: str | None = None,
 ) -> str:
     """Add a pending run row for ``run``: a plan (`salctl.plan.plan_run`, whose device is
     used), or a config, planned here on ``device``. Nothing is written unless it plans and,
-    without ``allow_oversize``, its full replay buffers fit in this machine's memory."""
+    without ``allow_oversize``, its full replay buffers fit in this machine's memory. With
+    ``if_absent``, the id of a run of the same configuration is returned when there is one
+    (`ResultsDB.create_run`)."""
     if isinstance(run, RunPlan):
         plan = run  # checked where it was planned, its device included (`salctl.sweep.plan`)
     else:
@@ -48,9 +51,9 @@ def create_run(
         check_device(plan.device)
         check_memory(plan, allow_oversize)
     cfg = plan.config
-    run_id = new_run_id()
+    run_id = run_id or new_run_id()
     run_dir = Path(runs_dir).resolve() / run_id
-    db.create_run(
+    return db.create_run(
         cfg,
         alignment_ids=dict(plan.alignment_ids),
         run_dir=str(run_dir),
@@ -58,8 +61,8 @@ def create_run(
         versions=versions(),
         epochs_planned=cfg.train.epochs,
         run_id=run_id,
+        if_absent=if_absent,
     )
-    return run_id
 
 
 HEARTBEAT_S = 10.0
@@ -93,6 +96,32 @@ class Heartbeat:
         self._thread.join()
 
 
+class RunTaken(SalctlError):
+    """The run is completed, or another live worker holds it: nothing for this worker to do."""
+
+
+DB_PATIENCE_S = 600.0
+"""Seconds a run goes on retrying a write the database refused as locked by another writer
+(each try waits the busy timeout first), before it fails; ``$SALCTL_DB_PATIENCE_S`` overrides."""
+
+
+def patiently(write: Callable[[], object], what: str, notice: Callable[[str], None]) -> object:
+    """``write()``, tried again while another writer holds the database past its busy timeout
+    (`salctl.db.DatabaseBusy`: nothing was written), for up to `DB_PATIENCE_S` seconds."""
+    patience = float(os.environ.get("SALCTL_DB_PATIENCE_S", DB_PATIENCE_S))
+    deadline = time.monotonic() + patience
+    wait = 1.0
+    while True:
+        try:
+            return write()
+        except DatabaseBusy as e:
+            if time.monotonic() + wait > deadline:
+                raise DatabaseBusy(f"{e} (still locked after {patience:.0f} s of retries)") from None
+            notice(f"{what}: the database is locked by another writer; trying again in {wait:.0f} s")
+            time.sleep(wait)
+            wait = min(2 * wait, 30.0)
+
+
 def execute_run(
     db: ResultsDB,
     run_id: str,
@@ -114,9 +143,11 @@ def execute_run(
     notice = on_notice or (lambda _msg: None)
     row = db.get_run(run_id)
     if row["status"] == RunStatus.COMPLETED:
-        raise SalctlError(f"run {run_id} is already completed")
+        raise RunTaken(f"run {run_id} is already completed")
     if not db.claim_run(run_id, worker_name(), stale_after_s=stale_after_s, force=force, retry_failed=True):
-        raise SalctlError(
+        if db.get_run(run_id)["status"] == RunStatus.COMPLETED:  # finished since the read above
+            raise RunTaken(f"run {run_id} is already completed")
+        raise RunTaken(
             f"run {run_id} is {row['status']} by {row.get('worker') or 'another worker'}; "
             "wait for its heartbeat to go stale or pass --force"
         )
@@ -143,13 +174,17 @@ def execute_run(
             notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")
         # Re-adding an artifact replaces its row, and rows of removed epochs went with them.
         def on_artifact(epoch: int, kind: str, path: Path, meta: dict) -> None:
-            db.add_artifact(run_id, epoch, kind, str(path), meta)
+            patiently(lambda: db.add_artifact(run_id, epoch, kind, str(path), meta),
+                      f"run {run_id}: epoch {epoch}'s {kind}", notice)
+
+        def on_epoch(rec) -> None:
+            patiently(lambda: db.record_epoch(run_id, rec), f"run {run_id}: epoch {rec.epoch}", notice)
 
         # Beat well inside the staleness window others judge this worker by.
         interval = heartbeat_s if stale_after_s is None else min(heartbeat_s, max(stale_after_s / 3, 0.1))
         with Heartbeat(db, run_id, interval):
             trainer.run(
-                on_epoch=lambda rec: db.record_epoch(run_id, rec),
+                on_epoch=on_epoch,
                 on_artifact=on_artifact,
                 on_progress=on_progress,
             )
@@ -157,11 +192,13 @@ def execute_run(
         msg = str(e) if isinstance(e, SalctlError) else f"{type(e).__name__}: {e}"
         if isinstance(e, KeyboardInterrupt):
             msg = "interrupted"
-        db.finish_run(run_id, RunStatus.FAILED, error=msg or type(e).__name__)
+        error = msg or type(e).__name__
+        with contextlib.suppress(DatabaseBusy):  # then it goes stale, and is claimed again
+            patiently(lambda: db.finish_run(run_id, RunStatus.FAILED, error=error), f"run {run_id}", notice)
         if not isinstance(e, SalctlError | KeyboardInterrupt):
             notice("".join(traceback.format_exception(e)).rstrip())
         raise
-    db.finish_run(run_id, RunStatus.COMPLETED)
+    patiently(lambda: db.finish_run(run_id, RunStatus.COMPLETED), f"run {run_id}", notice)
     return summary(db, run_id)
 
 

@@ -547,3 +547,60 @@ def test_summaries_are_per_run_when_runs_have_different_epoch_counts(tmp_path):
         assert rows[long_run]["mean_success"] == pytest.approx((3 + 4 + 5) / 30)
         assert rows[short_run]["mean_success"] == pytest.approx((1 + 2 + 3) / 30)
         assert db.get_run(short_run)["mean_success"] == pytest.approx(0.2)
+
+
+def _hold_write_lock(path: Path, seconds: float) -> threading.Thread:
+    """Another writer: a connection that holds SQLite's write lock for ``seconds``."""
+    held = threading.Event()
+
+    def hold() -> None:
+        conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+        conn.execute("BEGIN IMMEDIATE")
+        held.set()
+        threading.Event().wait(seconds)
+        conn.execute("ROLLBACK")
+        conn.close()
+
+    t = threading.Thread(target=hold, daemon=True)
+    t.start()
+    held.wait()
+    return t
+
+
+def test_locked_past_busy_timeout_is_retried_then_fails_in_one_line(tmp_path, monkeypatch):
+    from salctl.db import DatabaseBusy
+    from salctl.launch import patiently
+
+    monkeypatch.setenv("SALCTL_BUSY_TIMEOUT_S", "0.2")
+    path = tmp_path / "r.db"
+    with ResultsDB(path) as db:
+        run_id = _create(db)
+        # Held three times the busy timeout: a plain write fails, as DatabaseBusy...
+        holder = _hold_write_lock(path, 1.0)
+        with pytest.raises(DatabaseBusy, match="database is locked"):
+            db.record_epoch(run_id, _record(1))
+        # ...and a patient one waits the lock out and writes the epoch once.
+        notices = []
+        patiently(lambda: db.record_epoch(run_id, _record(1)), "epoch 1", notices.append)
+        holder.join()
+        assert [e["epoch"] for e in db.run_epochs(run_id)] == [1]
+        assert notices and "locked by another writer" in notices[0]
+        # Past its patience it gives up in one line, having written nothing.
+        monkeypatch.setenv("SALCTL_DB_PATIENCE_S", "0.5")
+        holder = _hold_write_lock(path, 3.0)
+        with pytest.raises(DatabaseBusy) as err:
+            patiently(lambda: db.record_epoch(run_id, _record(2)), "epoch 2", notices.append)
+        holder.join()
+        assert "\n" not in str(err.value) and "still locked" in str(err.value)
+        assert [e["epoch"] for e in db.run_epochs(run_id)] == [1]
+
+
+def test_create_if_absent_returns_the_run_of_the_same_config(tmp_path):
+    with ResultsDB(tmp_path / "r.db") as db:
+        first = _create(db, seed=3)
+        kw = dict(alignment_ids={t: i for i, t in enumerate(TASKS)}, run_dir="runs/x",
+                  device="cpu", versions={}, epochs_planned=3)
+        assert db.create_run(_config(3), if_absent=True, **kw) == first
+        other = db.create_run(_config(4), if_absent=True, run_id="other", **kw)
+        assert other == "other"
+        assert len(db.list_runs()) == 2

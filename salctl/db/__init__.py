@@ -17,8 +17,9 @@ Run states are `salctl.status.RunStatus` (re-exported here), stored as their str
 
 from __future__ import annotations
 
+from salctl.db.connection import DatabaseBusy
 from salctl.db.schema import SCHEMA_VERSION, STATUSES, metadata
 from salctl.db.store import ResultsDB, new_run_id
 from salctl.status import RunStatus
 
-__all__ = ["SCHEMA_VERSION", "STATUSES", "ResultsDB", "RunStatus", "metadata", "new_run_id"]
+__all__ = ["SCHEMA_VERSION", "DatabaseBusy", "STATUSES", "ResultsDB", "RunStatus", "metadata", "new_run_id"]

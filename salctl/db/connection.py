@@ -8,6 +8,7 @@ other SQLAlchemy URL (PostgreSQL for a cluster) works through the same portable 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -20,13 +21,32 @@ from salctl.db.schema import runs as _runs
 from salctl.errors import SalctlError
 
 BUSY_TIMEOUT_S = 30.0
-"""How long an SQLite writer waits for another writer's lock before giving up."""
+"""How long an SQLite writer waits for another writer's lock before giving up
+(``$SALCTL_BUSY_TIMEOUT_S`` overrides it)."""
+
+
+def busy_timeout_s() -> float:
+    return float(os.environ.get("SALCTL_BUSY_TIMEOUT_S", BUSY_TIMEOUT_S))
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 # Engine execution option that makes SQLite open the transaction with BEGIN IMMEDIATE: a writer
 # takes the write lock up front (waiting up to the busy timeout) instead of failing at once when
 # another process committed between its first read and its first write.
 _WRITE = "salctl_write"
+
+
+class DatabaseBusy(SalctlError):
+    """Another writer held the database's lock past the busy timeout (nothing was written)."""
+
+
+_BUSY = ("database is locked", "database is busy", "database table is locked",
+         "lock timeout", "could not obtain lock", "deadlock detected")
+
+
+def is_busy(exc: BaseException) -> bool:
+    """Whether a driver error says another writer holds the lock (SQLite, PostgreSQL)."""
+    text = str(exc).lower()
+    return any(k in text for k in _BUSY)
 
 
 def one_line(exc: BaseException) -> str:
@@ -75,7 +95,7 @@ class Connection:
             self._sqlite_file = Path(url.database)
             self._check_sqlite_file(self._sqlite_file)
         engine = sa.create_engine(
-            url, connect_args={"timeout": BUSY_TIMEOUT_S, "check_same_thread": False}
+            url, connect_args={"timeout": busy_timeout_s(), "check_same_thread": False}
         )
         sa.event.listen(engine, "connect", _sqlite_on_connect)
         sa.event.listen(engine, "begin", _sqlite_on_begin)
@@ -140,7 +160,8 @@ class Connection:
         try:
             yield
         except sa.exc.DBAPIError as e:
-            raise SalctlError(f"{self._display}: {one_line(e.orig)}") from e
+            kind = DatabaseBusy if is_busy(e.orig) else SalctlError
+            raise kind(f"{self._display}: {one_line(e.orig)}") from e
 
     def close(self) -> None:
         """Release the connections."""
@@ -174,7 +195,7 @@ def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:
     # DDL nor take the write lock up front.
     dbapi_connection.isolation_level = None
     cur = dbapi_connection.cursor()
-    cur.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
+    cur.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s() * 1000)}")
     cur.execute("PRAGMA foreign_keys = ON")
     cur.close()
 

@@ -62,8 +62,12 @@ class ResultsDB(RunQueries):
         versions: Mapping[str, str],
         epochs_planned: int,
         run_id: str | None = None,
+        if_absent: bool = False,
     ) -> str:
         """Add a pending run and return its id (12 random hex digits unless ``run_id`` is given).
+        With ``if_absent``, a run of the same configuration already in the database is returned
+        instead, checked under the write lock, so that two sweeps started at once on one
+        database create each run once.
 
         ``config`` is a `RunConfig` or its ``to_dict()``; arch, alignment, ratio, seed, tasks and
         preset are copied into their own columns, and the config is stored as sorted-key JSON with
@@ -109,6 +113,16 @@ class ResultsDB(RunQueries):
         with self._guard():
             try:
                 with self._writer.begin() as conn:
+                    if if_absent:
+                        if conn.dialect.name == "postgresql":  # SQLite: BEGIN IMMEDIATE did it
+                            conn.execute(sa.text("LOCK TABLE runs IN SHARE ROW EXCLUSIVE MODE"))
+                        found = conn.execute(
+                            sa.select(_runs.c.run_id)
+                            .where(_runs.c.config_hash == row["config_hash"])
+                            .order_by(_runs.c.created_at, _runs.c.run_id)
+                        ).first()
+                        if found is not None:
+                            return found[0]
                     conn.execute(sa.insert(_runs), row)
             except sa.exc.IntegrityError as e:
                 raise SalctlError(f"run {run_id!r} already exists in {self._display}") from e
