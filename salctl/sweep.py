@@ -154,16 +154,20 @@ def plan(
 def ensure_runs(db, plans: Sequence[RunPlan], runs_dir: Path) -> tuple[list[str], int]:
     """Run ids of ``plans``, creating pending runs for the ones not yet in ``db``; returns the
     ids and how many were created."""
+    from salctl.db import new_run_id
     from salctl.launch import create_run
 
     ids, created = [], 0
     for p in plans:
         found = db.find_runs_by_hash(p.config.config_hash())
         if found:
-            ids.append(found[-1]["run_id"])
-        else:
-            ids.append(create_run(db, p, runs_dir))
-            created += 1
+            ids.append(found[0]["run_id"])
+            continue
+        # Checked again under the write lock: another sweep may have created it meanwhile.
+        new = new_run_id()
+        run_id = create_run(db, p, runs_dir, if_absent=True, run_id=new)
+        created += run_id == new
+        ids.append(run_id)
     return ids, created
 
 
@@ -188,7 +192,13 @@ def worker_argv(run_id: str, db_url: str, device: str, stale_after_s: float, pyt
 class WorkerResult:
     run_id: str
     exit_code: int
-    """0 completed; 1 crashed; 2 refused or failed with a message; negative: killed by signal."""
+    """0 completed; 1 crashed; 2 refused or failed with a message; `WORKER_TAKEN`: the run was
+    completed or held by another live worker (another sweep on the same database); negative:
+    killed by signal."""
+
+
+WORKER_TAKEN = 3
+"""``salctl worker``'s exit code when its run needs nothing of it (`salctl.launch.RunTaken`)."""
 
 
 def run_local(

@@ -214,3 +214,25 @@ def test_a_ray_worker_starts_at_the_ordinary_priority():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     expected = "0" if os.geteuid() == 0 else "15"  # lowering needs the privilege to
     assert out.stdout.strip() == expected
+
+
+def test_a_worker_whose_run_is_done_or_held_elsewhere_exits_taken_not_failed(cli, tmp_path):
+    from salctl.launch import create_run
+    from salctl.presets import PRESETS, make_config
+    from salctl.status import RunStatus
+    from salctl.sweep import WORKER_TAKEN
+
+    db = str(tmp_path / "r.db")
+    with ResultsDB(db) as store:
+        held, done = (create_run(store, make_config(PRESETS["mini"], seed=s), tmp_path / "runs", "cpu")
+                      for s in (0, 1))
+        assert store.claim_run(held, "elsewhere:1")  # a live worker of another sweep
+        assert store.claim_run(done, "elsewhere:2")
+        store.finish_run(done, RunStatus.COMPLETED)
+    res = cli("worker", held, "--db", db)
+    assert res.code == WORKER_TAKEN and f"run {held} is running by elsewhere:1" in res.err
+    res = cli("worker", done, "--db", db)
+    assert res.code == WORKER_TAKEN and f"run {done} is already completed" in res.err
+    with ResultsDB(db) as store:  # neither was touched
+        assert store.get_run(held)["status"] == "running" and store.get_run(held)["worker"] == "elsewhere:1"
+        assert store.get_run(done)["status"] == "completed"

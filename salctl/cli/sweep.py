@@ -86,12 +86,14 @@ def run_sweep(
          "mean_success": rows[rid]["mean_success"], "exit_code": codes.get(rid), "error": rows[rid]["error"]}
         for rid in run_ids
     ]
-    failed = [o for o in outcome if o["exit_code"] not in (None, 0)]
+    failed = [o for o in outcome if o["exit_code"] not in (None, 0, sw.WORKER_TAKEN)]
+    taken = [o for o in outcome if o["exit_code"] == sw.WORKER_TAKEN]
     if json_out:
         print_json(outcome)
     else:
         err.print(f"sweep done: {sum(o['status'] == RunStatus.COMPLETED for o in outcome)}/{len(outcome)} completed, "
-                  f"{len(failed)} worker(s) failed", soft_wrap=True)
+                  f"{len(failed)} worker(s) failed"
+                  + (f", {len(taken)} run(s) taken by another worker" if taken else ""), soft_wrap=True)
     if failed:
         raise typer.Exit(1)
 
@@ -146,12 +148,16 @@ def worker(
 ) -> None:
     """Claim one run, resume it from its last checkpoint, and train it to the end (one process)."""
     from salctl.db import ResultsDB
-    from salctl.launch import execute_run
+    from salctl.launch import RunTaken, execute_run
+    from salctl.sweep import WORKER_TAKEN
 
     with ResultsDB(db) as store:
         try:
             result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
                                  on_notice=lambda m: print(m, file=sys.stderr))
+        except RunTaken as e:  # not a failure: another worker has it, or it is done
+            print(f"salctl: {e}", file=sys.stderr)
+            raise typer.Exit(WORKER_TAKEN) from None
         except Exception as e:  # the run is marked failed; the exit code says so
             from salctl.errors import SalctlError
 
