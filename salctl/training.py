@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from salctl.buffers import ReplayBuffer
-from salctl.checkpoints import ChunkError, ChunkStore, fsync_dir
+from salctl.checkpoints import CHUNK_DIR, ChunkError, ChunkStore, fsync_dir
 from salctl.envs.vector import TaskVectorEnv
 from salctl.errors import SalctlError
 from salctl.evaluation import (
@@ -267,7 +267,22 @@ class Trainer:
         """Write the replay transitions added since the last checkpoint (one chunk file per
         domain), then ``checkpoint-EEEE.pt`` atomically (temp file, fsync, rename); then prune:
         this checkpoint and the newest older one stay, with the chunk files they list
-        (`salctl.checkpoints` gives the order of writes and the pruning rule)."""
+        (`salctl.checkpoints` gives the order of writes and the pruning rule). A write the
+        disk refuses (full, or past a file size limit) leaves the kept checkpoints as they
+        were, deletes its own temp files and raises one line."""
+        try:
+            return self._write_checkpoint()
+        except OSError as e:
+            for tmp in [*self.run_dir.glob("checkpoint-*.tmp"),
+                        *(self.run_dir / CHUNK_DIR).glob(".*.chunk.tmp")]:
+                tmp.unlink(missing_ok=True)
+            kept = checkpoints(self.run_dir)
+            raise SalctlError(
+                f"checkpoint of epoch {self.epoch} not written ({e.strerror or e}); the run "
+                f"resumes from {kept[-1].name if kept else 'its start'} once the disk has room"
+            ) from None
+
+    def _write_checkpoint(self) -> Path:
         store = self._replay_store()
         store.write(self.buffers)
         path = self.run_dir / f"checkpoint-{self.epoch:04d}.pt"

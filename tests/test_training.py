@@ -532,3 +532,34 @@ def test_a_decoupled_run_resumed_on_a_machine_with_other_cores_keeps_its_worker_
     assert strip(first + resumed.run()) == full
     assert resumed.collector_workers == 2  # its pool had 2 workers, not this machine's 1
     assert torch.load(checkpoints(tmp_path / "cut")[-1], weights_only=False)["collector_workers"] == 2
+
+
+def test_a_full_disk_during_a_checkpoint_keeps_the_last_one_and_the_run_resumes_equal(tmp_path, monkeypatch):
+    import errno
+
+    from salctl.errors import SalctlError
+
+    _, clean, _ = run(toy_config(), tmp_path, "clean")
+    trainer = Trainer(plan_run(toy_config(), "cpu", ALIGN.ids), tmp_path / "a")
+    records = []
+    real_save = torch.save
+
+    def full_at_epoch_2(obj, f, *a, **k):
+        if trainer.epoch == 2:
+            f.write(b"partial")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_save(obj, f, *a, **k)
+
+    monkeypatch.setattr(torch, "save", full_at_epoch_2)
+    with pytest.raises(SalctlError, match=r"^checkpoint of epoch 2 not written \(No space left on device\); "
+                                          r"the run resumes from checkpoint-0001\.pt once the disk has room$"):
+        trainer.run(on_epoch=records.append)
+    run_dir = tmp_path / "a"
+    assert [p.name for p in checkpoints(run_dir)] == ["checkpoint-0001.pt"]
+    assert not [p for p in run_dir.rglob("*.tmp")]
+    monkeypatch.setattr(torch, "save", real_save)
+    again = Trainer(plan_run(toy_config(), "cpu", ALIGN.ids), run_dir)
+    assert again.resume().name == "checkpoint-0001.pt"
+    rest = []
+    again.run(on_epoch=rest.append)
+    assert strip([records[0], *rest]) == strip(clean)
