@@ -42,8 +42,17 @@ def report_failure(conn, e: BaseException) -> None:
         conn.send(_error(e))
 
 
+def _named(comm: str, target: Callable, *args) -> None:
+    """Run ``target(*args)`` in a process named ``comm`` (what ``ps`` and ``top`` show, where
+    the system lets a process name itself)."""
+    with contextlib.suppress(OSError), open("/proc/self/comm", "w") as f:
+        f.write(comm[:15])
+    target(*args)
+
+
 class WorkerPool:
-    """``len(args)`` processes running ``target(conn, *args[i])``; ``what`` names them in errors."""
+    """``len(args)`` processes running ``target(conn, *args[i])``; ``what`` names them in errors
+    and in the process table (``sal-<what>``)."""
 
     def __init__(self, target: Callable, args: Sequence[tuple], what: str):
         self.what = what
@@ -53,7 +62,7 @@ class WorkerPool:
         """Answers `check` read before `replies` asked for them, by worker index."""
         for a in args:
             parent, child = ctx.Pipe()
-            p = ctx.Process(target=target, args=(child, *a), daemon=True)
+            p = ctx.Process(target=_named, args=(f"sal-{what}", target, child, *a), daemon=True)
             p.start()
             child.close()
             self._conns.append(parent)
