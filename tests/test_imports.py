@@ -121,3 +121,39 @@ def test_the_environments_import_nothing_of_the_learner():
     reached = {m: sorted(t for t in g[m] if t.startswith(above))
                for m in g if m.startswith("salctl.envs")}
     assert {m: t for m, t in reached.items() if t} == {}
+
+
+def floors(g: dict[str, set[str]]) -> dict[str, int]:
+    """Each module's floor: 0 for a module that imports no other salctl module, else one above
+    the highest module it imports; the modules of a cycle share one floor (it holds them all)."""
+    comp = {m: m for m in g}
+    for c in _cycles(g):
+        for m in c:
+            comp[m] = c[0]
+    memo: dict[str, int] = {}
+
+    def floor(c: str, seen: frozenset = frozenset()) -> int:
+        if c not in memo:
+            deps = {comp[t] for m in g if comp[m] == c for t in g[m]} - {c}
+            memo[c] = 1 + max((floor(d, seen | {c}) for d in deps), default=-1)
+        return memo[c]
+
+    return {m: floor(comp[m]) for m in g}
+
+
+def test_floors_put_a_module_above_what_it_imports():
+    f = floors({"a": {"b"}, "b": {"c"}, "c": set(), "d": {"e"}, "e": {"d", "c"}})
+    assert f == {"c": 0, "b": 1, "a": 2, "d": 1, "e": 1}
+    g = graph()
+    f = floors(g)
+    assert all(f[m] > f[t] for m in g for t in g[m])
+
+
+if __name__ == "__main__":  # print the floors, top first: python tests/test_imports.py
+    g = graph()
+    f = floors(g)
+    cyc = _cycles(g)
+    print(f"{len(g)} modules, {max(f.values()) + 1} floors, "
+          f"{len(cyc)} cycle(s) holding {sum(map(len, cyc))} modules")
+    for level in sorted(set(f.values()), reverse=True):
+        print(f"{level:2d}: " + " ".join(sorted(m.removeprefix('salctl.') for m in f if f[m] == level)))
