@@ -252,27 +252,20 @@ def procedure_hashes(study: Study, scale: Scale) -> dict[str, str]:
             for p in study.procedures}
 
 
-def study_runs(store, study: Study, scale: Scale) -> dict[str, list[dict[str, Any]]]:
-    """Procedure key -> the runs of ``store`` that belong to it (`salctl.db.ResultsDB.get_run`
-    dicts), in creation order."""
-    hashes = procedure_hashes(study, scale)
-    out: dict[str, list[dict[str, Any]]] = {p.key: [] for p in study.procedures}
+def runs_by_scale(store, study: Study) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    """Scale -> procedure key -> the runs of ``store`` that belong to it at that scale
+    (`salctl.db.ResultsDB.get_run` dicts, in creation order), for every scale at which the
+    store holds at least one run of ``study``. Each run's configuration is read once."""
+    wanted = {scale: procedure_hashes(study, SCALES[scale]) for scale in SCALES}
+    out: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for summary in store.list_runs():
         run = store.get_run(summary["run_id"])
-        key = hashes.get(procedure_hash(run["config"]))
-        if key is not None:
-            out[key].append(run)
-    return out
-
-
-def scales_present(store, study: Study) -> list[str]:
-    """The scales at which ``store`` holds at least one run of ``study``."""
-    found = set()
-    wanted = {scale: procedure_hashes(study, SCALES[scale]) for scale in SCALES}
-    for summary in store.list_runs():
-        h = procedure_hash(store.get_run(summary["run_id"])["config"])
-        found.update(s for s, hs in wanted.items() if h in hs)
-    return [s for s in SCALES if s in found]
+        h = procedure_hash(run["config"])
+        for scale, hashes in wanted.items():
+            if h in hashes:
+                procs = out.setdefault(scale, {p.key: [] for p in study.procedures})
+                procs[hashes[h]].append(run)
+    return {s: out[s] for s in SCALES if s in out}
 
 
 def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
@@ -280,7 +273,9 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
     """What the study costs here: each procedure's dry-run estimate (`salctl.estimate`, calibrated
     on this machine with the threads a sweep of ``workers`` gives each run), and the study's wall
     time with ``workers`` runs at once, longest runs first onto the least-loaded worker. Where
-    the workers outnumber the cores, they share them."""
+    the workers outnumber the cores, they share them. The times hold for a machine that runs
+    nothing else: ``load_at_calibration`` is the load average (one minute) when they were
+    measured, so a plan calibrated beside other work says so."""
     import os
 
     import torch
@@ -289,6 +284,7 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
 
     cores = os.cpu_count() or 1
     threads = max(1, cores // max(1, workers))
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     procs = []
@@ -315,4 +311,5 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
         "cores": cores, "threads_per_run": threads, "runs": len(times),
         "gradient_steps": sum(p["gradient_steps"] * seeds for p in procs),
         "run_time_s": sum(times), "wall_time_s": max(loads) * share, "procedures": procs,
+        "load_at_calibration": None if load is None else round(load, 2),
     }

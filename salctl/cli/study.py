@@ -115,6 +115,13 @@ def plan(
         f"estimated wall time with --workers {workers} on {est['cores']} cores "
         f"({est['threads_per_run']} thread(s) per run): [bold]{hours(est['wall_time_s'])}[/] "
         f"(evaluation counted without early success)", soft_wrap=True)
+    load = est["load_at_calibration"]
+    busy = load is not None and load > 0.5
+    out_con.print(
+        "the times hold for a machine that runs nothing but the study"
+        + (f"; these were measured beside other work (load {load:.1f} on {est['cores']} cores), "
+           "which slowed them: plan again on an idle machine for the study's own cost" if busy else ""),
+        soft_wrap=True)
     if out is not None:
         out_con.print(f"wrote {out}")
 
@@ -157,7 +164,7 @@ def _open_study(name: str, scale: str | None, db: str):
     """The study, its scale (asked for when the database holds it at several) and its runs."""
     from salctl.db import ResultsDB
     from salctl.errors import SalctlError
-    from salctl.studies import get_scale, get_study, scales_present, study_runs
+    from salctl.studies import get_scale, get_study, runs_by_scale
 
     study = get_study(name)
     if scale is not None:
@@ -165,7 +172,8 @@ def _open_study(name: str, scale: str | None, db: str):
     if "://" not in db and not Path(db).expanduser().exists():
         raise SalctlError(f"no database {db}; run the study with salctl study run {name}")
     with ResultsDB(db) as store:
-        present = scales_present(store, study)
+        found = runs_by_scale(store, study)
+        present = list(found)
         if scale is None:
             if not present:
                 raise SalctlError(f"{db} holds no run of study {name}; salctl study run {name} --scale ...")
@@ -173,8 +181,8 @@ def _open_study(name: str, scale: str | None, db: str):
                 raise SalctlError(f"{db} holds study {name} at scales {', '.join(present)}; "
                                   f"pass --scale to choose one")
             scale = present[0]
-        sc = get_scale(scale)
-        runs = study_runs(store, study, sc)
+    sc = get_scale(scale)
+    runs = found.get(scale, {p.key: [] for p in study.procedures})
     return study, sc, runs
 
 
