@@ -420,6 +420,8 @@ def kill_sweep(b, t, rng, where):
     spec, db = _spec(where, seeds), where / "results.db"
     p = _sweep(spec, db)
     time.sleep(rng.uniform(0.3, 1.6) * b.clean_s)
+    if p.poll() is not None:
+        t.notes.append("the sweep ended before the kill")
     kill_group(p)
     from salctl.db import ResultsDB
 
@@ -448,15 +450,17 @@ FAULTS: dict[str, Callable] = {
 }
 
 
-def campaign(faults: list[str], trials: int, seed: int, work: Path,
+def campaign(faults: list[str], trials: int, seed: int, work: Path, seeds: int = 3,
              on_trial: Callable[[Trial], None] = lambda t: None) -> list[Trial]:
+    """Each fault ``trials`` times, on runs of seeds drawn from ``range(seeds)`` (a sweep's
+    runs: the drawn seed and the next)."""
     bench = Bench(work)
     bench.reference(0)  # the clean run's duration sets the fault moments
     out = []
     for name in faults:
         for i in range(trials):
             rng = random.Random(f"{seed}/{name}/{i}")
-            t = Trial(name, seed=rng.randrange(3))
+            t = Trial(name, seed=rng.randrange(seeds))
             where = Path(tempfile.mkdtemp(dir=work, prefix=f"{name}-{i}-"))
             FAULTS[name](bench, t, rng, where)
             on_trial(t)
@@ -481,6 +485,13 @@ def table(trials: list[Trial]) -> list[dict]:
     return list(rows.values())
 
 
+def say(t: Trial) -> None:
+    """One line per trial on stderr, as the campaign goes."""
+    print(f"  {t.fault:16s} seed {t.seed}: completed {t.completed}/{t.runs}, rows lost {t.rows_lost}, "
+          f"equal {t.equal}/{t.runs}, failures {t.failures} ({t.clear_failures} said why in one line)"
+          + (f" ({'; '.join(t.notes)})" if t.notes else ""), file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=3, help="trials of each fault")
@@ -495,12 +506,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"unknown fault(s) {', '.join(unknown)}; faults: {', '.join(FAULTS)}")
     work = Path(tempfile.mkdtemp(prefix="salctl-faults-"))
     t0 = time.monotonic()
-    trials = campaign(faults, args.trials, args.seed, work,
-                      lambda t: print(f"  {t.fault:16s} seed {t.seed}: completed {t.completed}/{t.runs}, "
-                                      f"rows lost {t.rows_lost}, equal {t.equal}/{t.runs}, "
-                                      f"failures {t.failures} ({t.clear_failures} said why in one line)"
-                                      + (f" ({'; '.join(t.notes)})" if t.notes else ""),
-                                      file=sys.stderr, flush=True))
+    trials = campaign(faults, args.trials, args.seed, work, on_trial=say)
     rows = table(trials)
     if not args.keep:
         import shutil

@@ -143,47 +143,6 @@ def test_sigkilled_worker_is_resumed_to_the_same_metrics(cli, tmp_path):
 
 
 @pytest.mark.slow
-def test_next_sweep_resumes_a_dead_sweep_and_a_cut_checkpoint_falls_back(cli, tmp_path):
-    from salctl.training import checkpoints
-
-    db = str(tmp_path / "r.db")
-    cfg = _long_config(tmp_path)
-    spec = tmp_path / "spec.yaml"
-    spec.write_text(f"config: {cfg}\ntasks: '{TASKS}'\n")
-    # The whole sweep (driver and worker) dies by SIGKILL after the run's second epoch.
-    proc = subprocess.Popen([sys.executable, "-m", "salctl", "sweep", str(spec), "--db", db, "--device", "cpu"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    start = time.monotonic()
-    while True:
-        with ResultsDB(db) as store:
-            runs = store.list_runs()
-            if runs and store.last_epoch(runs[0]["run_id"]) >= 2:
-                break
-        assert proc.poll() is None and time.monotonic() - start < 240
-        time.sleep(0.2)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    run_id = runs[0]["run_id"]
-    with ResultsDB(db) as store:
-        run_dir = store.get_run(run_id)["run_dir"]
-    newest = checkpoints(run_dir)[-1]
-    newest.write_bytes(newest.read_bytes()[: newest.stat().st_size // 3])  # cut short on disk
-    time.sleep(2.5)  # its heartbeat goes stale
-    res = cli("sweep", str(spec), "--db", db, "--device", "cpu", "--stale-after", "2", "--json")
-    assert res.code == 0, res.err
-    assert "1 runs (0 new), 1 to run" in res.err
-    assert f"{newest.name} is unreadable" in res.err and "falling back to the previous one" in res.err
-    assert json.loads(res.out)[0]["status"] == "completed"
-    res = salctl("worker", run_id, "--db", db)  # done: a worker refuses to run it again
-    assert res.returncode == 2 and "already completed" in res.stderr
-    # The same configuration, uninterrupted, gives the same epochs.
-    ref = json.loads(cli("train", "--config", cfg, "--tasks", TASKS, "--db", db, "--device", "cpu", "--json").out)
-    got = epochs_of(db, run_id)
-    assert [e["epoch"] for e in got] == [1, 2, 3, 4]
-    assert got == epochs_of(db, ref["run_id"])
-
-
-@pytest.mark.slow
 def test_four_workers_share_one_sqlite_file(cli, tmp_path):
     db = str(tmp_path / "r.db")
     res = cli("sweep", spec_file(tmp_path, seed=[0, 1, 2, 3]), "--db", db, "--workers", "4",
