@@ -147,9 +147,12 @@ STUDIES: dict[str, Study] = {
 }
 
 # Every scale trains the same tasks in every study, so a scale's figures compare. The cpu task
-# set is the two manual pairs the paper shows moving (Tables 4 and 5): drawer-close ~
-# slide-cabinet, door-open ~ microwave.
-_CPU_TASKS = ("mw/door-open-v3", "mw/drawer-close-v3", "fk/microwave", "fk/slide-cabinet")
+# set comes from single-task probes at its budget (docs/studies/table1-cpu/README.md): drawer-close
+# and reach are the Meta-World tasks the single-domain learner brings to 90% within 40k steps
+# (door-open and window-close do not); the slide cabinet is drawer-close's manual partner, the
+# pair the paper shows moving most (Table 5), and the microwave the kitchen task with the most
+# return. Reach and the microwave keep IDs of their own: their partners are not trained.
+_CPU_TASKS = ("mw/drawer-close-v3", "mw/reach-v3", "fk/microwave", "fk/slide-cabinet")
 
 SCALES: dict[str, Scale] = {
     s.name: s
@@ -159,7 +162,7 @@ SCALES: dict[str, Scale] = {
             {"preset": "mini"}, ("mw/drawer-close-v3", "fk/slide-cabinet"),
         ),
         Scale(
-            "cpu", "a 2-core machine: 2 x 256 networks, 40k env steps per task, two aligned pairs",
+            "cpu", "a 2-core machine: 2 x 256 networks, 40k env steps per task, four tasks",
             {
                 "preset": "cpu",
                 "sac": {"batch_size": 256},
