@@ -20,9 +20,12 @@ from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
 from salctl.reports.tables import Column, Selection
 
-__all__ = ["BANDS", "Curve", "curves", "plot_curves"]
+__all__ = ["BANDS", "METRICS", "Curve", "curves", "plot_curves"]
 
 BANDS = ("range", "ci")
+METRICS = {"success_rate": ("curves", "mean success rate"), "mean_return": ("returns", "mean return")}
+"""Plotted column of the task rows -> (file name prefix, y axis label): success curves, and the
+return curves that show learning before any success."""
 FIG_SIZE_IN = (3.3, 2.4)
 """One column of a two-column paper."""
 FONT_PT = 8
@@ -41,7 +44,8 @@ class Curve:
     high: np.ndarray
 
 
-def _curve(sel: Selection, col: Column, tasks: list[str], band: str) -> Curve | None:
+def _curve(sel: Selection, col: Column, tasks: list[str], band: str,
+           metric: str = "success_rate") -> Curve | None:
     from salctl.reports.stats import mean, stratified_bootstrap
 
     ids = {r.run_id: r.seed for r in col.runs}
@@ -51,7 +55,7 @@ def _curve(sel: Selection, col: Column, tasks: list[str], band: str) -> Curve | 
         return None
     # Runs merged in one column (one per domain) are one seed: group by the seed value.
     per_seed = f.groupby(["seed", "epoch"]).agg(
-        success=("success_rate", "mean"), steps=("task_env_steps", "mean")
+        success=(metric, "mean"), steps=("task_env_steps", "mean")
     )
     by_epoch = per_seed.groupby(level="epoch")
     epochs = np.array(sorted(f["epoch"].unique()))
@@ -63,17 +67,20 @@ def _curve(sel: Selection, col: Column, tasks: list[str], band: str) -> Curve | 
     else:
         low, high = np.empty_like(mu), np.empty_like(mu)
         for i, (_, at) in enumerate(f.groupby("epoch", sort=True)):
-            per_task = [g["success_rate"].to_numpy() for _, g in at.groupby("task")]
+            per_task = [g[metric].to_numpy() for _, g in at.groupby("task")]
             ci = stratified_bootstrap(per_task, mean, reps=CI_REPS, seed=i)
             low[i], high[i] = ci.low, ci.high
     return Curve(col.label, epochs, steps, mu, low, high)
 
 
-def curves(sel: Selection, tasks: list[str], band: str = "range") -> list[Curve]:
-    """One `Curve` per procedure that trained any of ``tasks``."""
+def curves(sel: Selection, tasks: list[str], band: str = "range",
+           metric: str = "success_rate") -> list[Curve]:
+    """One `Curve` per procedure that trained any of ``tasks``, of ``metric`` (`METRICS`)."""
     if band not in BANDS:
         raise SalctlError(f"unknown band {band!r}; valid bands: {', '.join(BANDS)}")
-    out = [_curve(sel, c, tasks, band) for c in sel.columns]
+    if metric not in METRICS:
+        raise SalctlError(f"unknown metric {metric!r}; valid metrics: {', '.join(METRICS)}")
+    out = [_curve(sel, c, tasks, band, metric) for c in sel.columns]
     return [c for c in out if c is not None]
 
 
@@ -85,7 +92,7 @@ def _steps_label(x: float, _pos: int) -> str:
     return f"{x:g}"
 
 
-def _figure(lines: list[Curve], title: str, band: str):
+def _figure(lines: list[Curve], title: str, band: str, metric: str = "success_rate"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -99,8 +106,9 @@ def _figure(lines: list[Curve], title: str, band: str):
                 ms=3, label=c.label)
         ax.fill_between(c.env_steps, c.low, c.high, color=color, alpha=0.2, lw=0)
     ax.set_xlabel("env steps per task")
-    ax.set_ylabel("mean success rate")
-    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylabel(METRICS[metric][1])
+    if metric == "success_rate":
+        ax.set_ylim(-0.02, 1.02)
     ax.set_title(title)
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_steps_label))
     ax.grid(alpha=0.3, lw=0.5)
@@ -110,10 +118,12 @@ def _figure(lines: list[Curve], title: str, band: str):
     return fig
 
 
-def plot_curves(sel: Selection, out: Path, band: str = "range") -> list[Path]:
+def plot_curves(sel: Selection, out: Path, band: str = "range",
+                metric: str = "success_rate") -> list[Path]:
     """Write ``curves_<domain>.png`` and ``.pdf`` under ``out`` for each domain the runs
     trained (``curves_mw``, ``curves_fk``, ...) and ``curves_all`` when they span several;
-    returns the paths written.
+    returns the paths written. ``metric="mean_return"`` draws the return curves instead, as
+    ``returns_<domain>``.
     """
     import matplotlib
 
@@ -133,11 +143,11 @@ def plot_curves(sel: Selection, out: Path, band: str = "range") -> list[Path]:
     }  # fmt: skip
     with plt.rc_context(style):
         for name, tasks, title in figures:
-            lines = curves(sel, tasks, band)
+            lines = curves(sel, tasks, band, metric)
             count = f"{len(tasks)} task{'s' if len(tasks) != 1 else ''}"
-            fig = _figure(lines, f"{title} ({count})", band)
+            fig = _figure(lines, f"{title} ({count})", band, metric)
             for suffix in ("png", "pdf"):
-                path = out / f"curves_{name}.{suffix}"
+                path = out / f"{METRICS[metric][0]}_{name}.{suffix}"
                 fig.savefig(path, dpi=300)
                 paths.append(path)
             plt.close(fig)

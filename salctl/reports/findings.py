@@ -1,0 +1,154 @@
+"""Findings: the paper's claims about Tables 4 and 5 and section 4.4, measured on a study's runs.
+
+Each claim compares two procedures of the ``table1`` study on some tasks: a treated one (50/50,
+High FK, High MW) against the single-domain learner of each task's domain. A run's score on a
+claim is its area under a learning curve, averaged over the claim's tasks: the mean over its
+evaluations of the success rate (``success AUC``, 0 to 1) or of the mean return (``return
+AUC``, which shows learning before any success). The finding is the difference of the mean
+scores over seeds, treated minus single, with a 95% percentile bootstrap interval that draws
+each procedure's seeds with replacement, apart (the runs of two procedures are not paired). It
+agrees with the paper when the interval lies on the paper's side of zero, goes against it on
+the other side, and is inconclusive when it spans zero; with fewer than two seeds on either
+side there is no interval.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["CLAIMS", "METRICS", "Claim", "Finding", "findings", "render_md"]
+
+METRICS = {"success_rate": "success AUC", "mean_return": "return AUC"}
+REPS = 4000
+
+
+@dataclass(frozen=True)
+class Claim:
+    key: str
+    claim: str
+    """The paper's claim, in short."""
+    source: str
+    treated: str
+    """The treated procedure's key in the study."""
+    tasks: tuple[str, ...]
+    """Task keys, or domain names standing for every task of that domain the study trains."""
+    sign: int
+    """+1: the paper has the treated procedure learn faster than single; -1: slower."""
+
+
+CLAIMS = (
+    Claim("alignment-alone", "manual alignment alone (50/50) slows learning against single",
+          "section 4.4", "50-50", ("mw", "fk"), -1),
+    Claim("high-fk-kitchen", "High FK speeds the kitchen (159.9M samples in all against 582.4M single)",
+          "Table 5", "high-fk", ("fk",), +1),
+    Claim("slide-cabinet-high-mw", "the slide cabinet learns fastest under High MW (4.3M against 14.9M)",
+          "Table 5", "high-mw", ("fk/slide-cabinet",), +1),
+    Claim("drawer-close-high-fk", "drawer-close learns fastest under High FK (2.4M against 6.4M)",
+          "Table 4", "high-fk", ("mw/drawer-close-v3",), +1),
+)
+
+
+@dataclass(frozen=True)
+class Finding:
+    claim: str
+    source: str
+    metric: str
+    tasks: list[str]
+    treated: str
+    treated_seeds: list[int]
+    single_seeds: list[int]
+    treated_mean: float | None
+    single_mean: float | None
+    difference: float | None
+    low: float | None
+    high: float | None
+    verdict: str
+
+
+def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
+            metric: str) -> dict[int, float]:
+    """Seed -> the mean over ``tasks`` of each task's area under the curve, for the runs of
+    ``procedures`` (a seed counts only when every task has a run of that seed)."""
+    ids = [r for r, (p, _) in runs.items() if p in procedures]
+    f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks)]
+    if f.empty:
+        return {}
+    area = f.groupby(["seed", "task"])[metric].mean()
+    out = {}
+    for seed, per_task in area.groupby(level="seed"):
+        if len(per_task) == len(tasks):
+            out[int(seed)] = float(per_task.mean())
+    return out
+
+
+def _interval(t: np.ndarray, c: np.ndarray, seed: int = 0) -> tuple[float, float]:
+    rng = np.random.default_rng(seed)
+    bt = t[rng.integers(0, t.size, size=(REPS, t.size))].mean(axis=1)
+    bc = c[rng.integers(0, c.size, size=(REPS, c.size))].mean(axis=1)
+    low, high = np.percentile(bt - bc, [2.5, 97.5])
+    return float(low), float(high)
+
+
+def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
+             claims: tuple[Claim, ...] = CLAIMS) -> list[Finding]:
+    """Every claim, by each metric, on the runs of ``sel`` (`salctl.reports.tables.Selection`);
+    ``procedure_of`` maps each run id to its procedure key in the study."""
+    frame = sel.frame
+    seeds = frame.groupby("run_id")["seed"].first().to_dict()
+    runs = {r: (p, int(seeds[r])) for r, p in procedure_of.items() if r in seeds}
+    out = []
+    for claim in claims:
+        tasks = [t for t in study_tasks
+                 if t in claim.tasks or t.split("/", 1)[0] in claim.tasks]
+        if not tasks:
+            continue
+        singles = {f"single-{t.split('/', 1)[0]}" for t in tasks}
+        for metric, name in METRICS.items():
+            treated = _scores(frame, runs, {claim.treated}, tasks, metric)
+            single = _scores(frame, runs, singles, tasks, metric)
+            t, c = np.array(list(treated.values())), np.array(list(single.values()))
+            diff = float(t.mean() - c.mean()) if t.size and c.size else None
+            low = high = None
+            if not t.size or not c.size:
+                verdict = "no finished run of " + (claim.treated if not t.size else "single") + " yet"
+            elif t.size < 2 or c.size < 2:
+                verdict = "too few seeds for an interval"
+            else:
+                low, high = _interval(t, c)
+                side = claim.sign * (low > 0) - claim.sign * (high < 0)
+                verdict = ("agrees with the paper" if side > 0 else "against the paper" if side < 0
+                           else "inconclusive: the interval spans 0")
+            out.append(Finding(
+                claim.claim, claim.source, name, tasks, claim.treated, sorted(treated), sorted(single),
+                float(t.mean()) if t.size else None, float(c.mean()) if c.size else None,
+                diff, low, high, verdict))
+    return out
+
+
+def _f(v: float | None, metric: str) -> str:
+    if v is None:
+        return "-"
+    return f"{v:.3f}" if metric == "success AUC" else f"{v:.0f}"
+
+
+def render_md(rows: list[Finding]) -> str:
+    """The findings as one Markdown table."""
+    lines = [
+        "| claim (source) | metric | tasks | treated (seeds) | single (seeds) | difference [95% CI] | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ci = "" if r.low is None else f" [{_f(r.low, r.metric)}, {_f(r.high, r.metric)}]"
+        lines.append(
+            f"| {r.claim} ({r.source}) | {r.metric} | {', '.join(r.tasks)} | "
+            f"{r.treated} {_f(r.treated_mean, r.metric)} ({len(r.treated_seeds)}) | "
+            f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | "
+            f"{_f(r.difference, r.metric)}{ci} | {r.verdict} |")
+    return "\n".join(lines) + "\n"
+
+
+def to_dicts(rows: list[Finding]) -> list[dict[str, Any]]:
+    return [asdict(r) for r in rows]

@@ -1,0 +1,69 @@
+"""The findings of a table1 study: areas under the learning curves, treated minus single, with
+a bootstrap interval over seeds, and the verdict against the paper's direction."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pandas as pd
+import pytest
+
+from salctl.reports.findings import CLAIMS, findings, render_md
+
+TASKS = ["mw/drawer-close-v3", "fk/slide-cabinet"]
+
+
+def _sel(curves: dict[tuple[str, int], dict[str, list[float]]]):
+    """A selection of runs: (procedure, seed) -> task -> success per epoch (return = 100 x)."""
+    rows, procedure_of = [], {}
+    for (proc, seed), tasks in curves.items():
+        run_id = f"{proc}-{seed}"
+        procedure_of[run_id] = proc
+        for task, values in tasks.items():
+            for epoch, v in enumerate(values, 1):
+                rows.append({"run_id": run_id, "seed": seed, "epoch": epoch, "task": task,
+                             "success_rate": v, "mean_return": 100 * v})
+    return SimpleNamespace(frame=pd.DataFrame(rows), tasks=TASKS), procedure_of
+
+
+def _by(rows, claim_key, metric="success AUC"):
+    claim = next(c for c in CLAIMS if c.key == claim_key)
+    return next(r for r in rows if r.claim == claim.claim and r.metric == metric)
+
+
+def test_a_faster_treated_procedure_agrees_and_a_slower_one_goes_against():
+    curves = {}
+    for seed in range(3):
+        curves[("single-mw", seed)] = {"mw/drawer-close-v3": [0.0, 0.2 + 0.05 * seed, 0.5]}
+        curves[("single-fk", seed)] = {"fk/slide-cabinet": [0.0, 0.1, 0.3 + 0.05 * seed]}
+        # High FK: drawer-close faster than single (the paper's side); High MW: the slide
+        # cabinet slower (against the paper).
+        curves[("high-fk", seed)] = {"mw/drawer-close-v3": [0.5, 0.9, 1.0 - 0.05 * seed],
+                                     "fk/slide-cabinet": [0.0, 0.1, 0.3]}
+        curves[("high-mw", seed)] = {"mw/drawer-close-v3": [0.0, 0.2, 0.5],
+                                     "fk/slide-cabinet": [0.0, 0.0, 0.05 * seed]}
+    sel, procs = _sel(curves)
+    rows = findings(sel, procs, TASKS)
+    dc = _by(rows, "drawer-close-high-fk")
+    assert dc.verdict == "agrees with the paper" and dc.low > 0
+    # Areas: (0.5 + 0.9 + 1.0 - 0.05 s) / 3 against (0.2 + 0.05 s + 0.5) / 3, over seeds 0-2.
+    assert dc.difference == pytest.approx((2.4 - 0.05) / 3 - 0.75 / 3, abs=1e-9)
+    sc = _by(rows, "slide-cabinet-high-mw")
+    assert sc.verdict == "against the paper" and sc.high < 0
+    assert _by(rows, "slide-cabinet-high-mw", "return AUC").verdict == "against the paper"
+    assert (dc.treated_seeds, dc.single_seeds) == ([0, 1, 2], [0, 1, 2])
+    # 50/50 was not run: its finding says so.
+    assert {r.verdict for r in rows if r.treated == "50-50"} == {"no finished run of 50-50 yet"}
+    assert "| drawer-close learns fastest under High FK" in render_md(rows)
+
+
+def test_equal_procedures_are_inconclusive_and_one_seed_has_no_interval():
+    same = {"mw/drawer-close-v3": [0.1, 0.5], "fk/slide-cabinet": [0.0, 0.2]}
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.1 * s, 0.5]} for s in range(3)}
+    curves |= {("single-fk", s): {"fk/slide-cabinet": [0.0, 0.1 * s]} for s in range(3)}
+    curves |= {("50-50", s): same for s in range(3)}
+    curves |= {("high-fk", 0): same}
+    rows = findings(*_sel(curves), TASKS)
+    assert _by(rows, "alignment-alone").verdict == "inconclusive: the interval spans 0"
+    one = _by(rows, "high-fk-kitchen")
+    assert one.verdict == "too few seeds for an interval" and one.low is None
