@@ -196,6 +196,25 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()
     assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| [\d.]+ \(\d/1\) \| 6\.4 \|", md)
+    # Success and return curves of every procedure, and the findings (one seed: no interval).
+    for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all"):
+        assert (tmp_path / "rep" / f"{name}.png").stat().st_size > 0
+    found = json.loads((tmp_path / "rep" / "findings.json").read_text())
+    assert len(found) == 8 and {f["verdict"] for f in found} == {"too few seeds for an interval"}
+
+    # One cell again, alone, in another database: the same run, the same records.
+    other = str(tmp_path / "cell.db")
+    res = cli("study", "run", "table1", "--scale", "mini", "--procedure", "high-fk", "--seed", "0",
+              "--db", other, "--device", "cpu", "--json")
+    assert res.code == 0, res.err
+    cell = json.loads(res.out)
+    assert len(cell) == 1 and "1 runs (1 new)" in res.err
+    first = next(r for p in status["procedures"] if p["procedure"] == "high-fk" for r in p["runs"])
+    def rows(path: str, run_id: str) -> list[dict]:
+        with ResultsDB(path) as store:
+            return [{k: v for k, v in e.items() if k != "wall_time_s"} for e in store.run_epochs(run_id)]
+
+    assert rows(other, cell[0]["run_id"]) == rows(db, first["run_id"])
 
     # Figure 7 is table1's SAL run at 50/50: the same database draws it.
     res = cli("study", "report", "fig7", "--db", db, "--out", str(tmp_path / "t"),

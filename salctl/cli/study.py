@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import typer
@@ -142,18 +143,33 @@ def run(
     stale_after: float = STALE_OPTION,
     retry_failed: bool = RETRY_FAILED_OPTION,
     allow_oversize: bool = OVERSIZE_OPTION,
+    procedure: str | None = typer.Option(None, "--procedure", help="Only this procedure (its key, see `salctl study list`): with --seed, one cell of the study."),
+    seed: int | None = typer.Option(None, "--seed", min=0, help="Only this seed, instead of 0..N-1 (--seeds)."),
     json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
     """Run the study: its sweep, idempotent and resumable (a second call adds no run and
-    resumes the unfinished ones from their checkpoints)."""
+    resumes the unfinished ones from their checkpoints). ``--procedure P --seed S`` runs one
+    cell, the same run the whole study makes (the same configuration, so the same records on
+    a CPU)."""
     from salctl import sweep as sw
     from salctl.cli.sweep import run_sweep
+    from salctl.errors import SalctlError
     from salctl.studies import spec
 
     study, sc, n = _resolve(name, scale, seeds)
     sw.check_backend(backend)
     source = f"study {study.name} --scale {sc.name}"
-    plans = sw.plan(sw.parse_spec(spec(study, sc, n), source), source, device, allow_oversize)
+    grid = spec(study, sc, n)
+    if procedure is not None:
+        keys = [p.key for p in study.procedures]
+        if procedure not in keys:
+            raise SalctlError(f"study {study.name} has no procedure {procedure!r}; procedures: {', '.join(keys)}")
+        grid["grids"] = [grid["grids"][keys.index(procedure)]]
+        source += f" --procedure {procedure}"
+    if seed is not None:
+        grid["seed"] = [seed]
+        source += f" --seed {seed}"
+    plans = sw.plan(sw.parse_spec(grid, source), source, device, allow_oversize)
     run_sweep(plans, source, db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
@@ -260,17 +276,27 @@ def report(
         return
     sel = select(db, runs=finished)
     rs.relabel(sel, labels)
+    from salctl.reports.curves import plot_curves
+
     if study.report == "tables":
+        from salctl.reports import findings as rf
+
         tables = rs.study_tables(study, sel, labels, threshold)
         written = rs.write(tables, out)
+        found = rf.findings(sel, {r["run_id"]: p.key for p in study.procedures for r in runs[p.key]},
+                            list(sel.tasks))
+        (out / "findings.md").write_text(rf.render_md(found))
+        (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2) + "\n")
+        written += [out / "findings.md", out / "findings.json"]
+        written += plot_curves(sel, out, "range") + plot_curves(sel, out, "range", "mean_return")
         if json_out:
             typer.echo(rs.to_json(tables), nl=False)
             return
         header = f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n\n"
-        typer.echo(header + rs.render_md(tables), nl=False)
+        typer.echo(header + rs.render_md(tables) + "\nFindings (areas under the learning curves, "
+                   "treated minus single):\n\n" + rf.render_md(found), nl=False)
         console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
         return
-    from salctl.reports.curves import plot_curves
 
     paths = plot_curves(sel, out, "range")
     success = build_tables(sel, threshold)["success"]
