@@ -35,6 +35,12 @@ as long as it is kept to fall back on. The run directory then holds, per task, a
 ``capacity + 2 * steps_per_epoch`` rows (`disk_rows_bound`), one epoch more for the moment
 between writing a chunk and pruning.
 
+A second copy: with ``$SALCTL_REPLAY_COPIES=2`` every chunk is also written under
+``replay-copy/`` (twice the replay's disk), and a chunk that fails its checks is read from its
+copy. The two kept checkpoints share all but their newest chunks, so only a copy lets a run
+survive a damaged shared chunk; with one copy (the default) such a run has no readable
+checkpoint, and its resume is refused until ``--restart``.
+
 Write order, safe against a kill at any point: each chunk to a temp file, fsync, rename, fsync
 of ``replay/``; then the checkpoint (temp file, fsync, rename); only then are old checkpoints
 deleted, then the chunk files no kept checkpoint lists and any temp file a killed write left.
@@ -46,6 +52,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import logging
 import os
 import re
 from collections.abc import Iterable, Mapping
@@ -56,12 +63,25 @@ import numpy as np
 from salctl.buffers import FIELDS, ReplayBuffer
 from salctl.errors import SalctlError
 
+log = logging.getLogger(__name__)
+
 __all__ = [
-    "CHUNK_DIR", "ChunkError", "ChunkStore", "disk_rows_bound", "fsync_dir", "read_manifest",
+    "CHUNK_DIR", "COPY_DIR", "ChunkError", "ChunkStore", "disk_rows_bound", "fsync_dir", "read_manifest",
+    "replay_copies",
 ]
 
 CHUNK_DIR = "replay"
 """The run directory's folder of chunk files."""
+COPY_DIR = "replay-copy"
+"""Where the second copy of each chunk goes, with ``$SALCTL_REPLAY_COPIES=2``."""
+
+
+def replay_copies() -> int:
+    """Copies of each chunk file written (``$SALCTL_REPLAY_COPIES``: 1, the default, or 2)."""
+    value = os.environ.get("SALCTL_REPLAY_COPIES", "1")
+    if value not in ("1", "2"):
+        raise SalctlError(f"SALCTL_REPLAY_COPIES is {value!r}; it takes 1 or 2")
+    return int(value)
 
 MAGIC = b"SALCTL-REPLAY-CHUNK 1\n"
 MANIFEST_VERSION = 1
@@ -245,6 +265,7 @@ class ChunkStore:
 
     def __init__(self, run_dir: Path):
         self.dir = Path(run_dir) / CHUNK_DIR
+        self.copy_dir = Path(run_dir) / COPY_DIR
         self.chunks: dict[str, list[dict]] = {}
         """Domain -> its chunk records, oldest first: what the buffers in memory are made of."""
         self._listed: dict[str, dict] = {}
@@ -271,6 +292,9 @@ class ChunkStore:
         drop the chunks all of whose rows are overwritten from the manifest (their files stay
         until `collect`). Returns the new chunks' records."""
         self.dir.mkdir(parents=True, exist_ok=True)
+        copies = replay_copies()
+        if copies == 2:
+            self.copy_dir.mkdir(exist_ok=True)
         seq = self._next_seq()
         new = []
         for d, buf in buffers.items():
@@ -288,6 +312,8 @@ class ChunkStore:
             if (start < added).any():
                 path = self.dir / f"{d}-{seq:06d}.chunk"
                 rec = write_chunk(path, d, seq, buf, start.tolist(), added.tolist())
+                if copies == 2:
+                    write_chunk(self.copy_dir / path.name, d, seq, buf, start.tolist(), added.tolist())
                 chunks.append(rec)
                 new.append(rec)
             self.chunks[d] = [
@@ -296,6 +322,8 @@ class ChunkStore:
             ]
         if new:
             fsync_dir(self.dir)
+            if copies == 2:
+                fsync_dir(self.copy_dir)
         return new
 
     def restore(self, domain: str, buf: ReplayBuffer, state: dict,
@@ -310,7 +338,15 @@ class ChunkStore:
         # Zeros map pages lazily, as a fresh buffer's do: unfilled slots cost no memory.
         storage = {f: np.zeros_like(getattr(buf, f)) for f in FIELDS}
         for r in records:
-            read_chunk(self.dir / r["file"], r, domain, storage)
+            try:
+                read_chunk(self.dir / r["file"], r, domain, storage)
+            except ChunkError as e:
+                copy_path = self.copy_dir / r["file"]
+                if not copy_path.exists():
+                    raise
+                # The copy rewrites every row the damaged file may have half-written.
+                read_chunk(copy_path, r, domain, storage)
+                log.warning("%s; read its copy in %s/ instead", e, COPY_DIR)
         return storage
 
     def collect(self, kept: Iterable[Path]) -> int:
@@ -325,13 +361,14 @@ class ChunkStore:
             for records in (manifest or {}).get("domains", {}).values():
                 wanted.update(r["file"] for r in records)
         freed = 0
-        if not self.dir.is_dir():
-            return freed
-        for entry in self.dir.iterdir():
-            name = entry.name
-            if (_CHUNK.match(name) and name not in wanted) or _TEMP.match(name):
-                freed += entry.stat().st_size
-                entry.unlink(missing_ok=True)
+        for folder in (self.dir, self.copy_dir):
+            if not folder.is_dir():
+                continue
+            for entry in folder.iterdir():
+                name = entry.name
+                if (_CHUNK.match(name) and name not in wanted) or _TEMP.match(name):
+                    freed += entry.stat().st_size
+                    entry.unlink(missing_ok=True)
         return freed
 
     def _next_seq(self) -> int:

@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from salctl.buffers import ReplayBuffer
-from salctl.checkpoints import CHUNK_DIR, ChunkError, ChunkStore, fsync_dir
+from salctl.checkpoints import CHUNK_DIR, COPY_DIR, ChunkError, ChunkStore, fsync_dir
 from salctl.envs.vector import TaskVectorEnv
 from salctl.errors import SalctlError
 from salctl.evaluation import (
@@ -274,7 +274,8 @@ class Trainer:
             return self._write_checkpoint()
         except OSError as e:
             for tmp in [*self.run_dir.glob("checkpoint-*.tmp"),
-                        *(self.run_dir / CHUNK_DIR).glob(".*.chunk.tmp")]:
+                        *(self.run_dir / CHUNK_DIR).glob(".*.chunk.tmp"),
+                        *(self.run_dir / COPY_DIR).glob(".*.chunk.tmp")]:
                 tmp.unlink(missing_ok=True)
             kept = checkpoints(self.run_dir)
             raise SalctlError(

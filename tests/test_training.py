@@ -293,6 +293,33 @@ def test_a_damaged_newest_chunk_falls_back_to_the_previous_checkpoint(
     assert_same_buffers(last, full)
 
 
+@pytest.mark.parametrize("copies", ["1", "2"])
+def test_a_damaged_chunk_both_checkpoints_share_is_read_from_its_copy_when_there_is_one(
+    tmp_path, tmp_path_factory, monkeypatch, copies
+):
+    from salctl.checkpoints import COPY_DIR
+
+    monkeypatch.setenv("SALCTL_REPLAY_COPIES", copies)
+    cfg = toy_config(**WRAP, buffer_capacity=7)
+    full, full_recs = reference(tmp_path_factory, 7)
+    run(cfg, tmp_path, "a")
+    run_dir = tmp_path / "a"
+    older, newest = (read_manifest(ck)["domains"]["toy"] for ck in checkpoints(run_dir))
+    shared = sorted({r["file"] for r in older} & {r["file"] for r in newest})
+    assert shared
+    chunk = run_dir / CHUNK_DIR / shared[0]
+    data = chunk.read_bytes()
+    chunk.write_bytes(data[:-7] + bytes([data[-7] ^ 1]) + data[-6:])
+    again = Trainer(plan_run(cfg, "cpu", ALIGN.ids), run_dir)
+    if copies == "1":  # no checkpoint left to read: the caller refuses without --restart
+        assert again.resume() is None
+        assert not (run_dir / COPY_DIR).exists()
+        return
+    assert sorted(p.name for p in (run_dir / COPY_DIR).iterdir()) == sorted(chunk_files(run_dir))
+    assert again.resume().name == "checkpoint-0006.pt"
+    assert_same_buffers(again, full)
+
+
 KILL_CHILD = r"""
 import json, os, signal, sys
 from pathlib import Path
