@@ -16,7 +16,9 @@ its run completed only through the explicit ``--restart`` a user is told to pass
 The faults: ``kill-trainer``, ``kill-collector``, ``kill-evaluator`` (SIGKILL at a random
 moment), ``stop-worker`` (SIGSTOP of a worker for 2 s, then SIGCONT), ``cut-checkpoint`` and
 ``alter-chunk`` (after a kill, the newest checkpoint cut short, or a byte of the newest replay
-chunk changed), ``both-unreadable`` (every checkpoint altered), ``full-disk`` (a file size
+chunk changed), ``alter-shared-chunk`` (a byte of a chunk both kept checkpoints list, in a run
+that keeps a copy of each chunk, ``SALCTL_REPLAY_COPIES=2``), ``both-unreadable`` (every
+checkpoint altered), ``full-disk`` (a file size
 limit, RLIMIT_FSIZE, below a checkpoint's size), ``db-locked`` (another writer holds the
 database three busy timeouts long), ``two-sweeps`` (two sweeps started at once on one
 database) and ``kill-sweep`` (the sweep and its workers killed, then started again).
@@ -56,9 +58,9 @@ CONFIG = {
 }
 
 
-def env() -> dict[str, str]:
+def env(**extra: str) -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": "1", "SALCTL_BUSY_TIMEOUT_S": str(BUSY_S),
-            "SALCTL_DB_PATIENCE_S": "120", "PYTHONWARNINGS": "ignore"}
+            "SALCTL_DB_PATIENCE_S": "120", "PYTHONWARNINGS": "ignore", **extra}
 
 
 @dataclass
@@ -114,10 +116,10 @@ class Bench:
         with ResultsDB(str(db_path)) as db:
             return db.get_run(run_id)
 
-    def worker(self, db_path: Path, run_id: str, **kw) -> subprocess.Popen:
+    def worker(self, db_path: Path, run_id: str, extra_env: dict | None = None, **kw) -> subprocess.Popen:
         return subprocess.Popen(
             [*SALCTL, "worker", run_id, "--db", str(db_path), "--device", "cpu"],
-            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            env=env(**(extra_env or {})), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             start_new_session=True, **kw)
 
     def resume(self, db_path: Path, run_id: str, *extra: str) -> subprocess.CompletedProcess:
@@ -282,11 +284,11 @@ def stop_worker(b, t, rng, where):
     _score(b, t, db, run_id, b.rows(db, run_id))
 
 
-def _killed_with_checkpoint(b, t, rng, where, at_least: int = 1):
+def _killed_with_checkpoint(b, t, rng, where, at_least: int = 1, extra_env: dict | None = None):
     """A run killed at a random moment after ``at_least`` checkpoints were written."""
     db, run_id = b.new_run(t.seed, where)
     run_dir = Path(b.run_info(db, run_id)["run_dir"])
-    p = b.worker(db, run_id)
+    p = b.worker(db, run_id, extra_env)
     wait_for(lambda: len(list(run_dir.glob("checkpoint-*.pt"))) >= at_least, 600)
     time.sleep(rng.uniform(0.0, 0.3) * b.clean_s)
     kill_group(p)
@@ -320,6 +322,24 @@ def alter_chunk(b, t, rng, where):
         _flip(run_dir / "replay" / rng.choice(own), rng)
     else:
         t.notes.append("the newest checkpoint had no chunk of its own")
+    before = b.rows(db, run_id)
+    _settle(b, t, db, run_id, before)
+
+
+def alter_shared_chunk(b, t, rng, where):
+    """A byte of a chunk both kept checkpoints list, in a run that keeps a copy of each chunk
+    (``SALCTL_REPLAY_COPIES=2``): the resume reads the copy."""
+    db, run_id, run_dir = _killed_with_checkpoint(b, t, rng, where, at_least=2,
+                                                  extra_env={"SALCTL_REPLAY_COPIES": "2"})
+    from salctl.checkpoints import read_manifest
+
+    ckpts = sorted(run_dir.glob("checkpoint-*.pt"))
+    listed = [{r["file"] for rs in read_manifest(c)["domains"].values() for r in rs} for c in ckpts[-2:]]
+    shared = sorted(listed[0] & listed[1])
+    if shared:
+        _flip(run_dir / "replay" / rng.choice(shared), rng)
+    else:
+        t.notes.append("the kept checkpoints shared no chunk")
     before = b.rows(db, run_id)
     _settle(b, t, db, run_id, before)
 
@@ -442,6 +462,7 @@ FAULTS: dict[str, Callable] = {
     "stop-worker": stop_worker,
     "cut-checkpoint": cut_checkpoint,
     "alter-chunk": alter_chunk,
+    "alter-shared-chunk": alter_shared_chunk,
     "both-unreadable": both_unreadable,
     "full-disk": full_disk,
     "db-locked": db_locked,
@@ -487,7 +508,7 @@ def table(trials: list[Trial]) -> list[dict]:
 
 def say(t: Trial) -> None:
     """One line per trial on stderr, as the campaign goes."""
-    print(f"  {t.fault:16s} seed {t.seed}: completed {t.completed}/{t.runs}, rows lost {t.rows_lost}, "
+    print(f"  {t.fault:18s} seed {t.seed}: completed {t.completed}/{t.runs}, rows lost {t.rows_lost}, "
           f"equal {t.equal}/{t.runs}, failures {t.failures} ({t.clear_failures} said why in one line)"
           + (f" ({'; '.join(t.notes)})" if t.notes else ""), file=sys.stderr, flush=True)
 
