@@ -67,3 +67,11 @@ def test_equal_procedures_are_inconclusive_and_one_seed_has_no_interval():
     assert _by(rows, "alignment-alone").verdict == "inconclusive: the interval spans 0"
     one = _by(rows, "high-fk-kitchen")
     assert one.verdict == "too few seeds for an interval" and one.low is None
+
+
+def test_areas_cover_only_the_epochs_every_compared_run_has():
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.0, 0.0, 1.0]} for s in range(2)}
+    curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.0, 0.0]} for s in range(2)}  # still going
+    rows = findings(*_sel(curves), TASKS)
+    dc = _by(rows, "drawer-close-high-fk")
+    assert dc.epochs == 2 and dc.difference == 0.0

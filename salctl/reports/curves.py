@@ -53,10 +53,19 @@ def _curve(sel: Selection, col: Column, tasks: list[str], band: str,
     f = f[f["run_id"].isin(list(ids)) & f["task"].isin(tasks)]
     if f.empty:
         return None
-    # Runs merged in one column (one per domain) are one seed: group by the seed value.
+    # Runs merged in one column (one per domain) are one seed: group by the seed value. A
+    # seed's point at an epoch needs every task it trains: while one domain's run is ahead of
+    # the other's, its later epochs would otherwise stand for all the tasks.
     per_seed = f.groupby(["seed", "epoch"]).agg(
-        success=(metric, "mean"), steps=("task_env_steps", "mean")
+        success=(metric, "mean"), steps=("task_env_steps", "mean"), n=("task", "nunique")
     )
+    trained = f.groupby("seed")["task"].nunique()
+    whole = per_seed["n"].to_numpy() == trained.reindex(per_seed.index.get_level_values("seed")).to_numpy()
+    per_seed = per_seed[whole]
+    if per_seed.empty:
+        return None
+    keep = set(per_seed.index)
+    f = f[[k in keep for k in zip(f["seed"], f["epoch"], strict=True)]]
     by_epoch = per_seed.groupby(level="epoch")
     epochs = np.array(sorted(f["epoch"].unique()))
     mu = by_epoch["success"].mean().reindex(epochs).to_numpy()

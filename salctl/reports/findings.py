@@ -4,7 +4,8 @@ Each claim compares two procedures of the ``table1`` study on some tasks: a trea
 High FK, High MW) against the single-domain learner of each task's domain. A run's score on a
 claim is its area under a learning curve, averaged over the claim's tasks: the mean over its
 evaluations of the success rate (``success AUC``, 0 to 1) or of the mean return (``return
-AUC``, which shows learning before any success). The finding is the difference of the mean
+AUC``, which shows learning before any success), over the epochs that every compared run
+has finished. The finding is the difference of the mean
 scores over seeds, treated minus single, with a 95% percentile bootstrap interval that draws
 each procedure's seeds with replacement, apart (the runs of two procedures are not paired). It
 agrees with the paper when the interval lies on the paper's side of zero, goes against it on
@@ -57,6 +58,8 @@ class Finding:
     source: str
     metric: str
     tasks: list[str]
+    epochs: int
+    """The areas are over epochs 1..epochs, the ones every compared run has."""
     treated: str
     treated_seeds: list[int]
     single_seeds: list[int]
@@ -69,11 +72,12 @@ class Finding:
 
 
 def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
-            metric: str) -> dict[int, float]:
-    """Seed -> the mean over ``tasks`` of each task's area under the curve, for the runs of
-    ``procedures`` (a seed counts only when every task has a run of that seed)."""
+            metric: str, upto: int) -> dict[int, float]:
+    """Seed -> the mean over ``tasks`` of each task's area under the curve up to epoch
+    ``upto``, for the runs of ``procedures`` (a seed counts only when every task has a run of
+    that seed)."""
     ids = [r for r, (p, _) in runs.items() if p in procedures]
-    f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks)]
+    f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks) & (frame["epoch"] <= upto)]
     if f.empty:
         return {}
     area = f.groupby(["seed", "task"])[metric].mean()
@@ -106,9 +110,13 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
         if not tasks:
             continue
         singles = {f"single-{t.split('/', 1)[0]}" for t in tasks}
+        # Areas over the epochs every compared run has, while some runs are still going.
+        ids = [r for r, (p, _) in runs.items() if p in singles | {claim.treated}]
+        last = frame[frame["run_id"].isin(ids)].groupby("run_id")["epoch"].max()
+        upto = int(last.min()) if len(last) else 0
         for metric, name in METRICS.items():
-            treated = _scores(frame, runs, {claim.treated}, tasks, metric)
-            single = _scores(frame, runs, singles, tasks, metric)
+            treated = _scores(frame, runs, {claim.treated}, tasks, metric, upto)
+            single = _scores(frame, runs, singles, tasks, metric, upto)
             t, c = np.array(list(treated.values())), np.array(list(single.values()))
             diff = float(t.mean() - c.mean()) if t.size and c.size else None
             low = high = None
@@ -122,7 +130,7 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
                 verdict = ("agrees with the paper" if side > 0 else "against the paper" if side < 0
                            else "inconclusive: the interval spans 0")
             out.append(Finding(
-                claim.claim, claim.source, name, tasks, claim.treated, sorted(treated), sorted(single),
+                claim.claim, claim.source, name, tasks, upto, claim.treated, sorted(treated), sorted(single),
                 float(t.mean()) if t.size else None, float(c.mean()) if c.size else None,
                 diff, low, high, verdict))
     return out
@@ -137,13 +145,13 @@ def _f(v: float | None, metric: str) -> str:
 def render_md(rows: list[Finding]) -> str:
     """The findings as one Markdown table."""
     lines = [
-        "| claim (source) | metric | tasks | treated (seeds) | single (seeds) | difference [95% CI] | verdict |",
-        "|---|---|---|---|---|---|---|",
+        "| claim (source) | metric | tasks | epochs | treated (seeds) | single (seeds) | difference [95% CI] | verdict |",
+        "|---|---|---|---:|---|---|---|---|",
     ]
     for r in rows:
         ci = "" if r.low is None else f" [{_f(r.low, r.metric)}, {_f(r.high, r.metric)}]"
         lines.append(
-            f"| {r.claim} ({r.source}) | {r.metric} | {', '.join(r.tasks)} | "
+            f"| {r.claim} ({r.source}) | {r.metric} | {', '.join(r.tasks)} | {r.epochs} | "
             f"{r.treated} {_f(r.treated_mean, r.metric)} ({len(r.treated_seeds)}) | "
             f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | "
             f"{_f(r.difference, r.metric)}{ci} | {r.verdict} |")
