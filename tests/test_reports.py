@@ -493,3 +493,17 @@ def test_mini_run_tables_and_curves(cli, tmp_path):
     from pathlib import Path
 
     _check_images([Path(p) for p in json.loads(res.out)])
+
+
+def test_a_curve_point_needs_every_task_of_its_seed(tmp_path):
+    from salctl.reports.curves import curves
+    from salctl.reports.tables import select
+
+    path = str(tmp_path / "ahead.db")
+    with ResultsDB(path) as store:  # the Meta-World run of seed 0 is one epoch ahead
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {REACH: [0, 0, 10]}, config=MINI)
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {MICRO: [0, 0]}, epochs=2, config=MINI)
+    (c,) = curves(select(path), [REACH, MICRO], "range")
+    assert list(c.epochs) == [1, 2] and list(c.mean) == [0.0, 0.0]
+    (c,) = curves(select(path), [REACH], "range", "mean_return")
+    assert list(c.epochs) == [1, 2, 3]
