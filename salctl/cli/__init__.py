@@ -10,7 +10,7 @@ import sys
 
 import typer
 
-from salctl.cli import alignment, envs, report, runs, study, sweep, train, tsne
+from salctl.cli import alignment, envs, render, report, runs, study, sweep, train, tsne
 from salctl.errors import SalctlError
 
 app = typer.Typer(
@@ -27,6 +27,7 @@ app.command("train")(train.train)
 app.add_typer(runs.app, name="runs")
 app.add_typer(report.app, name="report")
 app.command("tsne")(tsne.tsne)
+app.command("render")(render.render)
 app.add_typer(study.app, name="study")
 app.command("sweep")(sweep.sweep)
 app.command("worker")(sweep.worker)

@@ -15,32 +15,153 @@ def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
+_UNITS = {"s": 1, "m": 60, "h": 3600, "d": 86400, "w": 7 * 86400}
+"""Seconds of each unit of a ``--since`` duration (``30m``, ``2h``, ``3d``, ``1w``)."""
+
+LIST_COLUMNS = ("run_id", "status", "label", "arch", "alignment", "ratio", "seed", "preset",
+                "epochs", "success", "created")
+"""The columns of `salctl runs list`, in display order."""
+DROP_ORDER = ("created", "preset", "arch", "ratio", "alignment")
+"""The columns a narrow terminal drops, first dropped first; the label names the arch and the
+ratio (and the alignment where runs differ in it), so those go before the alignment. The rest
+(run id, status, label, seed, epochs, success) always stay."""
+
+
+def parse_since(text: str, now=None):
+    """The time ``--since`` means: a duration before ``now`` (``30m``, ``2h``, ``3d``, ``1w``,
+    ``45s``) or an ISO date or time (``2024-05-01``, ``2024-05-01T12:00``; local time unless it
+    names its zone). An aware `datetime`."""
+    import re
+    from datetime import UTC, datetime, timedelta
+
+    from salctl.errors import SalctlError
+
+    value = text.strip()
+    m = re.fullmatch(r"(\d+(?:\.\d+)?)\s*([smhdw])", value.lower())
+    if m:
+        now = now or datetime.now(UTC)
+        return now - timedelta(seconds=float(m[1]) * _UNITS[m[2]])
+    try:
+        when = datetime.fromisoformat(value)
+    except ValueError:
+        raise SalctlError(
+            f"--since {text!r} must be a duration (30m, 2h, 3d, 1w) or a date or time "
+            "(2024-05-01, 2024-05-01T12:00)"
+        ) from None
+    return when.astimezone() if when.tzinfo is None else when
+
+
+def _created(value):
+    """A stored ``created_at`` as an aware datetime (stored times are UTC)."""
+    from datetime import UTC, datetime
+
+    when = value if isinstance(value, datetime) else datetime.fromisoformat(str(value))
+    return when.replace(tzinfo=UTC) if when.tzinfo is None else when
+
+
+def run_label(run: dict, show_alignment: bool = False) -> str:
+    """The procedure label of a run (`salctl.reports.names.procedure_label`: "FK&MW(50/50)",
+    "High FK", "Single domain", "pad-max / MTA / 50-50") from its stored config and the domains
+    of its tasks, as the reports' columns are named (salctl/reports/selection.py)."""
+    from salctl.envs.registry import DOMAINS
+    from salctl.reports.names import procedure_label
+
+    cfg = run.get("config") or {}
+    alignment = cfg.get("alignment") or run["alignment"]
+    if alignment == "auto":  # an inferred alignment is named by its method
+        alignment = f"auto: {cfg.get('train', {}).get('infer_method', 'transfer')}"
+    trained = {t.split("/", 1)[0] for t in run.get("tasks", ())}
+    domains = [d for d in DOMAINS if d in trained]
+    return procedure_label(run["arch"], alignment, run["ratio"], domains,
+                           show_alignment=show_alignment)
+
+
+def _cells(r: dict) -> dict[str, str]:
+    return {
+        "run_id": r["run_id"], "status": str(r["status"]), "label": r["label"],
+        "arch": r["arch"], "alignment": r["alignment"], "ratio": r["ratio"],
+        "seed": str(r["seed"]), "preset": str(r["preset"]),
+        "epochs": f"{r['epochs_done']}/{r['epochs_planned']}", "success": _fmt(r["mean_success"]),
+        "created": _created(r["created_at"]).astimezone().strftime("%Y-%m-%d %H:%M"),
+    }
+
+
+def fit_columns(rows: list[dict[str, str]], width: int) -> list[str] | None:
+    """The columns of `LIST_COLUMNS` that fit ``width`` terminal columns whole, dropping those
+    of `DROP_ORDER` in turn; None when even the ones that always stay do not fit (a rich table
+    draws ``| cell |``: two spaces of padding and one rule per column, one more rule)."""
+    natural = {c: max([len(c), *(len(r[c]) for r in rows)]) for c in LIST_COLUMNS}
+    cols = list(LIST_COLUMNS)
+
+    def total() -> int:
+        return sum(natural[c] + 3 for c in cols) + 1
+
+    for c in DROP_ORDER:
+        if total() <= width:
+            break
+        cols.remove(c)
+    return cols if total() <= width else None
+
+
 @app.command("list")
 def list_runs(
     db: str = DB_OPTION,
     status: str | None = typer.Option(None, "--status", help=f"Only runs with this status ({', '.join(RunStatus)})."),
+    since: str | None = typer.Option(None, "--since", help="Only runs created since then: a duration (30m, 2h, 3d, 1w) or a date or time (2024-05-01, 2024-05-01T12:00, local time)."),
+    limit: int | None = typer.Option(None, "--limit", min=1, help="Only the newest N runs."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON list of run summaries."),
 ) -> None:
-    """One line per run: status, configuration, epochs done and the last mean success."""
+    """One line per run, oldest first: run id, status, procedure label, seed, epochs done and
+    the last mean success; on a wide terminal also arch, alignment, ratio, preset and created
+    (local time)."""
     from salctl.db import ResultsDB
+    from salctl.errors import SalctlError
 
+    if status is not None and status not in set(RunStatus):
+        raise SalctlError(f"unknown status {status!r}; valid: {', '.join(RunStatus)}")
+    after = parse_since(since) if since is not None else None
     with ResultsDB(db) as store:
         rows = store.list_runs(status=status)
+        if after is not None:
+            rows = [r for r in rows if _created(r["created_at"]) >= after]
+        if limit is not None:
+            rows = rows[-limit:]
+        details = {r["run_id"]: store.get_run(r["run_id"]) for r in rows}
+    sal = {(details[r["run_id"]].get("config") or {}).get("alignment") or r["alignment"]
+           for r in rows if r["arch"] == "sal"}
+    for r in rows:
+        d = details[r["run_id"]]
+        r["label"] = run_label(d, show_alignment=len(sal) > 1)
+        r["tasks"] = list(d.get("tasks", ()))
     if json_out:
         print_json(rows)
         return
+    out = console()
+    shown = [f"status {status}"] * (status is not None) + [f"since {since}"] * (since is not None)
+    where = f" ({', '.join(shown)})" if shown else ""
+    if not rows:
+        out.print(f"no runs in {db}{where}", highlight=False, soft_wrap=True)
+        return
+    cells = [_cells(r) for r in rows]
+    out.print(f"{len(rows)} run(s) in {db}{where}", highlight=False, soft_wrap=True)
+    cols = fit_columns(cells, out.width)
+    if cols is None:
+        # Too narrow for a table of whole cells: one run per line, wrapped by the terminal.
+        keep = [c for c in LIST_COLUMNS if c not in DROP_ORDER]
+        wide = {k: max(len(k), *(len(c[k]) for c in cells)) for k in keep}
+        for c in [{k: k for k in keep}, *cells]:
+            out.print("  ".join(c[k].ljust(wide[k]) for k in keep).rstrip(), highlight=False,
+                      soft_wrap=True)
+        return
     from rich.table import Table
 
-    table = Table(title=f"runs in {db}")
-    for col in ("run_id", "status", "arch", "alignment", "ratio", "seed", "preset", "epochs", "success", "created"):
-        table.add_column(col, no_wrap=col in ("run_id", "status"))
-    for r in rows:
-        table.add_row(
-            r["run_id"], r["status"], r["arch"], r["alignment"], r["ratio"], str(r["seed"]),
-            r["preset"], f"{r['epochs_done']}/{r['epochs_planned']}", _fmt(r["mean_success"]),
-            str(r["created_at"])[:16],
-        )
-    console().print(table)
+    table = Table()
+    for col in cols:
+        right = col in ("seed", "epochs", "success")
+        table.add_column(col, no_wrap=True, justify="right" if right else "left")
+    for c in cells:
+        table.add_row(*(c[k] for k in cols))
+    out.print(table)
 
 
 @app.command("show")
