@@ -310,20 +310,32 @@ def cut_checkpoint(b, t, rng, where):
     _settle(b, t, db, run_id, before)
 
 
-def alter_chunk(b, t, rng, where):
-    db, run_id, run_dir = _killed_with_checkpoint(b, t, rng, where, at_least=2)
+def _kept_chunks(run_dir: Path) -> tuple[set[str], set[str]]:
+    """The chunk files the older and the newest kept checkpoint list."""
     from salctl.checkpoints import read_manifest
 
-    ckpts = sorted(run_dir.glob("checkpoint-*.pt"))
-    newest, older = read_manifest(ckpts[-1]), read_manifest(ckpts[-2])
-    shared = {r["file"] for rs in older["domains"].values() for r in rs}
-    own = [r["file"] for rs in newest["domains"].values() for r in rs if r["file"] not in shared]
-    if own:
-        _flip(run_dir / "replay" / rng.choice(own), rng)
+    older, newest = (
+        {r["file"] for rs in read_manifest(c)["domains"].values() for r in rs}
+        for c in sorted(run_dir.glob("checkpoint-*.pt"))[-2:]
+    )
+    return older, newest
+
+
+def _alter_one_chunk(b, t, rng, db, run_id, run_dir, choices: set[str], none: str) -> None:
+    """Change a byte of one of ``choices`` (or note ``none``), then recover and score."""
+    if choices:
+        _flip(run_dir / "replay" / rng.choice(sorted(choices)), rng)
     else:
-        t.notes.append("the newest checkpoint had no chunk of its own")
+        t.notes.append(none)
     before = b.rows(db, run_id)
     _settle(b, t, db, run_id, before)
+
+
+def alter_chunk(b, t, rng, where):
+    db, run_id, run_dir = _killed_with_checkpoint(b, t, rng, where, at_least=2)
+    older, newest = _kept_chunks(run_dir)
+    _alter_one_chunk(b, t, rng, db, run_id, run_dir, newest - older,
+                     "the newest checkpoint had no chunk of its own")
 
 
 def alter_shared_chunk(b, t, rng, where):
@@ -331,17 +343,9 @@ def alter_shared_chunk(b, t, rng, where):
     (``SALCTL_REPLAY_COPIES=2``): the resume reads the copy."""
     db, run_id, run_dir = _killed_with_checkpoint(b, t, rng, where, at_least=2,
                                                   extra_env={"SALCTL_REPLAY_COPIES": "2"})
-    from salctl.checkpoints import read_manifest
-
-    ckpts = sorted(run_dir.glob("checkpoint-*.pt"))
-    listed = [{r["file"] for rs in read_manifest(c)["domains"].values() for r in rs} for c in ckpts[-2:]]
-    shared = sorted(listed[0] & listed[1])
-    if shared:
-        _flip(run_dir / "replay" / rng.choice(shared), rng)
-    else:
-        t.notes.append("the kept checkpoints shared no chunk")
-    before = b.rows(db, run_id)
-    _settle(b, t, db, run_id, before)
+    older, newest = _kept_chunks(run_dir)
+    _alter_one_chunk(b, t, rng, db, run_id, run_dir, older & newest,
+                     "the kept checkpoints shared no chunk")
 
 
 def both_unreadable(b, t, rng, where):
