@@ -3,16 +3,22 @@
 # then compare its records, epoch by epoch and task by task (wall times aside), with the run of
 # the same configuration in this folder's results.db. Runs are deterministic on a CPU, so they
 # are the same. Usage: repeat-cell.sh [PROCEDURE] [SEED]   (default: single-mw 0; procedures:
-# single-mw, single-fk, 50-50, high-fk, high-mw)
+# single-mw, single-fk, 50-50, high-fk, high-mw). SCALE and DB override the scale (cpu) and the
+# database compared with (this folder's results.db).
 set -euo pipefail
 proc=${1:-single-mw}
 seed=${2:-0}
 here=$(cd "$(dirname "$0")" && pwd)
+scale=${SCALE:-cpu}
+db=${DB:-$here/results.db}
 work=$(mktemp -d)
-[ -f "$here/results.db" ] || { echo "no $here/results.db: unpack it first (README)" >&2; exit 2; }
-salctl study run table1 --scale cpu --procedure "$proc" --seed "$seed" --workers 1 --device cpu \
+# The study ran two runs at once on two cores, one torch thread each: the same thread count
+# gives the same floating-point sums.
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
+[ -f "$db" ] || { echo "no database $db" >&2; exit 2; }
+salctl study run table1 --scale "$scale" --procedure "$proc" --seed "$seed" --workers 1 --device cpu \
     --db "$work/cell.db" --runs-dir "$work/runs"
-python - "$here/results.db" "$work/cell.db" <<'PY'
+python - "$db" "$work/cell.db" <<'PY'
 import sys
 
 from salctl.db import ResultsDB
