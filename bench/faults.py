@@ -207,8 +207,12 @@ def lost(before: list[dict], after: list[dict]) -> int:
 
 # ------------------------------------------------------------------------------------ faults
 
-def _settle(b: Bench, t: Trial, db: Path, run_id: str, before: list[dict], *resume_args: str) -> None:
-    """Recover the run as a user would when it is not completed, then score it."""
+def _settle(b: Bench, t: Trial, db: Path, run_id: str, before: list[dict] | None = None,
+            *resume_args: str) -> None:
+    """Recover the run as a user would when it is not completed, then score it against the
+    rows it had before (``before``; None: the rows it has now)."""
+    if before is None:
+        before = b.rows(db, run_id)
     if b.run_info(db, run_id)["status"] != "completed":
         r = b.resume(db, run_id, *resume_args)
         if r.returncode != 0:
@@ -249,22 +253,16 @@ def _kill_at_random(b: Bench, t: Trial, rng: random.Random, where: Path,
     return db, run_id, p, err
 
 
-def kill_trainer(b, t, rng, where):
-    db, run_id, _, _ = _kill_at_random(b, t, rng, where)
-    before = b.rows(db, run_id)
-    _settle(b, t, db, run_id, before)
+def _kill(comm: str | None) -> Callable:
+    """The fault that SIGKILLs, at a random moment, the trainer (``comm`` None) or one of its
+    workers named ``comm``; the run is then resumed."""
 
+    def fault(b, t, rng, where):
+        target = None if comm is None else (lambda p: named(p.pid, comm))
+        db, run_id, _, _ = _kill_at_random(b, t, rng, where, target)
+        _settle(b, t, db, run_id)
 
-def kill_collector(b, t, rng, where):
-    db, run_id, _, _ = _kill_at_random(b, t, rng, where, lambda p: named(p.pid, "sal-collector"))
-    before = b.rows(db, run_id)
-    _settle(b, t, db, run_id, before)
-
-
-def kill_evaluator(b, t, rng, where):
-    db, run_id, _, _ = _kill_at_random(b, t, rng, where, lambda p: named(p.pid, "sal-evaluation"))
-    before = b.rows(db, run_id)
-    _settle(b, t, db, run_id, before)
+    return fault
 
 
 def stop_worker(b, t, rng, where):
@@ -306,8 +304,7 @@ def cut_checkpoint(b, t, rng, where):
     newest = sorted(run_dir.glob("checkpoint-*.pt"))[-1]
     with open(newest, "r+b") as f:
         f.truncate(rng.randrange(newest.stat().st_size))
-    before = b.rows(db, run_id)
-    _settle(b, t, db, run_id, before)
+    _settle(b, t, db, run_id)
 
 
 def _kept_chunks(run_dir: Path) -> tuple[set[str], set[str]]:
@@ -327,8 +324,7 @@ def _alter_one_chunk(b, t, rng, db, run_id, run_dir, choices: set[str], none: st
         _flip(run_dir / "replay" / rng.choice(sorted(choices)), rng)
     else:
         t.notes.append(none)
-    before = b.rows(db, run_id)
-    _settle(b, t, db, run_id, before)
+    _settle(b, t, db, run_id)
 
 
 def alter_chunk(b, t, rng, where):
@@ -376,8 +372,7 @@ def full_disk(b, t, rng, where):
     _failed(b, t, p, db, run_id, err)
     if p.returncode == 0:
         t.notes.append(f"no write reached the {limit}-byte limit")
-    before = b.rows(db, run_id)
-    _settle(b, t, db, run_id, before)
+    _settle(b, t, db, run_id)
 
 
 def db_locked(b, t, rng, where):
@@ -460,9 +455,9 @@ def kill_sweep(b, t, rng, where):
 
 
 FAULTS: dict[str, Callable] = {
-    "kill-trainer": kill_trainer,
-    "kill-collector": kill_collector,
-    "kill-evaluator": kill_evaluator,
+    "kill-trainer": _kill(None),
+    "kill-collector": _kill("sal-collector"),
+    "kill-evaluator": _kill("sal-evaluation"),
     "stop-worker": stop_worker,
     "cut-checkpoint": cut_checkpoint,
     "alter-chunk": alter_chunk,

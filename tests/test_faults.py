@@ -5,6 +5,7 @@ run. The full campaign, with more trials of every fault, is run from the command
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,8 +17,9 @@ SHORT = ("kill-collector", "both-unreadable", "full-disk", "db-locked", "two-swe
 
 
 def _campaign():
-    spec = importlib.util.spec_from_file_location("faults", BENCH)
+    spec = importlib.util.spec_from_file_location("salctl_bench_faults", BENCH)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # its dataclasses look their module up by name
     spec.loader.exec_module(mod)
     return mod
 
