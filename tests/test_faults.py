@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "faults.py"
-# The faults no other test covers; the kills of a trainer and the damaged newest checkpoints and
-# chunks are also tested in test_sweep.py and test_training.py.
-SHORT = ("kill-collector", "both-unreadable", "full-disk", "db-locked", "two-sweeps", "kill-sweep")
+# The faults no other test covers: the kills of a trainer or a worker and the damaged checkpoints
+# and chunks are tested in test_sweep.py, test_decoupled.py and test_training.py.
+SHORT = ("full-disk", "db-locked", "two-sweeps", "kill-sweep")
 
 
 def _campaign():
@@ -35,8 +35,6 @@ def test_nothing_written_is_lost_and_every_recovered_run_equals_a_clean_one(tmp_
     assert bad == [], bad
     by = {r["fault"]: r for r in rows}
     # The faults that must stop a run did, and said why in one line; the others did not.
-    assert by["kill-collector"]["failures"] == 1
-    assert by["both-unreadable"]["failures"] == 1  # refused until --restart
     assert by["full-disk"]["failures"] == 1
     assert by["db-locked"]["failures"] == 0 and by["two-sweeps"]["failures"] == 0
     assert by["two-sweeps"]["runs"] == 2 and not by["two-sweeps"]["notes"]
