@@ -66,8 +66,8 @@ from salctl.errors import SalctlError
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "CHUNK_DIR", "COPY_DIR", "ChunkError", "ChunkStore", "disk_rows_bound", "fsync_dir", "read_manifest",
-    "replay_copies",
+    "CHUNK_DIR", "COPY_DIR", "ChunkError", "ChunkStore", "check_digest", "checkpoints", "digest_path",
+    "disk_rows_bound", "fsync_dir", "read_manifest", "replay_copies", "write_digest",
 ]
 
 CHUNK_DIR = "replay"
@@ -380,3 +380,49 @@ class ChunkStore:
                 if m:
                     seqs.append(int(m["seq"]))
         return max(seqs, default=0) + 1
+
+
+# ---- checkpoint files ---------------------------------------------------------------------------
+
+
+def checkpoints(run_dir: Path) -> list[Path]:
+    """Checkpoints of ``run_dir``, oldest first."""
+    return sorted(Path(run_dir).glob("checkpoint-*.pt"))
+
+
+def digest_path(checkpoint: Path) -> Path:
+    """Where a checkpoint's length and checksum are kept: ``checkpoint-EEEE.sha256``."""
+    return checkpoint.with_suffix(".sha256")
+
+
+def write_digest(data: Path, out: Path) -> None:
+    """``out`` holds ``data``'s byte length and sha256, written atomically and fsynced."""
+    digest = hashlib.sha256()
+    with open(data, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    tmp = out.with_suffix(".sha256.tmp")
+    with open(tmp, "w") as f:
+        f.write(f"{data.stat().st_size} {digest.hexdigest()}\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, out)
+
+
+def check_digest(data: Path, digest: Path) -> str | None:
+    """What is wrong with ``data`` against its recorded length and checksum (None: intact, or
+    no record: a checkpoint of an older salctl)."""
+    try:
+        size, want = digest.read_text().split()
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError):
+        return f"its checksum file {digest.name} is unreadable"
+    have = data.stat().st_size
+    if have != int(size):
+        return f"cut short or grown: {have} of {size} bytes"
+    h = hashlib.sha256()
+    with open(data, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return None if h.hexdigest() == want else "altered: its checksum differs"

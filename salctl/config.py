@@ -10,6 +10,17 @@ import dataclasses
 import hashlib
 import json
 from dataclasses import dataclass, field
+from typing import Any
+
+OBSERVER = "observer"
+"""Field metadata key of an *observer*: a field that changes what a run shows (videos, a
+TensorBoard log) and nothing of what it computes. Observers are stored with the run and left
+out of its hash (`results_config`), so a run filmed and the same run unfilmed are one
+configuration, and adding an observer field leaves every stored hash as it was."""
+
+
+def _observer(default: Any) -> Any:
+    return field(default=default, metadata={OBSERVER: True})
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -151,6 +162,19 @@ class TrainConfig:
     infer_threshold: float = 1.0
     """``--alignment auto``: z-score a cross-domain pair needs to share an ID
     (`salctl.infer.matching`)."""
+    video_every: int = _observer(0)
+    """Film a clip of each domain every this many epochs and at the last (0: never): the
+    epoch's policy acting deterministically on every task of the domain, one labelled tile
+    per task, written beside the checkpoints as ``video-EEEE-DOMAIN.mp4`` and listed by
+    ``salctl runs show`` (`salctl.render.film_policy`). An observer: the run's records are the
+    same with or without it."""
+    video_steps: int = _observer(100)
+    """Env steps of each clip's episode (every second step is a frame). A frame costs about
+    0.2 s (Meta-World) to 0.4 s (kitchen) per task on a CPU without a GPU renderer."""
+    tensorboard: str = _observer("")
+    """Folder of a TensorBoard log (empty: none): each run logs into its own subfolder, named
+    by its procedure label, seed and id (`salctl.tensorboard`). ``--tensorboard DIR`` on
+    ``train``, ``sweep`` and ``worker`` sets it. An observer."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -199,12 +223,36 @@ class RunConfig:
         def fields(values: dict) -> dict:
             return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
 
-        sections = {"net": NetConfig, "sac": SACConfig, "train": TrainConfig}
-        top = fields({k: v for k, v in data.items() if k not in sections})
-        return cls(**top, **{k: kind(**fields(data[k])) for k, kind in sections.items()})
+        top = fields({k: v for k, v in data.items() if k not in _SECTIONS})
+        return cls(**top, **{k: kind(**fields(data[k])) for k, kind in _SECTIONS.items()})
+
+
+_SECTIONS = {"net": NetConfig, "sac": SACConfig, "train": TrainConfig}
+
+
+def _observers(kind: type) -> frozenset[str]:
+    return frozenset(f.name for f in dataclasses.fields(kind) if f.metadata.get(OBSERVER))
+
+
+OBSERVERS: dict[str | None, frozenset[str]] = {
+    None: _observers(RunConfig), **{k: _observers(v) for k, v in _SECTIONS.items()},
+}
+"""The observer fields (`OBSERVER`) of the top level (``None``) and of each section."""
+
+
+def results_config(data: dict) -> dict:
+    """A JSON-ready config dict (whole, or without some keys) without its observer fields:
+    what decides a run's records."""
+    out = {k: v for k, v in data.items() if k not in OBSERVERS[None]}
+    for name in _SECTIONS:
+        if isinstance(out.get(name), dict):
+            out[name] = {k: v for k, v in out[name].items() if k not in OBSERVERS[name]}
+    return out
 
 
 def config_dict_hash(data: dict) -> str:
-    """Hash of a JSON-ready config dict: sha256 of its sorted-key JSON, 16 hex digits. A run's
-    `RunConfig.config_hash`; reports hash a procedure's shared configuration with it."""
-    return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+    """Hash of a JSON-ready config dict without its observer fields (`results_config`):
+    sha256 of its sorted-key JSON, 16 hex digits. A run's `RunConfig.config_hash`; reports
+    hash a procedure's shared configuration with it."""
+    text = json.dumps(results_config(data), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -133,11 +133,13 @@ def execute_run(
     heartbeat_s: float = HEARTBEAT_S,
     on_progress: Callable | None = None,
     on_notice: Callable[[str], None] | None = None,
+    tensorboard: str | None = None,
 ) -> dict:
     """Claim ``run_id``, train it to its planned epochs, and return ``{"run_id", "status",
     "final"}``. A failure marks the run failed (finished epochs stay) and re-raises. A run
     with recorded epochs but no readable checkpoint is refused, its rows kept, unless
-    ``restart``: then it is trained again from its first epoch."""
+    ``restart``: then it is trained again from its first epoch. ``tensorboard`` (else the
+    run's ``train.tensorboard``) is a folder the run also logs to (`salctl.tensorboard`)."""
     from salctl.training import Trainer
 
     notice = on_notice or (lambda _msg: None)
@@ -151,10 +153,15 @@ def execute_run(
             f"run {run_id} is {row['status']} by {row.get('worker') or 'another worker'}; "
             "wait for its heartbeat to go stale or pass --force"
         )
+    stack = contextlib.ExitStack()  # what the run opened besides the trainer: its TensorBoard log
     try:
         # The IDs recorded at creation, not the file: a worker on another machine, or after the
         # file changed, trains exactly what was planned.
         cfg = RunConfig.from_dict(row["config"])
+        if cfg.train.video_every:
+            from salctl.render import headless_gl
+
+            headless_gl()  # before the environments import MuJoCo, which fixes its backend
         ids = row["alignment_ids"]
         if cfg.alignment == AUTO and not db.artifacts(run_id, "alignment"):
             ids = infer_ids(db, run_id, cfg, device or row["device"], Path(row["run_dir"]), notice)
@@ -172,13 +179,24 @@ def execute_run(
         removed = db.delete_epochs_after(run_id, trainer.recorded_epoch)
         if removed:
             notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")
+        view = None
+        if tensorboard or cfg.train.tensorboard:
+            from salctl.tensorboard import TensorBoardLog
+
+            view = TensorBoardLog(tensorboard or cfg.train.tensorboard, row, trainer.env_steps)
+            stack.callback(view.close)
+
         # Re-adding an artifact replaces its row, and rows of removed epochs went with them.
         def on_artifact(epoch: int, kind: str, path: Path, meta: dict) -> None:
             patiently(lambda: db.add_artifact(run_id, epoch, kind, str(path), meta),
                       f"run {run_id}: epoch {epoch}'s {kind}", notice)
+            if view is not None:
+                view.artifact(epoch, kind, path, meta)
 
         def on_epoch(rec) -> None:
             patiently(lambda: db.record_epoch(run_id, rec), f"run {run_id}: epoch {rec.epoch}", notice)
+            if view is not None:  # the database first: it is the record, TensorBoard a view
+                view.epoch(rec)
 
         # Beat well inside the staleness window others judge this worker by.
         interval = heartbeat_s if stale_after_s is None else min(heartbeat_s, max(stale_after_s / 3, 0.1))
@@ -189,6 +207,8 @@ def execute_run(
                 on_progress=on_progress,
             )
     except BaseException as e:
+        with contextlib.suppress(Exception):
+            stack.close()
         msg = str(e) if isinstance(e, SalctlError) else f"{type(e).__name__}: {e}"
         if isinstance(e, KeyboardInterrupt):
             msg = "interrupted"
@@ -198,6 +218,7 @@ def execute_run(
         if not isinstance(e, SalctlError | KeyboardInterrupt):
             notice("".join(traceback.format_exception(e)).rstrip())
         raise
+    stack.close()
     patiently(lambda: db.finish_run(run_id, RunStatus.COMPLETED), f"run {run_id}", notice)
     return summary(db, run_id)
 

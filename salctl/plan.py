@@ -185,6 +185,9 @@ def _check_settings(cfg: RunConfig) -> None:
                           "must be positive")
     if t.eval_workers < 0:
         raise SalctlError("train.eval_workers must not be negative (0: one per core)")
+    if t.video_every < 0 or t.video_steps < 1:
+        raise SalctlError("train.video_every must not be negative (0: no videos) and "
+                          "train.video_steps must be at least 1")
     if t.vector not in VECTOR_MODES:
         raise SalctlError(f"unknown train.vector {t.vector!r}; valid: {', '.join(VECTOR_MODES)}")
     if cfg.sac.batch_size < 1:

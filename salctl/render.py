@@ -61,11 +61,14 @@ __all__ = [
     "View",
     "check_output",
     "compose",
+    "film_actor",
+    "film_epoch",
     "grid_shape",
     "headless_gl",
     "parse_size",
     "render_run",
     "render_scripted",
+    "video_path",
     "write_video",
 ]
 
@@ -580,12 +583,82 @@ def render_scripted(
     return _finish(tracks, out, fps, cols, None)
 
 
+# ---- a policy ---------------------------------------------------------------------------------
+
+
+def film_actor(
+    actor, specs: Sequence, cfg, epoch: int, keys: Sequence[str], *, episodes: int = 1,
+    steps: int | None = None, every: int = 1, size: tuple[int, int] = DEFAULT_SIZE,
+    notice: Callable[[str], None] | None = None,
+) -> list[Track]:
+    """Film evaluation episodes ``0 .. episodes - 1`` of ``epoch`` of ``actor`` (an
+    `salctl.networks.Actor` on the CPU, of a run with domain specs ``specs`` and `RunConfig`
+    ``cfg``) on each task of ``keys``, acting deterministically, ``steps`` steps each (default
+    the run's episode length): one `Track` per task. Only its own environments and the
+    evaluation's seeds are used, so filming changes nothing of a run that films."""
+    from salctl.evaluation import EvalSchedule, evaluate_units, open_envs, task_units
+
+    length = steps or cfg.train.max_episode_steps
+    sched = EvalSchedule(seed=cfg.seed, epoch=epoch, episodes=episodes, max_episode_steps=length,
+                         goals=cfg.train.eval_goals, deterministic=True, stop_at_success=False,
+                         keep_states=0)
+    offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
+    units = {specs[u.domain_index].task_keys[u.task_index]: u
+             for u in task_units(specs, episodes)}
+    tracks = []
+    for key in keys:
+        unit = units[key]
+        env = open_envs(specs, [unit], cfg.seed, cfg.train.max_episode_steps)[
+            (unit.domain_index, unit.task_index)]
+        track = Track(key, size[0], size[1], episodes)
+        try:
+            rec = Recorder(env, key.split("/", 1)[0], track, every, length)
+        except BaseException:
+            env.close()
+            raise
+        try:
+            if notice:
+                notice(f"{key}: epoch {epoch}, {episodes} episode(s) of {length} steps")
+            evaluate_units(actor, specs, [unit],
+                           {(unit.domain_index, unit.task_index): rec}, sched, offsets)
+        finally:
+            rec.close()
+        tracks.append(track)
+    return tracks
+
+
+VIDEO_SIZE = (160, 128)
+"""Tile size of the clips a run films while it trains (``train.video_every``)."""
+
+
+def video_path(run_dir: Path, epoch: int, domain: str) -> Path:
+    """Where a training run keeps its clip of ``domain`` at ``epoch``."""
+    return Path(run_dir) / f"video-{epoch:04d}-{domain}.mp4"
+
+
+def film_epoch(actor, specs: Sequence, cfg, epoch: int, run_dir: Path) -> list[tuple[Path, dict]]:
+    """The clips of a training run's ``epoch`` (``train.video_every``): for each domain, one
+    episode of ``train.video_steps`` steps of each of its tasks, every second step a frame, in
+    one grid written to `video_path`. Returns each clip's path and meta (domain, tasks, frames,
+    successes, returns, seconds per frame)."""
+    out = []
+    for s in specs:
+        tracks = film_actor(actor, specs, cfg, epoch, list(s.task_keys), episodes=1,
+                            steps=cfg.train.video_steps, every=2, size=VIDEO_SIZE)
+        res = _finish(tracks, video_path(run_dir, epoch, s.name), DEFAULT_FPS, None, epoch)
+        out.append((Path(res.out), {"domain": s.name, "tasks": list(res.tasks),
+                                    "frames": res.frames, "successes": res.successes,
+                                    "returns": {k: v[0] for k, v in res.returns.items()},
+                                    "seconds_per_frame": res.seconds_per_frame[s.name]}))
+    return out
+
+
 # ---- a run ------------------------------------------------------------------------------------
 
 
 def _checkpoint(run_id: str, run_dir: Path, epoch: str | int) -> tuple[Path, int]:
     """The checkpoint of ``epoch`` (``latest``: the newest) in ``run_dir``, intact."""
-    from salctl.training import check_digest, checkpoints, digest_path
+    from salctl.checkpoints import check_digest, checkpoints, digest_path
 
     kept = checkpoints(run_dir)
     have = {int(p.stem.rsplit("-", 1)[1]): p for p in kept}
@@ -635,7 +708,6 @@ def render_run(
 
     from salctl.config import RunConfig
     from salctl.envs.registry import parse_task_keys
-    from salctl.evaluation import EvalSchedule, evaluate_units, open_envs, task_units
     from salctl.networks import Actor
     from salctl.plan import plan_run
 
@@ -666,30 +738,6 @@ def render_run(
         raise SalctlError(f"checkpoint {path.name} of run {run_id} could not be loaded "
                           f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
     actor.eval().requires_grad_(False)
-    length = steps or cfg.train.max_episode_steps
-    sched = EvalSchedule(seed=cfg.seed, epoch=n, episodes=episodes, max_episode_steps=length,
-                         goals=cfg.train.eval_goals, deterministic=True, stop_at_success=False,
-                         keep_states=0)
-    offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
-    units = {specs[u.domain_index].task_keys[u.task_index]: u
-             for u in task_units(specs, episodes)}
-    tracks = []
-    for key in keys:
-        unit = units[key]
-        env = open_envs(specs, [unit], cfg.seed, cfg.train.max_episode_steps)[
-            (unit.domain_index, unit.task_index)]
-        track = Track(key, size[0], size[1], episodes)
-        try:
-            rec = Recorder(env, key.split("/", 1)[0], track, every, length)
-        except BaseException:
-            env.close()
-            raise
-        try:
-            if notice:
-                notice(f"{key}: epoch {n}, {episodes} episode(s) of {length} steps")
-            evaluate_units(actor, specs, [unit],
-                           {(unit.domain_index, unit.task_index): rec}, sched, offsets)
-        finally:
-            rec.close()
-        tracks.append(track)
+    tracks = film_actor(actor, specs, cfg, n, keys, episodes=episodes, steps=steps, every=every,
+                        size=size, notice=notice)
     return _finish(tracks, out, fps, cols, n)

@@ -180,11 +180,13 @@ def runnable(db, run_ids: Sequence[str], stale_after_s: float, retry_failed: boo
     return sorted(out, key=order.__getitem__)
 
 
-def worker_argv(run_id: str, db_url: str, device: str, stale_after_s: float, python: str | None = None) -> list[str]:
+def worker_argv(run_id: str, db_url: str, device: str, stale_after_s: float, python: str | None = None,
+                tensorboard: str | None = None) -> list[str]:
     """The command line of one worker: ``python -m salctl worker RUN_ID --db URL ...``."""
     return [
         python or sys.executable, "-m", "salctl", "worker", run_id, "--db", db_url,
         "--device", device, "--stale-after", str(stale_after_s),
+        *(["--tensorboard", tensorboard] if tensorboard else []),
     ]
 
 
@@ -203,9 +205,10 @@ WORKER_TAKEN = 3
 
 def run_local(
     run_ids: Sequence[str], db_url: str, *, workers: int, device: str, stale_after_s: float,
-    on_tick: Callable[[dict[str, int | None]], None] | None = None,
+    on_tick: Callable[[dict[str, int | None]], None] | None = None, tensorboard: str | None = None,
 ) -> list[WorkerResult]:
-    """Run each worker in its own process, at most ``workers`` at a time.
+    """Run each worker in its own process, at most ``workers`` at a time (each logging to
+    TensorBoard under ``tensorboard`` when given).
 
     Torch threads are split over the workers (``OMP_NUM_THREADS``); with CUDA GPUs visible, the
     workers are spread over them round-robin (``CUDA_VISIBLE_DEVICES``).
@@ -225,7 +228,7 @@ def run_local(
             # A file, not a pipe: a chatty worker must never block on a full pipe.
             log = tempfile.TemporaryFile("w+")  # noqa: SIM115 (closed when the worker ends)
             proc = subprocess.Popen(
-                worker_argv(run_id, db_url, device, stale_after_s), env=env,
+                worker_argv(run_id, db_url, device, stale_after_s, tensorboard=tensorboard), env=env,
                 stdout=subprocess.DEVNULL, stderr=log, text=True,
             )
             live[run_id] = (proc, slot, log)
@@ -270,7 +273,7 @@ def _visible_gpus() -> int:
 def run_ray(
     run_ids: Sequence[str], db_url: str, *, address: str | None, device: str, stale_after_s: float,
     cpus_per_run: float, gpus_per_run: float,
-    on_tick: Callable[[dict[str, int | None]], None] | None = None,
+    on_tick: Callable[[dict[str, int | None]], None] | None = None, tensorboard: str | None = None,
 ) -> list[WorkerResult]:
     """Each worker is a Ray task on the cluster at ``address`` (a local Ray when None), with its
     CPU and GPU needs declared; the task runs the same ``salctl worker`` unit as a subprocess.
@@ -286,7 +289,8 @@ def run_ray(
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     try:
         task = ray.remote(_ray_worker).options(num_cpus=cpus_per_run, num_gpus=gpus_per_run)
-        refs = {task.remote(r, db_url, device, stale_after_s, int(max(1, cpus_per_run))): r for r in run_ids}
+        refs = {task.remote(r, db_url, device, stale_after_s, int(max(1, cpus_per_run)), tensorboard): r
+                for r in run_ids}
         codes: dict[str, int | None] = dict.fromkeys(run_ids)
         pending = list(refs)
         while pending:
@@ -313,12 +317,13 @@ def normal_priority() -> None:
         os.setpriority(os.PRIO_PROCESS, 0, 0)
 
 
-def _ray_worker(run_id: str, db_url: str, device: str, stale_after_s: float, threads: int) -> tuple[int, str]:
+def _ray_worker(run_id: str, db_url: str, device: str, stale_after_s: float, threads: int,
+                tensorboard: str | None = None) -> tuple[int, str]:
     """Body of a Ray task: one ``salctl worker`` process on whatever node Ray chose."""
     n = worker_threads(threads)
     env = dict(os.environ, OMP_NUM_THREADS=n, MKL_NUM_THREADS=n)
     proc = subprocess.run(
-        worker_argv(run_id, db_url, device, stale_after_s), env=env,
+        worker_argv(run_id, db_url, device, stale_after_s, tensorboard=tensorboard), env=env,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False,
         preexec_fn=normal_priority,
     )

@@ -24,7 +24,6 @@ resumed run evaluates that epoch again from the restored policy, which is the on
 from __future__ import annotations
 
 import copy
-import hashlib
 import logging
 import math
 import os
@@ -37,7 +36,17 @@ import numpy as np
 import torch
 
 from salctl.buffers import ReplayBuffer
-from salctl.checkpoints import CHUNK_DIR, COPY_DIR, ChunkError, ChunkStore, fsync_dir
+from salctl.checkpoints import (
+    CHUNK_DIR,
+    COPY_DIR,
+    ChunkError,
+    ChunkStore,
+    check_digest,
+    checkpoints,
+    digest_path,
+    fsync_dir,
+    write_digest,
+)
 from salctl.envs.vector import TaskVectorEnv
 from salctl.errors import SalctlError
 from salctl.evaluation import (
@@ -58,10 +67,11 @@ from salctl.sac import MultiTaskSAC
 log = logging.getLogger(__name__)
 
 PHASES = ("env", "act", "replay_add", "replay_sample", "update", "evaluation", "latents",
-          "database", "checkpoint")
+          "video", "database", "checkpoint")
 """Where an epoch's wall time goes (`Trainer.epoch_timings`): stepping the training
 simulators, acting, replay writes and samples, gradient steps, evaluation, the t-SNE latents,
-the ``on_epoch`` callback (the results database) and the checkpoint."""
+the clips (``train.video_every``), the ``on_epoch`` callback (the results database) and the
+checkpoint."""
 
 CHECKPOINT_KEEP = 2
 """Checkpoints kept in a run directory: the newest, and one to fall back on if it is cut short."""
@@ -128,6 +138,8 @@ class Trainer:
         self._result: EvalResult | None = None
         self._snapshot = None
         """A CPU copy of the actor evaluated, kept for the latents of a capture epoch."""
+        self._filmed = None
+        """A CPU copy of the actor evaluated, kept for the clips of a filming epoch."""
         n = len(self.task_keys)
         self._affinity = {"sum": np.zeros((n, n)), "count": np.zeros((n, n), np.int64),
                           "epoch_sum": np.zeros((n, n)),
@@ -543,12 +555,19 @@ class Trainer:
             keep_states=min(t.latent_states, t.max_episode_steps) if capture else 0,
         )
 
+    def films(self, epoch: int) -> bool:
+        """Whether ``epoch`` is filmed: every ``train.video_every`` epochs, and the last."""
+        t = self.cfg.train
+        return t.video_every > 0 and (epoch % t.video_every == 0 or epoch == t.epochs)
+
     def _submit(self) -> None:
         """Start the evaluation of the pending epoch on the learner's current policy: in the
         workers (returns at once), or here (returns when done)."""
         sched = self._schedule(self._pending["epoch"])
         self._snapshot = (copy.deepcopy(self.learner.actor).cpu().requires_grad_(False)
                           if sched.keep_states else None)
+        if self.films(self._pending["epoch"]):
+            self._filmed = self._snapshot or copy.deepcopy(self.learner.actor).cpu().requires_grad_(False)
         t0 = time.perf_counter()
         if self._evaluator is not None:
             self._evaluator.submit(self.learner.actor.state_dict(), sched)
@@ -591,6 +610,16 @@ class Trainer:
             on_artifact(epoch, "affinity", path, meta)
         t2 = clock()
         tm["latents"] += t2 - t1
+        if self._filmed is not None:
+            from salctl.render import film_epoch
+
+            actor, self._filmed = self._filmed, None
+            for path, meta in film_epoch(actor, self.specs, self.cfg, epoch, self.run_dir):
+                if on_artifact is not None:
+                    on_artifact(epoch, "video", path, meta)
+            t3 = clock()
+            tm["video"] += t3 - t2
+            t2 = t3
         tasks = tuple(
             TaskEpoch(
                 task=k, successes=res.successes[k], episodes=t.eval_episodes,
@@ -708,44 +737,6 @@ class Trainer:
         return path, meta
 
 
-def digest_path(checkpoint: Path) -> Path:
-    """Where a checkpoint's length and checksum are kept: ``checkpoint-EEEE.sha256``."""
-    return checkpoint.with_suffix(".sha256")
-
-
-def write_digest(data: Path, out: Path) -> None:
-    """``out`` holds ``data``'s byte length and sha256, written atomically and fsynced."""
-    digest = hashlib.sha256()
-    with open(data, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    tmp = out.with_suffix(".sha256.tmp")
-    with open(tmp, "w") as f:
-        f.write(f"{data.stat().st_size} {digest.hexdigest()}\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, out)
-
-
-def check_digest(data: Path, digest: Path) -> str | None:
-    """What is wrong with ``data`` against its recorded length and checksum (None: intact, or
-    no record: a checkpoint of an older salctl)."""
-    try:
-        size, want = digest.read_text().split()
-    except FileNotFoundError:
-        return None
-    except (OSError, ValueError):
-        return f"its checksum file {digest.name} is unreadable"
-    have = data.stat().st_size
-    if have != int(size):
-        return f"cut short or grown: {have} of {size} bytes"
-    h = hashlib.sha256()
-    with open(data, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return None if h.hexdigest() == want else "altered: its checksum differs"
-
-
 def _damaged(e: Exception) -> bool:
     """Whether ``torch.load``'s error says the file itself is damaged (for checkpoints written
     before they had checksums): an unpickling or archive error."""
@@ -758,8 +749,3 @@ def _damaged(e: Exception) -> bool:
     return isinstance(e, RuntimeError) and any(
         k in text for k in ("PytorchStreamReader", "zip archive", "invalid load key", "unexpected EOF")
     )
-
-
-def checkpoints(run_dir: Path) -> list[Path]:
-    """Checkpoints of ``run_dir``, oldest first."""
-    return sorted(Path(run_dir).glob("checkpoint-*.pt"))

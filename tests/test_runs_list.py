@@ -9,8 +9,9 @@ from datetime import UTC, datetime, timedelta
 
 import pytest
 
-from salctl.cli.runs import DROP_ORDER, LIST_COLUMNS, fit_columns, parse_since, run_label
+from salctl.cli.runs import DROP_ORDER, LIST_COLUMNS, fit_columns, parse_since
 from salctl.errors import SalctlError
+from salctl.reports.names import run_label
 
 PAIR = ("mw/reach-v3", "fk/microwave")
 # (arch, alignment, ratio, tasks, seed) -> the label the run must get (several SAL alignments

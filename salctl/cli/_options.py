@@ -33,6 +33,11 @@ def runs_dir_option(help: str = "Where run directories go. (default: runs/ besid
 
 DEVICE_OPTION = device_option()
 
+TENSORBOARD_OPTION = typer.Option(
+    None, "--tensorboard", metavar="DIR",
+    help="Also log every run to TensorBoard under DIR, one TensorBoard run per salctl run named by its procedure label, seed and id (needs pip install 'salctl[tensorboard]'). The database stays the record.",
+)
+
 OVERSIZE_OPTION = typer.Option(
     False, "--allow-oversize",
     help="Start runs whose full replay buffers exceed this machine's memory (refused otherwise).",

@@ -59,23 +59,6 @@ def _created(value):
     return when.replace(tzinfo=UTC) if when.tzinfo is None else when
 
 
-def run_label(run: dict, show_alignment: bool = False) -> str:
-    """The procedure label of a run (`salctl.reports.names.procedure_label`: "FK&MW(50/50)",
-    "High FK", "Single domain", "pad-max / MTA / 50-50") from its stored config and the domains
-    of its tasks, as the reports' columns are named (salctl/reports/selection.py)."""
-    from salctl.envs.registry import DOMAINS
-    from salctl.reports.names import procedure_label
-
-    cfg = run.get("config") or {}
-    alignment = cfg.get("alignment") or run["alignment"]
-    if alignment == "auto":  # an inferred alignment is named by its method
-        alignment = f"auto: {cfg.get('train', {}).get('infer_method', 'transfer')}"
-    trained = {t.split("/", 1)[0] for t in run.get("tasks", ())}
-    domains = [d for d in DOMAINS if d in trained]
-    return procedure_label(run["arch"], alignment, run["ratio"], domains,
-                           show_alignment=show_alignment)
-
-
 def _cells(r: dict) -> dict[str, str]:
     return {
         "run_id": r["run_id"], "status": str(r["status"]), "label": r["label"],
@@ -127,6 +110,8 @@ def list_runs(
         if limit is not None:
             rows = rows[-limit:]
         details = {r["run_id"]: store.get_run(r["run_id"]) for r in rows}
+    from salctl.reports.names import run_label
+
     sal = {(details[r["run_id"]].get("config") or {}).get("alignment") or r["alignment"]
            for r in rows if r["arch"] == "sal"}
     for r in rows:
@@ -170,12 +155,15 @@ def show(
     db: str = DB_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print the run and its epochs as JSON."),
 ) -> None:
-    """A run's configuration and, per epoch, env steps, gradient steps and success per task."""
+    """A run's configuration and, per epoch, env steps, gradient steps and success per task,
+    then the files it wrote besides its checkpoints: clips (``train.video_every``), t-SNE
+    latents, affinity sums, an inferred alignment."""
     from salctl.db import ResultsDB
 
     with ResultsDB(db) as store:
         run = store.get_run(run_id)
         epochs = store.run_epochs(run_id)
+        files = store.artifacts(run_id)
     if json_out:
         print_json(
             {
@@ -183,6 +171,7 @@ def show(
                 "ratio": run["ratio"], "seed": run["seed"], "status": run["status"],
                 "preset": run["preset"], "error": run["error"], "run_dir": run["run_dir"],
                 "config": run["config"], "epochs": epochs,
+                "artifacts": [{k: a[k] for k in ("epoch", "kind", "path", "meta")} for a in files],
             }
         )
         return
@@ -206,6 +195,18 @@ def show(
             _fmt(sum(rates) / len(rates)), *[f"{r:.2f}" for r in rates],
         )
     out.print(table)
+    if files:
+        from pathlib import Path
+
+        home = Path(run["run_dir"])
+        out.print(f"files in {home}:", soft_wrap=True)
+        listed = Table("epoch", "kind", "file")
+        listed.columns[2].overflow = "fold"
+        for a in files:
+            path = Path(a["path"])
+            shown = path.name if path.parent == home else str(path)
+            listed.add_row("-" if a["epoch"] is None else str(a["epoch"]), a["kind"], shown)
+        out.print(listed)
 
 
 @app.command("resume")

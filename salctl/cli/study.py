@@ -17,6 +17,7 @@ from salctl.cli._options import (
     RETRY_FAILED_OPTION,
     STALE_OPTION,
     SWEEP_JSON_OPTION,
+    TENSORBOARD_OPTION,
     WORKERS_OPTION,
     device_option,
     runs_dir_option,
@@ -145,6 +146,7 @@ def run(
     allow_oversize: bool = OVERSIZE_OPTION,
     procedure: str | None = typer.Option(None, "--procedure", help="Only this procedure (its key, see `salctl study list`): with --seed, one cell of the study."),
     seed: int | None = typer.Option(None, "--seed", min=0, help="Only this seed, instead of 0..N-1 (--seeds)."),
+    tensorboard: Path | None = TENSORBOARD_OPTION,
     json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
     """Run the study: its sweep, idempotent and resumable (a second call adds no run and
@@ -173,7 +175,7 @@ def run(
     run_sweep(plans, source, db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
-              json_out=json_out)
+              json_out=json_out, tensorboard=tensorboard)
 
 
 def _open_study(name: str, scale: str | None, db: str):

@@ -19,6 +19,7 @@ from salctl.cli._options import (
     RETRY_FAILED_OPTION,
     STALE_OPTION,
     SWEEP_JSON_OPTION,
+    TENSORBOARD_OPTION,
     WORKERS_OPTION,
     device_option,
     runs_dir_option,
@@ -39,6 +40,7 @@ def sweep(
     stale_after: float = STALE_OPTION,
     retry_failed: bool = RETRY_FAILED_OPTION,
     allow_oversize: bool = OVERSIZE_OPTION,
+    tensorboard: Path | None = TENSORBOARD_OPTION,
     json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
     """Create the spec's runs that are not in the database yet, then run every unfinished one."""
@@ -49,13 +51,13 @@ def sweep(
     run_sweep(plans, str(spec), db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
-              json_out=json_out)
+              json_out=json_out, tensorboard=tensorboard)
 
 
 def run_sweep(
     plans, source: str, db: str, *, backend: str, workers: int, address: str | None,
     cpus_per_run: float, gpus_per_run: float, device: str, runs_dir: Path | None,
-    stale_after: float, retry_failed: bool, json_out: bool,
+    stale_after: float, retry_failed: bool, json_out: bool, tensorboard: Path | None = None,
 ) -> None:
     """Create the planned runs not in ``db`` yet and run every unfinished one on ``backend``,
     with a live table on stderr; exit 1 when a worker failed. `salctl sweep` and `salctl study
@@ -72,13 +74,15 @@ def run_sweep(
         err.print(f"sweep {source}: {len(run_ids)} runs ({created} new), {len(todo)} to run on {backend}",
                   soft_wrap=True)
         table = LiveTable(store, run_ids)
+        board = None if tensorboard is None else str(Path(tensorboard).resolve())
         with table:
             if backend == "local":
                 results = sw.run_local(todo, db, workers=workers, device=device,
-                                       stale_after_s=stale_after, on_tick=table.tick)
+                                       stale_after_s=stale_after, on_tick=table.tick, tensorboard=board)
             else:
                 results = sw.run_ray(todo, db, address=address, device=device, stale_after_s=stale_after,
-                                     cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, on_tick=table.tick)
+                                     cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, on_tick=table.tick,
+                                     tensorboard=board)
         rows = {r["run_id"]: r for r in store.list_runs(run_ids=run_ids)}
     codes = {r.run_id: r.exit_code for r in results}
     outcome = [
@@ -145,6 +149,7 @@ def worker(
     device: str = DEVICE_OPTION,
     stale_after: float = STALE_OPTION,
     force: bool = typer.Option(False, "--force", help="Take the run even if its heartbeat is fresh."),
+    tensorboard: Path | None = TENSORBOARD_OPTION,
 ) -> None:
     """Claim one run, resume it from its last checkpoint, and train it to the end (one process)."""
     from salctl.db import ResultsDB
@@ -154,7 +159,8 @@ def worker(
     with ResultsDB(db) as store:
         try:
             result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
-                                 on_notice=lambda m: print(m, file=sys.stderr))
+                                 on_notice=lambda m: print(m, file=sys.stderr),
+                                 tensorboard=None if tensorboard is None else str(tensorboard))
         except RunTaken as e:  # not a failure: another worker has it, or it is done
             print(f"salctl: {e}", file=sys.stderr)
             raise typer.Exit(WORKER_TAKEN) from None

@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION, DEVICE_OPTION, OVERSIZE_OPTION, runs_dir_option
+from salctl.cli._options import (
+    DB_OPTION,
+    DEVICE_OPTION,
+    OVERSIZE_OPTION,
+    TENSORBOARD_OPTION,
+    runs_dir_option,
+)
 from salctl.cli._out import print_json
 
 
@@ -24,6 +31,8 @@ def train(
     runs_dir: Path | None = runs_dir_option("Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print what the run would need (tasks, parameters, replay memory, checkpoint disk, evaluation episodes, estimated wall time from a few seconds of calibration here) and write nothing."),
     allow_oversize: bool = OVERSIZE_OPTION,
+    tensorboard: Path | None = TENSORBOARD_OPTION,
+    video_every: int | None = typer.Option(None, "--video-every", min=0, help="Film a clip of each domain every N epochs and at the last, beside the checkpoints (train.video_every; 0: never). (default: the config's, 0)"),
     json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout (with --dry-run: the estimate); progress goes to stderr."),
 ) -> None:
     """Train one SAL (or baseline) agent and write every epoch to the results database.
@@ -43,6 +52,12 @@ def train(
             load_config(config), alignment=alignment, ratio=ratio, arch=arch, seed=seed,
             epochs=epochs, tasks=parse_task_keys(tasks) if tasks else None,
         )
+        # Observers (salctl.config.OBSERVER): stored with the run, so a resume keeps them.
+        watch = {"video_every": video_every,
+                 "tensorboard": None if tensorboard is None else str(tensorboard.resolve())}
+        watch = {k: v for k, v in watch.items() if v is not None}
+        if watch:
+            cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **watch))
         plan = plan_run(cfg, device)
         check_device(device)
         if dry_run:
@@ -66,6 +81,7 @@ def train(
             result = execute_run(
                 store, run_id, device=device if resume is None or device != "auto" else None,
                 stale_after_s=60.0, on_progress=progress.update, on_notice=progress.notice,
+                tensorboard=None if resume is None or tensorboard is None else str(tensorboard),
             )
     if json_out:
         print_json(result)

@@ -86,3 +86,17 @@ def table1_label(label: str, arch: str, alignment: str, ratio: str,
             part = f" ({alignment_short(alignment)})"
             return SAL_TABLE1 + part + label[len(name):].removeprefix(part)
     return label
+
+
+def run_label(run: dict, show_alignment: bool = False) -> str:
+    """The procedure label of a run (`salctl.reports.names.procedure_label`: "FK&MW(50/50)",
+    "High FK", "Single domain", "pad-max / MTA / 50-50") from its stored config and the domains
+    of its tasks, as the reports' columns are named (salctl/reports/selection.py)."""
+    cfg = run.get("config") or {}
+    alignment = cfg.get("alignment") or run["alignment"]
+    if alignment == "auto":  # an inferred alignment is named by its method
+        alignment = f"auto: {cfg.get('train', {}).get('infer_method', 'transfer')}"
+    trained = {t.split("/", 1)[0] for t in run.get("tasks", ())}
+    domains = [d for d in DOMAINS if d in trained]
+    return procedure_label(run["arch"], alignment, run["ratio"], domains,
+                           show_alignment=show_alignment)

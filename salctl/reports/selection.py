@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from salctl.config import config_dict_hash
+from salctl.config import config_dict_hash, results_config
 from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
 from salctl.reports.names import METHOD, alignment_short, procedure_label
@@ -93,8 +93,10 @@ class Column:
 
 
 def procedure_config(config: Mapping[str, Any]) -> dict[str, Any]:
-    """What the runs of one procedure share: a run's config without seed and tasks."""
-    return {k: v for k, v in config.items() if k not in _PER_RUN}
+    """What the runs of one procedure share: a run's config without seed, tasks and observer
+    fields (`salctl.config.results_config`: a filmed run and an unfilmed one are one
+    procedure)."""
+    return results_config({k: v for k, v in config.items() if k not in _PER_RUN})
 
 
 def _flat(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

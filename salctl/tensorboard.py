@@ -1,0 +1,129 @@
+"""TensorBoard: a live view of a run, written beside the results database, never instead of it.
+
+`TensorBoardLog` is a sink like the database: `salctl.launch.execute_run` hands it each epoch's
+record (`salctl.records.EpochRecord`) and each file the run writes, through the loop's
+``on_epoch`` and ``on_artifact`` callbacks. The loop does not know it is there.
+
+One TensorBoard run per salctl run, in a subfolder of the log folder named by the run's
+procedure label, seed and id (`run_name`), so ``tensorboard --logdir DIR`` over a sweep shows
+every run by what it is. Each epoch logs, at the step of its env steps per task (the x axis of
+the paper's curves):
+
+- ``success/<task>`` and ``return/<task>``: each task's evaluation success rate and mean return;
+- ``success/<domain>/mean`` and ``return/<domain>/mean``: each domain's means over its tasks;
+- ``learner/<statistic>``: the learner's losses and temperatures, means over the epoch;
+- ``samples/<task>``: transitions of the task that went into gradient steps so far;
+- ``share/<domain>``: the domain's share of each batch during the epoch;
+- ``video/<domain>``: the epoch's clip of the domain when ``train.video_every`` films it (an
+  animated image, which TensorBoard's Images tab plays).
+
+A resumed run purges what its previous process logged after the checkpoint it resumes from
+(``purge_step``), so each step is shown once. The ``tensorboard`` package is an optional extra:
+``pip install 'salctl[tensorboard]'``.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from salctl.errors import SalctlError
+
+INSTALL = "pip install 'salctl[tensorboard]'"
+
+
+def run_name(label: str, seed: int, run_id: str) -> str:
+    """A TensorBoard run's folder name: ``FK&MW(50-50) seed 0 5106a69a69c4``, with every
+    character a file name cannot hold replaced."""
+    text = f"{label} seed {seed} {run_id}".replace("/", "-")
+    return re.sub(r"[^\w&()+,.=\- ]", "_", text)
+
+
+def _writer_class():
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError as e:  # torch raises this when the tensorboard package is missing
+        raise SalctlError(f"TensorBoard logging needs the tensorboard package ({e}): {INSTALL}") from None
+    return SummaryWriter
+
+
+class TensorBoardLog:
+    """The TensorBoard run of one salctl run (module docstring). ``run`` is a
+    `salctl.db.ResultsDB.get_run` dict; ``resumed_at`` the env steps per task of the checkpoint
+    the run resumes from (0: a fresh start)."""
+
+    def __init__(self, logdir: str | Path, run: Mapping[str, Any], resumed_at: int = 0):
+        from salctl.reports.names import run_label
+
+        writer = _writer_class()
+        label = run_label(dict(run))
+        if label == "Single domain":  # one per domain: say which
+            domains = sorted({t.split("/", 1)[0] for t in run["tasks"]})
+            label += f" {'+'.join(domains)}"
+        self.path = Path(logdir).expanduser() / run_name(label, int(run["seed"]), run["run_id"])
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._w = writer(log_dir=str(self.path), purge_step=resumed_at + 1 if resumed_at else None)
+        except OSError as e:
+            raise SalctlError(f"cannot write the TensorBoard log {self.path} ({e.strerror or e})") from None
+        self._domains: dict[str, list[str]] = {}
+        for key in run["tasks"]:
+            self._domains.setdefault(key.split("/", 1)[0], []).append(key)
+        self._per_epoch = int(run["config"]["train"]["steps_per_epoch"])
+
+    def _step(self, epoch: int) -> int:
+        """Env steps per task at the end of ``epoch`` (every task steps together)."""
+        return epoch * self._per_epoch
+
+    def epoch(self, rec) -> None:
+        """Log one epoch's record (`salctl.records.EpochRecord`)."""
+        w = self._w
+        step = self._step(rec.epoch)
+        by_task = {t.task: t for t in rec.tasks}
+        for t in rec.tasks:
+            w.add_scalar(f"success/{t.task}", t.success_rate, step)
+            w.add_scalar(f"return/{t.task}", t.mean_return, step)
+            w.add_scalar(f"samples/{t.task}", t.samples_updated, step)
+        for domain, keys in self._domains.items():
+            mine = [by_task[k] for k in keys if k in by_task]
+            if mine:
+                w.add_scalar(f"success/{domain}/mean", sum(t.success_rate for t in mine) / len(mine), step)
+                w.add_scalar(f"return/{domain}/mean", sum(t.mean_return for t in mine) / len(mine), step)
+        for name, value in sorted(rec.stats.items()):
+            w.add_scalar(f"learner/{name}", value, step)
+        for domain, share in sorted(rec.shares.items()):
+            w.add_scalar(f"share/{domain}", share, step)
+        w.flush()
+
+    def artifact(self, epoch: int, kind: str, path: Path, meta: Mapping[str, Any]) -> None:
+        """Log a file the run wrote: its clips (kind ``video``); other kinds are not shown."""
+        if kind != "video":
+            return
+        from tensorboard.compat.proto.summary_pb2 import Summary
+
+        gif, (height, width) = _as_gif(Path(path))
+        image = Summary.Image(height=height, width=width, colorspace=3, encoded_image_string=gif)
+        tag = f"video/{meta.get('domain', Path(path).stem)}"
+        self._w._get_file_writer().add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]),
+                                               self._step(epoch))
+        self._w.flush()
+
+    def close(self) -> None:
+        self._w.close()
+
+
+def _as_gif(video: Path) -> tuple[bytes, tuple[int, int]]:
+    """The frames of an MP4 clip as animated GIF bytes, and their height and width."""
+    import imageio.v2 as imageio
+
+    from salctl.render import DEFAULT_FPS, write_video
+
+    with imageio.get_reader(str(video), format="FFMPEG") as reader:
+        frames = [f[..., :3] for f in reader]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "clip.gif"
+        write_video(iter(frames), out, DEFAULT_FPS)
+        return out.read_bytes(), frames[0].shape[:2]
