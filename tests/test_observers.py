@@ -232,3 +232,27 @@ def test_a_filmed_and_logged_run_has_the_records_of_a_plain_one(cli, tmp_path):
 
     with Image.open(io.BytesIO(image.encoded_image_string)) as gif:
         assert gif.n_frames == 11
+
+
+def test_a_sweep_hands_its_tensorboard_folder_to_every_worker(cli, tmp_path, monkeypatch):
+    import yaml
+
+    from salctl import sweep as sw
+
+    seen = {}
+
+    def fake_local(todo, db, **kw):  # record what the workers would be started with
+        seen.update(kw, todo=list(todo))
+        return [sw.WorkerResult(r, 0) for r in todo]
+
+    monkeypatch.setattr(sw, "run_local", fake_local)
+    spec = tmp_path / "s.yaml"
+    spec.write_text(yaml.safe_dump({"config": "mini", "tasks": "mw/reach-v3", "seed": [0, 1]}))
+    monkeypatch.chdir(tmp_path)
+    res = cli("sweep", str(spec), "--db", str(tmp_path / "r.db"), "--device", "cpu",
+              "--tensorboard", "tb")
+    assert res.code == 0, res.err
+    assert len(seen["todo"]) == 2 and seen["tensorboard"] == str(tmp_path / "tb")
+    argv = sw.worker_argv("r1", "r.db", "cpu", 60.0, tensorboard=seen["tensorboard"])
+    assert argv[-2:] == ["--tensorboard", str(tmp_path / "tb")]
+    assert "--tensorboard" not in sw.worker_argv("r1", "r.db", "cpu", 60.0)
