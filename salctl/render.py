@@ -21,7 +21,8 @@ solver (`salctl.envs.scripted_policy`), episode ``e`` reset with seed ``seed + e
 Cameras are per domain, in `VIEWS` (the domain registry has no field for how a domain is filmed):
 Meta-World's own ``corner`` camera, the kitchen a free camera on the arm, the cabinets, the
 microwave and the burners. A domain without an entry (a plugin) is filmed from a free camera
-framed on its model; a plugin may add its own `View` to `VIEWS`.
+framed on its model, unless its module (`salctl.envs.registry.Domain.module`) defines a
+`View` named ``VIEW``.
 
 Headless rendering. MuJoCo picks its OpenGL backend once, when it is imported, from
 ``$MUJOCO_GL``. `headless_gl` sets it, when unset and before MuJoCo is imported in this process,
@@ -183,6 +184,15 @@ def _renderer_error(e: Exception) -> SalctlError:
 # ---- filming one environment ------------------------------------------------------------------
 
 
+def _plugin_view(domain: str) -> View:
+    """A plugin domain's camera: its module's ``VIEW``, else a free camera on its model."""
+    from salctl.envs.registry import DOMAINS
+
+    spec = DOMAINS.get(domain)
+    view = getattr(spec.load(), "VIEW", None) if spec is not None else None
+    return view if isinstance(view, View) else View()
+
+
 def _sim(env) -> tuple[Any, Any]:
     """The MuJoCo model and data of ``env`` (the kitchen's own, Meta-World's ``raw`` env, or a
     plugin's ``unwrapped``)."""
@@ -249,7 +259,7 @@ class Recorder:
         import mujoco
 
         self.env, self.track, self.every, self.last_step = env, track, max(1, int(every)), last_step
-        self.view = VIEWS.get(domain, View())
+        self.view = VIEWS.get(domain) or _plugin_view(domain)
         self.model, self.data = _sim(env)
         m = self.model
         if self.view.camera is not None and mujoco.mj_name2id(

@@ -116,3 +116,31 @@ def test_a_broken_plugin_is_skipped_with_a_one_line_warning(tmp_path, monkeypatc
         "salctl: domain plugin 'broken' (nowhere:DOMAIN) not loaded: No module named 'nowhere'"
     ]
     assert list(DOMAINS) == ["mw", "fk"]
+
+
+def test_a_plugin_brings_its_scripted_solvers_through_its_module(tmp_path):
+    """``scripted_policy(domain, task)`` finds a plugin domain's ``scripted_policy(task)``;
+    a domain without one is one line naming the domains that have solvers."""
+    code = (
+        "import sys\n"
+        "from salctl.envs import make_env, scripted_policy\n"
+        "from salctl.envs.registry import DOMAINS\n"
+        "from salctl.envs.scripted import run_episode\n"
+        "from salctl.errors import SalctlError\n"
+        "ep = run_episode(make_env('toy', 'up', seed=0, max_episode_steps=30),\n"
+        "                 scripted_policy('toy', 'up').get_action, 0)\n"
+        "print('solved', ep.first_success)\n"
+        "import toy_domain\n"
+        "del toy_domain.scripted_policy\n"
+        "try:\n"
+        "    scripted_policy('toy', 'up')\n"
+        "except SalctlError as e:\n"
+        "    print('refused', e)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SITE), str(TESTS)])}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                          cwd=tmp_path, timeout=300)
+    assert done.returncode == 0, done.stderr
+    solved, refused = done.stdout.strip().splitlines()
+    assert solved.startswith("solved ") and int(solved.split()[1]) <= 10
+    assert "no scripted solvers for domain 'toy'" in refused and "mw, fk" in refused

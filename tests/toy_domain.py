@@ -50,3 +50,15 @@ class PointMass(gym.Env):
 
 def make_task_env(task: str, seed: int, max_episode_steps: int) -> gym.Env:
     return PointMass(task, seed, max_episode_steps)
+
+
+class _Straight:
+    """The toy's scripted solver: head straight for the goal read from the observation."""
+
+    def get_action(self, obs: np.ndarray) -> np.ndarray:
+        step = np.clip((obs[3:5] - obs[:2]) / 0.1, -1.0, 1.0)
+        return np.array([step[0], step[1], 0.0], np.float32)
+
+
+def scripted_policy(task: str) -> _Straight:
+    return _Straight()

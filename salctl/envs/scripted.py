@@ -53,14 +53,21 @@ class ScriptedPolicy(Protocol):
 def scripted_policy(domain: str, task: str) -> ScriptedPolicy:
     """The scripted solver of ``domain``/``task``.
 
-    ``mw``: Meta-World's own scripted policy for the task. ``fk``: `KitchenSolver`.
-    An unknown domain or task is one `SalctlError` line naming the valid ones.
+    ``mw``: Meta-World's own scripted policy for the task. ``fk``: `KitchenSolver`. Any other
+    domain (a plugin): the ``scripted_policy(task)`` function of its module
+    (`salctl.envs.registry.Domain.module`), when it has one. An unknown domain or task, or a
+    domain without solvers, is one `SalctlError` line naming the valid ones.
     """
+    from salctl.envs.registry import DOMAINS
+
     check_task(domain, task)  # one line naming the valid domains or tasks
-    factory = _SOLVERS.get(domain)
+    factory = _SOLVERS.get(domain) or getattr(DOMAINS[domain].load(), "scripted_policy", None)
     if factory is None:
+        having = [d for d in DOMAINS
+                  if d in _SOLVERS or hasattr(DOMAINS[d].load(), "scripted_policy")]
         raise SalctlError(
-            f"no scripted solvers for domain {domain!r}; domains with solvers: {', '.join(_SOLVERS)}"
+            f"no scripted solvers for domain {domain!r} (its module {DOMAINS[domain].module} "
+            f"has no scripted_policy(task)); domains with solvers: {', '.join(having)}"
         )
     return factory(task)
 
