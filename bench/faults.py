@@ -1,6 +1,6 @@
 """Fault campaign: a seeded series of faults against real runs and sweeps, and what survives.
 
-    .venv/bin/python bench/faults.py [--trials 3] [--seed 0] [--faults a,b,...] [--json]
+    .venv/bin/python bench/faults.py [--trials 3] [--seed 0] [--faults a,b,...] [--runs full|inline] [--json]
 
 Every trial trains a real run (the mini preset on Meta-World's drawer-close and the kitchen's
 slide cabinet, SAL with the manual alignment, worker collectors and a parallel evaluator, so
@@ -22,7 +22,10 @@ checkpoint altered), ``full-disk`` (a file size
 limit, RLIMIT_FSIZE, below a checkpoint's size), ``db-locked`` (another writer holds the
 database three busy timeouts long), ``two-sweeps`` (two sweeps started at once on one
 database) and ``kill-sweep`` (the sweep and its workers killed, then started again).
-The processes run with a busy timeout of 1 s (``$SALCTL_BUSY_TIMEOUT_S``) so a lock "past the
+``--runs inline`` trains the same runs with the loop's own collector and evaluator (no worker
+processes): the faults that do not aim at a worker (``full-disk``, ``db-locked``,
+``two-sweeps``, ``kill-sweep``) test the same defences in a fraction of the time, which is
+how the test suite runs them. The processes run with a busy timeout of 1 s (``$SALCTL_BUSY_TIMEOUT_S``) so a lock "past the
 busy timeout" takes seconds, not minutes.
 """
 
@@ -56,6 +59,14 @@ CONFIG = {
               "max_episode_steps": 20, "collector": "decoupled", "workers": 2,
               "evaluator": "parallel", "eval_workers": 1},
 }
+RUNS = {
+    "full": CONFIG,
+    "inline": {**CONFIG, "train": {**CONFIG["train"], "collector": "inline", "workers": 0,
+                                   "evaluator": "inline", "eval_workers": 0}},
+}
+"""The runs a campaign hurts: with every kind of worker process (``full``), or none."""
+WORKER_FAULTS = ("kill-collector", "kill-evaluator", "stop-worker")
+"""The faults that need worker processes to aim at (``--runs full`` only)."""
 
 
 def env(**extra: str) -> dict[str, str]:
@@ -81,15 +92,16 @@ class Trial:
 # ------------------------------------------------------------------------ runs and their rows
 
 class Bench:
-    def __init__(self, work: Path):
+    def __init__(self, work: Path, config: dict | None = None):
         self.work = work
+        self.config = config or CONFIG
         self.clean: dict[int, list[dict]] = {}
         self.checkpoint_bytes = 0
         self.clean_s = 0.0
 
     def config_file(self, seed: int, where: Path) -> Path:
         path = where / f"config-{seed}.yaml"
-        path.write_text(yaml.safe_dump({**CONFIG, "seed": seed}))
+        path.write_text(yaml.safe_dump({**self.config, "seed": seed}))
         return path
 
     def new_run(self, seed: int, where: Path) -> tuple[Path, str]:
@@ -99,7 +111,7 @@ class Bench:
         from salctl.presets import config_from_mapping
 
         db_path = where / "results.db"
-        cfg = config_from_mapping({**CONFIG, "seed": seed}, "faults")
+        cfg = config_from_mapping({**self.config, "seed": seed}, "faults")
         with ResultsDB(str(db_path)) as db:
             run_id = create_run(db, cfg, where / "runs", device="cpu")
         return db_path, run_id
@@ -389,10 +401,11 @@ def db_locked(b, t, rng, where):
     _score(b, t, db, run_id, b.rows(db, run_id))
 
 
-def _spec(where: Path, seeds: list[int]) -> Path:
-    config = {k: v for k, v in CONFIG.items() if k not in ("arch", "alignment", "ratio", "tasks")}
-    spec = {"config": config, "arch": CONFIG["arch"], "alignment": CONFIG["alignment"],
-            "ratio": CONFIG["ratio"], "tasks": ",".join(CONFIG["tasks"]), "seed": seeds}
+def _spec(b, where: Path, seeds: list[int]) -> Path:
+    run = b.config
+    config = {k: v for k, v in run.items() if k not in ("arch", "alignment", "ratio", "tasks")}
+    spec = {"config": config, "arch": run["arch"], "alignment": run["alignment"],
+            "ratio": run["ratio"], "tasks": ",".join(run["tasks"]), "seed": seeds}
     path = where / "spec.yaml"
     path.write_text(yaml.safe_dump(spec))
     return path
@@ -422,7 +435,7 @@ def _score_sweep(b, t, db: Path, seeds: list[int], before: dict[str, list[dict]]
 
 def two_sweeps(b, t, rng, where):
     seeds = [t.seed, t.seed + 1]
-    spec, db = _spec(where, seeds), where / "results.db"
+    spec, db = _spec(b, where, seeds), where / "results.db"
     first = _sweep(spec, db)
     time.sleep(rng.uniform(0.0, 0.5))
     second = _sweep(spec, db)
@@ -436,7 +449,7 @@ def two_sweeps(b, t, rng, where):
 
 def kill_sweep(b, t, rng, where):
     seeds = [t.seed, t.seed + 1]
-    spec, db = _spec(where, seeds), where / "results.db"
+    spec, db = _spec(b, where, seeds), where / "results.db"
     p = _sweep(spec, db)
     time.sleep(rng.uniform(0.3, 1.6) * b.clean_s)
     if p.poll() is not None:
@@ -471,10 +484,13 @@ FAULTS: dict[str, Callable] = {
 
 
 def campaign(faults: list[str], trials: int, seed: int, work: Path, seeds: int = 3,
-             on_trial: Callable[[Trial], None] = lambda t: None) -> list[Trial]:
-    """Each fault ``trials`` times, on runs of seeds drawn from ``range(seeds)`` (a sweep's
-    runs: the drawn seed and the next)."""
-    bench = Bench(work)
+             on_trial: Callable[[Trial], None] = lambda t: None, runs: str = "full") -> list[Trial]:
+    """Each fault ``trials`` times, on runs (`RUNS`) of seeds drawn from ``range(seeds)`` (a
+    sweep's runs: the drawn seed and the next)."""
+    aimless = [f for f in faults if f in WORKER_FAULTS] if runs != "full" else []
+    if aimless:
+        raise ValueError(f"{', '.join(aimless)} need worker processes: use the full runs")
+    bench = Bench(work, RUNS[runs])
     bench.reference(0)  # the clean run's duration sets the fault moments
     out = []
     for name in faults:
@@ -517,6 +533,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=3, help="trials of each fault")
     ap.add_argument("--seed", type=int, default=0, help="seed of the fault moments and targets")
     ap.add_argument("--faults", default=",".join(FAULTS), help="comma-separated faults to try")
+    ap.add_argument("--runs", choices=tuple(RUNS), default="full",
+                    help="the runs hurt: with worker collectors and evaluators (full), or none")
     ap.add_argument("--json", action="store_true", help="print the table as JSON")
     ap.add_argument("--keep", action="store_true", help="keep the trials' databases and run directories")
     args = ap.parse_args(argv)
@@ -524,9 +542,13 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [f for f in faults if f not in FAULTS]
     if unknown:
         ap.error(f"unknown fault(s) {', '.join(unknown)}; faults: {', '.join(FAULTS)}")
+    if args.runs != "full" and set(faults) & set(WORKER_FAULTS):
+        if args.faults != ",".join(FAULTS):
+            ap.error(f"{', '.join(WORKER_FAULTS)} need worker processes: --runs full")
+        faults = [f for f in faults if f not in WORKER_FAULTS]
     work = Path(tempfile.mkdtemp(prefix="salctl-faults-"))
     t0 = time.monotonic()
-    trials = campaign(faults, args.trials, args.seed, work, on_trial=say)
+    trials = campaign(faults, args.trials, args.seed, work, on_trial=say, runs=args.runs)
     rows = table(trials)
     if not args.keep:
         import shutil

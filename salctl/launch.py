@@ -170,7 +170,9 @@ def execute_run(
         ckpt = trainer.resume(notice)
         if ckpt is not None:
             notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")
-        elif db.last_epoch(run_id) > 0 and not restart:
+        elif db.last_epoch(run_id) > 1 and not restart:
+            # One recorded epoch and no checkpoint is the window the write order leaves (the
+            # first record, then the first checkpoint): that epoch is recomputed as it was.
             raise SalctlError(
                 f"run {run_id} has {db.last_epoch(run_id)} recorded epoch(s) but no readable "
                 f"checkpoint; nothing was changed. `salctl runs resume {run_id} --restart` "

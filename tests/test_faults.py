@@ -29,7 +29,9 @@ def _campaign():
 def test_nothing_written_is_lost_and_every_recovered_run_equals_a_clean_one(tmp_path):
     faults = _campaign()
     assert set(SHORT) <= set(faults.FAULTS)
-    rows = faults.table(faults.campaign(list(SHORT), trials=1, seed=0, work=tmp_path, seeds=1))
+    # Runs without worker processes: none of these faults aims at one (bench/faults.py).
+    rows = faults.table(faults.campaign(list(SHORT), trials=1, seed=0, work=tmp_path, seeds=1,
+                                        runs="inline"))
     bad = [r for r in rows if r["rows_lost"] or r["completed"] < r["runs"]
            or r["equal_to_clean"] < r["runs"] or r["said_why_in_one_line"] < r["failures"]]
     assert bad == [], bad

@@ -464,15 +464,16 @@ def test_worker_collectors_are_deterministic_and_resume_exactly(tmp_path, collec
     assert [r.stats for r in earlier] != [r.stats for r in full]
 
 
-def _stored_run(tmp_path):
+def _stored_run(tmp_path, cfg=None):
     """A toy run trained to its end through the database, then marked failed (as a killed
     worker's run reads to the next one), with its run directory."""
     from salctl.db import ResultsDB
     from salctl.launch import create_run, execute_run
     from salctl.status import RunStatus
 
+    tmp_path.mkdir(parents=True, exist_ok=True)
     db = ResultsDB(str(tmp_path / "r.db"))
-    run_id = create_run(db, plan_run(toy_config(), "cpu", ALIGN.ids), tmp_path / "runs")
+    run_id = create_run(db, plan_run(cfg or toy_config(), "cpu", ALIGN.ids), tmp_path / "runs")
     execute_run(db, run_id)
     db.finish_run(run_id, RunStatus.FAILED, error="killed")
     return db, run_id, Path(db.get_run(run_id)["run_dir"])
@@ -519,6 +520,35 @@ def test_a_run_with_no_readable_checkpoint_is_restarted_only_when_asked(tmp_path
     strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rs]  # noqa: E731
     assert strip(db.run_epochs(run_id)) == strip(rows)  # trained again, the same epochs
     db.close()
+
+
+def test_a_run_stopped_between_its_first_record_and_first_checkpoint_resumes_by_itself(
+        tmp_path, monkeypatch):
+    """The record goes first and the checkpoint after it: a run stopped in between (a full
+    disk at its first checkpoint, a kill) has one epoch recorded and no checkpoint. Its resume
+    recomputes that epoch, without --restart, to the rows it had."""
+    import shutil
+
+    from salctl.errors import SalctlError
+    from salctl.launch import execute_run
+
+    cfg = dataclasses.replace(toy_config(), train=dataclasses.replace(toy_config().train, epochs=1))
+    db, run_id, run_dir = _stored_run(tmp_path, cfg)
+    rows = db.run_epochs(run_id)
+    shutil.rmtree(run_dir)
+    notices = []
+    execute_run(db, run_id, force=True, on_notice=notices.append)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rs]  # noqa: E731
+    assert strip(db.run_epochs(run_id)) == strip(rows)
+    assert any("removed 1 epoch(s)" in n for n in notices)
+    # Two recorded epochs without a checkpoint are more than that window: refused.
+    db2, run2, dir2 = _stored_run(tmp_path / "two", dataclasses.replace(
+        cfg, train=dataclasses.replace(cfg.train, epochs=2)))
+    shutil.rmtree(dir2)
+    with pytest.raises(SalctlError, match="has 2 recorded epoch"):
+        execute_run(db2, run2, force=True)
+    db.close()
+    db2.close()
 
 
 def test_an_altered_checkpoint_of_the_same_length_falls_back(tmp_path, caplog):
