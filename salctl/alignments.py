@@ -94,6 +94,11 @@ def parse_alignment(text: str, source: str, name: str) -> Alignment:
     known = all_task_keys()
     for key, value in data["ids"].items():
         if key not in known:
+            domain = str(key).split("/", 1)[0]
+            if "/" in str(key) and domain not in DOMAINS:
+                raise SalctlError(
+                    f"{source}: task {key!r} is of domain {domain!r}, which is not installed "
+                    f"(domains: {', '.join(DOMAINS)}; a plugin domain needs its package)")
             raise SalctlError(f"{source}: unknown task {key!r} (task keys look like mw/reach-v3)")
         if isinstance(value, bool) or not isinstance(value, int):
             raise SalctlError(f"{source}: {key}: ID {value!r} is not an integer")

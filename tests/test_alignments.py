@@ -62,6 +62,10 @@ def test_errors_name_file_key_and_problem(tmp_path):
     bad_task = {**good, "mw/fly-v3": 3}
     with pytest.raises(SalctlError, match=r"x\.yaml: unknown task 'mw/fly-v3'"):
         load_alignment(_write(tmp_path, bad_task))
+    absent = {**good, "fetch/reach": 0}  # a three-domain file without its plugin installed
+    with pytest.raises(SalctlError, match=r"x\.yaml: task 'fetch/reach' is of domain 'fetch', "
+                                          r"which is not installed \(domains: mw, fk;"):
+        load_alignment(_write(tmp_path, absent))
     missing = dict(good)
     del missing["fk/kettle"]
     with pytest.raises(SalctlError, match=r"x\.yaml: missing task 'fk/kettle'"):
