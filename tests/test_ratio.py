@@ -69,3 +69,16 @@ def test_ratio_sets_each_domains_batch_size():
     assert int(start["fk"].sum()) == 1152 and int(start["mw"].sum()) == 128
     end = batch_counts(640, "high-fk", {"mw": 10, "fk": 10}, progress=1.0)
     assert int(end["fk"].sum()) == int(end["mw"].sum()) == 640
+
+
+def test_high_one_of_three_domains_gives_the_other_two_equal_halves_of_the_rest():
+    """With three domains, ``high-<d>`` starts at 90% for ``d`` and 5% for each other domain,
+    and moves linearly to a third each over the ramp."""
+    doms = ["mw", "fk", "fetch"]
+    start = shares("high-fetch", doms, 0.0)
+    assert start == pytest.approx({"fetch": 0.9, "mw": 0.05, "fk": 0.05})
+    half = shares("high-fetch", doms, 0.25, ramp=0.5)
+    assert half["fetch"] == pytest.approx((0.9 + 1 / 3) / 2)
+    assert half["mw"] == pytest.approx(half["fk"]) and sum(half.values()) == pytest.approx(1.0)
+    assert shares("high-fetch", doms, 0.6, ramp=0.5) == pytest.approx(dict.fromkeys(doms, 1 / 3))
+    assert shares("50-50", doms, 0.0) == pytest.approx(dict.fromkeys(doms, 1 / 3))
