@@ -144,3 +144,17 @@ def test_a_plugin_brings_its_scripted_solvers_through_its_module(tmp_path):
     solved, refused = done.stdout.strip().splitlines()
     assert solved.startswith("solved ") and int(solved.split()[1]) <= 10
     assert "no scripted solvers for domain 'toy'" in refused and "mw, fk" in refused
+
+
+def test_a_plugin_imported_before_salctl_is_registered_whole_and_without_a_warning(tmp_path):
+    """The plugin module imports `Domain` from the registry; imported first, it must still be
+    whole when the registry loads its entry point (on the first read of DOMAINS)."""
+    code = ("import warnings\nwarnings.simplefilter('error')\nimport toy_domain\n"
+            "from salctl.envs.registry import DOMAINS\n"
+            "assert DOMAINS['toy'] is toy_domain.DOMAIN, list(DOMAINS)\n"
+            "print(','.join(DOMAINS))\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(SITE), str(TESTS)])}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                          cwd=tmp_path, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "mw,fk,toy"

@@ -9,8 +9,10 @@ label ("Meta-World"), a short name ("MW", as in the paper's "High MW"), a plot m
 map and the name of its per-domain table.
 
 Third-party domains: a package registers one through the ``salctl.domains`` entry-point group
-(its value a `Domain`, loaded when this module is imported), or a program calls
-`register_domain`. docs/domains.md shows a plugin.
+(its value a `Domain`), or a program calls `register_domain`. The entry points are loaded the
+first time `DOMAINS` is read, not when this module is imported: a plugin module imports
+`Domain` from here, and if it is imported before salctl it must be whole by the time its entry
+point is loaded. docs/domains.md shows a plugin.
 
 This module imports nothing heavy: the environment modules are imported only when an environment
 is built or described.
@@ -116,7 +118,72 @@ FK_TASKS = (
     "kettle",
 )
 
-DOMAINS: dict[str, Domain] = {
+class _Registry(dict):
+    """The registry's dict, which loads the plugin entry points (`_load_plugins`) before it is
+    first read. Writes do not load them: the built-in domains are written at import."""
+
+    _state = "unloaded"
+
+    def _ready(self) -> None:
+        if self._state == "unloaded":
+            self._state = "loading"  # reads while the plugins register see what is there
+            try:
+                _load_plugins()
+            finally:
+                self._state = "loaded"
+
+    def __getitem__(self, key):
+        self._ready()
+        return super().__getitem__(key)
+
+    def __contains__(self, key) -> bool:
+        self._ready()
+        return super().__contains__(key)
+
+    def __iter__(self):
+        self._ready()
+        return super().__iter__()
+
+    def __reversed__(self):
+        self._ready()
+        return super().__reversed__()
+
+    def __len__(self) -> int:
+        self._ready()
+        return super().__len__()
+
+    def __repr__(self) -> str:
+        self._ready()
+        return super().__repr__()
+
+    def __eq__(self, other) -> bool:
+        self._ready()
+        return super().__eq__(other)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def keys(self):
+        self._ready()
+        return super().keys()
+
+    def values(self):
+        self._ready()
+        return super().values()
+
+    def items(self):
+        self._ready()
+        return super().items()
+
+    def get(self, key, default=None):
+        self._ready()
+        return super().get(key, default)
+
+    def copy(self) -> dict:
+        self._ready()
+        return dict(super().items())
+
+
+DOMAINS: dict[str, Domain] = _Registry({
     "mw": Domain(
         name="mw",
         title="Meta-World MT10",
@@ -146,8 +213,9 @@ DOMAINS: dict[str, Domain] = {
         colormap="Oranges",
         table="table5",
     ),
-}
-"""Every registered domain, built-in ones first, in registration order (the registry order)."""
+})
+"""Every registered domain, built-in ones first, in registration order (the registry order);
+the plugins' are loaded when it is first read."""
 
 
 def register_domain(domain: Domain) -> Domain:
@@ -180,8 +248,6 @@ def _load_plugins() -> None:
                 f"salctl: domain plugin {ep.name!r} ({ep.value}) not loaded: {e}", stacklevel=2
             )
 
-
-_load_plugins()
 
 
 def all_task_keys() -> tuple[str, ...]:
