@@ -3,6 +3,8 @@ steps, evaluation, t-SNE latents, the results database and the checkpoint.
 
     .venv/bin/python bench/loop.py [--only mini|cpu|paper] [--collector NAME] [--epochs 3] [--repeat N] [--json]
     .venv/bin/python bench/loop.py --eval-projection [--cores 16]
+    .venv/bin/python bench/loop.py --only paper --device cuda --collector decoupled --workers 16 \
+        --paper-steps 500 --paper-episode-steps 100 --epochs 2 --json
 
 Three setups, each a real run (real simulators, a real SQLite file, checkpoints on disk) through
 `salctl.training.Trainer`, timed by its phase counters (`Trainer.epoch_timings`), each with
@@ -35,7 +37,15 @@ A measurement, printed; not a test. With three or more epochs (the default) the 
 last is reported, a steady state: the first includes warm-up without gradient steps, and only
 the last waits for its own overlapped evaluation with no epoch to hide it behind. An epoch's
 time is its record's ``wall_time_s`` (training, the evaluation or the wait for it) plus the
-database write and the checkpoint.
+database write and the checkpoint. Each row also gives that epoch's training rate alone
+(``train_transitions_per_s``, ``train_updates_per_s``: the loop's own progress figures at the
+epoch's last report, before its evaluation).
+
+Options for short measurements on another machine (bench/gpu.sh): ``--workers N`` sets the
+collector's and the evaluator's worker processes (``train.workers``, ``train.eval_workers``;
+default 0, one per core as salctl counts them); ``--tasks`` runs the setups on some tasks only;
+``--paper-episode-steps`` shortens the paper setup's episodes (``train.max_episode_steps``,
+training and evaluation alike), so an evaluation of all twenty tasks fits a short budget.
 """
 
 from __future__ import annotations
@@ -67,32 +77,59 @@ def setups(args) -> dict:
     paper = dataclasses.replace(paper, train=dataclasses.replace(
         paper.train, epochs=args.epochs, steps_per_epoch=args.paper_steps, warmup_steps=5,
         eval_episodes=1, buffer_capacity=10_000, latent_states=8))
-    return {"mini": mini, "cpu": cpu, "paper": paper}
+    if getattr(args, "paper_episode_steps", None):
+        paper = dataclasses.replace(paper, train=dataclasses.replace(
+            paper.train, max_episode_steps=args.paper_episode_steps,
+            latent_states=min(8, args.paper_episode_steps)))
+    out = {"mini": mini, "cpu": cpu, "paper": paper}
+    if getattr(args, "tasks", None):
+        from salctl.envs.registry import parse_task_keys
+
+        keys = parse_task_keys(args.tasks)
+        out = {k: dataclasses.replace(c, tasks=keys) for k, c in out.items()}
+    return out
 
 
-def measure(name: str, cfg, device: str, collector: str, loop: str = "both") -> dict:
+def measure(name: str, cfg, device: str, collector: str, loop: str = "both",
+            workers: int = 0) -> dict:
     evaluator = "parallel" if collector != "inline" and loop == "both" else "inline"
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(
         cfg.train, collector=collector, evaluator=evaluator))
+    if workers > 0:
+        cfg = dataclasses.replace(cfg, train=dataclasses.replace(
+            cfg.train, workers=workers, eval_workers=workers))
+    progress = {}  # epoch -> its last training progress report
+
+    def on_progress(p) -> None:
+        if p.phase == "train":
+            progress[p.epoch] = p
+
     with tempfile.TemporaryDirectory() as tmp:
         plan = plan_run(cfg, device)
         with ResultsDB(str(Path(tmp) / "results.db")) as store:
             run_id = create_run(store, plan, Path(tmp) / "runs")
             trainer = Trainer(plan, Path(tmp) / "runs" / run_id)
             start = time.perf_counter()
-            records = trainer.run(on_epoch=lambda rec: store.record_epoch(run_id, rec))
+            records = trainer.run(on_epoch=lambda rec: store.record_epoch(run_id, rec),
+                                  on_progress=on_progress)
             total = time.perf_counter() - start
     k = -2 if len(records) >= 3 else -1  # a steady-state epoch (see the module docstring)
     last = trainer.epoch_timings[k]
     epoch_s = records[k].wall_time_s + last["database"] + last["checkpoint"]
     t = cfg.train
+    rate = progress.get(records[k].epoch)
     return {
         "setup": name, "collector": collector, "evaluator": evaluator, "device": trainer.device,
         "tasks": len(plan.task_keys),
         "vector_steps_per_epoch": t.steps_per_epoch, "eval_episodes": t.eval_episodes,
+        "max_episode_steps": t.max_episode_steps,
+        "workers": trainer.collector_workers or t.workers, "eval_workers": t.eval_workers,
         "gradient_steps_last_epoch": records[k].gradient_steps - records[k - 1].gradient_steps
         if len(records) > 1 else records[k].gradient_steps,
         "epoch": records[k].epoch, "epoch_s": epoch_s, "phases_s": last, "run_s": total,
+        "train_transitions_per_s": rate.env_steps_per_s if rate else None,
+        "train_updates_per_s": rate.updates_per_s if rate else None,
+        "transitions_per_s": t.steps_per_epoch * len(plan.task_keys) / epoch_s,
     }
 
 
@@ -229,6 +266,11 @@ def main() -> None:
     ap.add_argument("--proj-steps", type=int, default=100, help="projection: steps measured per task")
     ap.add_argument("--repeat", type=int, default=1,
                     help="measure every row this many times, interleaved; print mean and spread")
+    ap.add_argument("--workers", type=int, default=0,
+                    help="collector and evaluator worker processes (0: one per core)")
+    ap.add_argument("--tasks", help="comma-separated task keys for every setup (default: its own)")
+    ap.add_argument("--paper-episode-steps", type=int, default=0,
+                    help="paper setup: episode length (0: the preset's 500)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if args.eval_projection:
@@ -237,7 +279,7 @@ def main() -> None:
         return
     todo = [(n, c, k) for n, c in setups(args).items() if args.only in (None, n)
             for k in (args.collector or COLLECTORS)]
-    runs = [[measure(n, c, args.device, k, args.loop) for n, c, k in todo]
+    runs = [[measure(n, c, args.device, k, args.loop, args.workers) for n, c, k in todo]
             for _ in range(args.repeat)]
     rows = runs[-1]
     if args.json:
@@ -250,6 +292,9 @@ def main() -> None:
               f"{r['vector_steps_per_epoch']} "
               f"vector steps and {r['gradient_steps_last_epoch']} gradient steps, "
               f"{r['eval_episodes']} evaluation episode(s) per task; epoch {r['epoch']} {r['epoch_s']:.1f} s")
+        if r["train_transitions_per_s"] is not None:
+            print(f"training alone: {r['train_transitions_per_s']:.0f} transitions/s, "
+                  f"{r['train_updates_per_s']:.1f} updates/s")
         print("| phase | s per epoch | share |")
         print("|---|---:|---:|")
         other = r["epoch_s"] - sum(r["phases_s"].values())

@@ -506,7 +506,15 @@ class MultiTaskSAC:
             o.load_state_dict(d["actor_opts"][k])
         self.critic_opt.load_state_dict(d["critic_opt"])
         self.alpha_opt.load_state_dict(d["alpha_opt"])
-        self._act_gen.set_state(d["act_rng"])
-        self._update_gen.set_state(d["update_rng"])
+        for gen, key in ((self._act_gen, "act_rng"), (self._update_gen, "update_rng")):
+            # A generator state is a CPU byte tensor whatever the generator's device; loading a
+            # checkpoint with map_location moves it, and set_state takes only the CPU one.
+            state = torch.as_tensor(d[key]).cpu()
+            if state.numel() != gen.get_state().numel():
+                raise ValueError(
+                    f"its {key} generator is of a learner on another kind of device ({state.numel()}-"
+                    f"byte state; this {self.device.type} learner's is {gen.get_state().numel()}): "
+                    "resume the run on the kind of device it started on (--device)")
+            gen.set_state(state)
         self.updates = int(d["updates"])
         self.samples = np.asarray(d["samples"], np.int64).copy()

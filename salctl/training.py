@@ -355,6 +355,9 @@ class Trainer:
                 notice(f"checkpoint {path.name} is unreadable ({e}); "
                        "falling back to the previous one")
                 continue
+            except ValueError as e:  # intact, but of another learner (`MultiTaskSAC.load_state_dict`)
+                raise SalctlError(f"checkpoint {path.name} does not fit this run: {e}; nothing "
+                                  "was changed") from None
             if "replay" in state:
                 self._replay_store().remember(path.name, state["replay"])
             return path

@@ -304,3 +304,20 @@ def test_temperatures_are_not_clipped_with_the_networks(mode):
 def test_unknown_actor_update_is_refused():
     with pytest.raises(ValueError, match="valid: per-domain, joint"):
         learner(sac=dataclasses.replace(SAC, actor_update="both"))
+
+
+def test_a_generator_state_of_another_kind_of_device_is_refused_in_one_line(tmp_path):
+    """A CUDA generator's state is 16 bytes, a CPU one's 5056: a checkpoint of a GPU learner
+    cannot resume on the CPU (or the reverse) and says so, naming --device."""
+    agent = learner()
+    state = agent.state_dict()
+    state["act_rng"] = torch.zeros(16, dtype=torch.uint8)
+    with pytest.raises(ValueError, match=r"act_rng generator is of a learner on another kind of "
+                                         r"device \(16-byte state; this cpu learner's is 5056\)"):
+        learner().load_state_dict(state)
+    # A state moved off the CPU by torch.load's map_location is taken back to it.
+    moved = agent.state_dict()
+    moved["update_rng"] = moved["update_rng"].clone()
+    other = learner(seed=3)
+    other.load_state_dict(moved)
+    assert torch.equal(other._update_gen.get_state(), agent._update_gen.get_state())
