@@ -1,0 +1,81 @@
+"""The reward along a scripted solve, step by step: does a task's reward lead to its success?
+
+    .venv/bin/python bench/rewards.py [--tasks mw/door-open-v3,fk/microwave] [--steps 120]
+                                      [--every 6] [--seed 0] [--json]
+
+A learner finds success only where the reward rises on the way to it. For each task this runs
+its scripted solver (`salctl.envs.scripted_policy`) from ``reset(seed)`` and prints the reward
+every ``every`` steps, the step of first success, and, for comparison, the mean and largest
+reward of the same number of uniform random actions. A reward that stays flat while the solver
+approaches the object (before the first step at which it grows) gives a learner nothing to
+follow until it touches the object by chance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+DEFAULT = "mw/door-open-v3,fk/microwave,mw/drawer-close-v3,fk/slide-cabinet"
+
+
+def trace(key: str, steps: int, seed: int) -> dict:
+    """Rewards of the scripted solve and of random actions on task ``key``."""
+    from salctl.envs import make_env, scripted_policy
+
+    domain, task = key.split("/", 1)
+    env = make_env(domain, task, seed=seed, max_episode_steps=steps)
+    policy = scripted_policy(domain, task)
+    obs, _ = env.reset(seed=seed)
+    rewards, first = [], None
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Constant\\(s\\) may be too high")  # metaworld's policies
+        for t in range(steps):
+            obs, r, _, _, info = env.step(policy.get_action(obs))
+            rewards.append(float(r))
+            if first is None and float(info["success"]) > 0:
+                first = t + 1
+    env.close()
+    rnd = make_env(domain, task, seed=seed, max_episode_steps=steps)
+    rnd.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    random = [float(rnd.step(rng.uniform(-1, 1, rnd.action_space.shape).astype(np.float32))[1])
+              for _ in range(steps)]
+    rnd.close()
+    moved = next((i for i, r in enumerate(rewards) if r > rewards[0] + 0.5), None)
+    return {"task": key, "rewards": rewards, "first_success": first,
+            "first_step_half_a_point_above_reset": moved,
+            "rise_before_that": (max(rewards[:moved]) - rewards[0]) if moved else None,
+            "random_mean": float(np.mean(random)), "random_max": float(np.max(random))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--tasks", default=DEFAULT)
+    ap.add_argument("--steps", type=int, default=120)
+    ap.add_argument("--every", type=int, default=6)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    rows = [trace(k.strip(), args.steps, args.seed) for k in args.tasks.split(",") if k.strip()]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    for r in rows:
+        shown = " ".join(f"{i}:{r['rewards'][i]:.2f}" for i in range(0, args.steps, args.every))
+        print(f"{r['task']}: first success at step {r['first_success']}; the reward first stands "
+              f"0.5 above its reset value at step {r['first_step_half_a_point_above_reset']}, and "
+              f"rises {r['rise_before_that'] or 0:.2f} before that; random actions: mean "
+              f"{r['random_mean']:.2f}, max {r['random_max']:.2f}\n  {shown}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
