@@ -8,7 +8,10 @@ its scripted solver (`salctl.envs.scripted_policy`) from ``reset(seed)`` and pri
 every ``every`` steps, the step of first success, and, for comparison, the mean and largest
 reward of the same number of uniform random actions. A reward that stays flat while the solver
 approaches the object (before the first step at which it grows) gives a learner nothing to
-follow until it touches the object by chance.
+follow until it touches the object by chance. Rewards with a grab term (Meta-World's door-open,
+push, pick-place, and the kitchen's ports of them) pay the approach only while the gripper is
+commanded closed: ``--close-fingers N`` commands it closed for the first N steps of the solve
+(the kitchen's finger actions, or Meta-World's ``action[3]``), the arm acting as the solver says.
 """
 
 from __future__ import annotations
@@ -26,8 +29,20 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 DEFAULT = "mw/door-open-v3,fk/microwave,mw/drawer-close-v3,fk/slide-cabinet"
 
 
-def trace(key: str, steps: int, seed: int) -> dict:
-    """Rewards of the scripted solve and of random actions on task ``key``."""
+def _closed(domain: str, action: np.ndarray) -> np.ndarray:
+    """``action`` with the gripper commanded closed (kitchen: both finger velocities -1, which
+    close the hand; Meta-World: ``action[3]`` +1)."""
+    out = np.array(action, np.float32, copy=True)
+    if domain == "fk":
+        out[7:9] = -1.0
+    else:
+        out[3] = 1.0
+    return out
+
+
+def trace(key: str, steps: int, seed: int, close_fingers: int = 0) -> dict:
+    """Rewards of the scripted solve (the gripper commanded closed for its first
+    ``close_fingers`` steps) and of random actions on task ``key``."""
     from salctl.envs import make_env, scripted_policy
 
     domain, task = key.split("/", 1)
@@ -38,7 +53,8 @@ def trace(key: str, steps: int, seed: int) -> dict:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", "Constant\\(s\\) may be too high")  # metaworld's policies
         for t in range(steps):
-            obs, r, _, _, info = env.step(policy.get_action(obs))
+            act = policy.get_action(obs)
+            obs, r, _, _, info = env.step(_closed(domain, act) if t < close_fingers else act)
             rewards.append(float(r))
             if first is None and float(info["success"]) > 0:
                 first = t + 1
@@ -62,9 +78,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=120)
     ap.add_argument("--every", type=int, default=6)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--close-fingers", type=int, default=0, metavar="N",
+                    help="command the gripper closed for the solve's first N steps")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    rows = [trace(k.strip(), args.steps, args.seed) for k in args.tasks.split(",") if k.strip()]
+    rows = [trace(k.strip(), args.steps, args.seed, args.close_fingers)
+            for k in args.tasks.split(",") if k.strip()]
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
