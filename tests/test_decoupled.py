@@ -178,13 +178,22 @@ def test_a_set_up_that_fails_leaves_no_shared_memory_threads_or_processes(tmp_pa
     """A worker that cannot start fails the run in one line; the run's shared memory is
     unlinked, its worker processes are gone and torch has its threads back."""
     import multiprocessing as mp
+    from multiprocessing import shared_memory
 
     from salctl.training import Trainer
     from salctl.workers import WorkerPool
 
-    def shm() -> set[str]:
-        return {p for p in os.listdir("/dev/shm") if p.startswith("psm_")}
+    # The segments this run creates, by name: other processes (a parallel test run) make their
+    # own, so the whole of /dev/shm is no measure.
+    made: list[str] = []
 
+    class Recorded(shared_memory.SharedMemory):
+        def __init__(self, name=None, create=False, size=0, **kw):
+            super().__init__(name, create, size, **kw)
+            if create:
+                made.append(self.name)
+
+    monkeypatch.setattr(shared_memory, "SharedMemory", Recorded)
     real = WorkerPool.replies
 
     def refuse(self):
@@ -196,11 +205,12 @@ def test_a_set_up_that_fails_leaves_no_shared_memory_threads_or_processes(tmp_pa
     import dataclasses
 
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, collector="decoupled", workers=2))
-    before, threads = shm(), torch.get_num_threads()
+    threads = torch.get_num_threads()
     trainer = Trainer(plan_run(cfg, "cpu"), tmp_path / "run")
     with pytest.raises(SalctlError, match="^collector worker failed: RuntimeError: no MuJoCo"):
         trainer.run()
-    assert shm() <= before
+    assert made  # the run did make its segments before it failed
+    assert not [n for n in made if os.path.exists(f"/dev/shm/{n.lstrip('/')}")]
     assert torch.get_num_threads() == threads
     assert not [c for c in mp.active_children() if c.is_alive()]
 
