@@ -185,7 +185,8 @@ def execute_run(
         if tensorboard or cfg.train.tensorboard:
             from salctl.tensorboard import TensorBoardLog
 
-            view = TensorBoardLog(tensorboard or cfg.train.tensorboard, row, trainer.env_steps)
+            view = TensorBoardLog(tensorboard or cfg.train.tensorboard, row, trainer.env_steps,
+                                  notice)
             stack.callback(view.close)
 
         # Re-adding an artifact replaces its row, and rows of removed epochs went with them.

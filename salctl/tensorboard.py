@@ -20,13 +20,19 @@ the paper's curves):
 A resumed run purges what its previous process logged after the checkpoint it resumes from
 (``purge_step``), so each step is shown once. The ``tensorboard`` package is an optional extra:
 ``pip install 'salctl[tensorboard]'``.
+
+A view never stops the run it shows: when a write to the log fails after it opened (a full disk,
+a folder removed), the log says so once through ``notice`` and is written no more, and the run
+goes on recording to the database. Only a log that cannot be opened at all stops a run before it
+starts, in one line.
 """
 
 from __future__ import annotations
 
+import contextlib
 import re
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -55,7 +61,8 @@ class TensorBoardLog:
     `salctl.db.ResultsDB.get_run` dict; ``resumed_at`` the env steps per task of the checkpoint
     the run resumes from (0: a fresh start)."""
 
-    def __init__(self, logdir: str | Path, run: Mapping[str, Any], resumed_at: int = 0):
+    def __init__(self, logdir: str | Path, run: Mapping[str, Any], resumed_at: int = 0,
+                 notice: Callable[[str], None] = print):
         from salctl.reports.names import run_label
 
         writer = _writer_class()
@@ -73,6 +80,19 @@ class TensorBoardLog:
         for key in run["tasks"]:
             self._domains.setdefault(key.split("/", 1)[0], []).append(key)
         self._per_epoch = int(run["config"]["train"]["steps_per_epoch"])
+        self._notice = notice
+        self.failed: str | None = None  # why the log stopped, once a write failed
+
+    def _write(self, what: str, fn: Callable[[], None]) -> None:
+        """Run one write; the first failure stops the log, said once (module docstring)."""
+        if self.failed is not None:
+            return
+        try:
+            fn()
+        except Exception as e:  # a view's failure is not the run's
+            self.failed = f"{type(e).__name__}: {e}"
+            self._notice(f"TensorBoard log {self.path} stopped at {what} ({self.failed}); "
+                         "the run goes on, its records are in the database")
 
     def _step(self, epoch: int) -> int:
         """Env steps per task at the end of ``epoch`` (every task steps together)."""
@@ -80,6 +100,9 @@ class TensorBoardLog:
 
     def epoch(self, rec) -> None:
         """Log one epoch's record (`salctl.records.EpochRecord`)."""
+        self._write(f"epoch {rec.epoch}", lambda: self._epoch(rec))
+
+    def _epoch(self, rec) -> None:
         w = self._w
         step = self._step(rec.epoch)
         by_task = {t.task: t for t in rec.tasks}
@@ -100,8 +123,10 @@ class TensorBoardLog:
 
     def artifact(self, epoch: int, kind: str, path: Path, meta: Mapping[str, Any]) -> None:
         """Log a file the run wrote: its clips (kind ``video``); other kinds are not shown."""
-        if kind != "video":
-            return
+        if kind == "video":
+            self._write(f"epoch {epoch}'s clip {Path(path).name}", lambda: self._clip(epoch, path, meta))
+
+    def _clip(self, epoch: int, path: Path, meta: Mapping[str, Any]) -> None:
         from tensorboard.compat.proto.summary_pb2 import Summary
 
         gif, (height, width) = _as_gif(Path(path))
@@ -112,7 +137,11 @@ class TensorBoardLog:
         self._w.flush()
 
     def close(self) -> None:
-        self._w.close()
+        if self.failed is None:
+            self._write("its close", self._w.close)
+        else:  # its writer thread still ends
+            with contextlib.suppress(Exception):
+                self._w.close()
 
 
 def _as_gif(video: Path) -> tuple[bytes, tuple[int, int]]:

@@ -164,6 +164,31 @@ def test_an_unwritable_log_folder_is_one_line(tmp_path):
         TensorBoardLog(blocker, _run_row())
 
 
+def test_a_log_that_fails_to_write_says_so_once_and_the_run_goes_on(tmp_path):
+    """A full disk under the log after it opened: one notice, then the log is written no more;
+    the epochs before the failure stay readable, and nothing raises into the run."""
+    from salctl.tensorboard import TensorBoardLog
+
+    said: list[str] = []
+    log = TensorBoardLog(tmp_path, _run_row(), notice=said.append)
+    log.epoch(_record(1, 0.1))
+    real = log._w.add_scalar
+
+    def full(tag, value, step, *a, **kw):
+        if step >= 20:
+            raise OSError(28, "No space left on device")
+        return real(tag, value, step, *a, **kw)
+
+    log._w.add_scalar = full
+    for e in (2, 3):
+        log.epoch(_record(e, 0.5))
+    log.close()
+    assert len(said) == 1 and "\n" not in said[0]
+    assert said[0].startswith(f"TensorBoard log {log.path} stopped at epoch 2 (OSError: ")
+    assert "No space left on device" in said[0] and said[0].endswith("its records are in the database")
+    assert _scalars(log.path)["success/mw/reach-v3"] == [(10, pytest.approx(0.1))]
+
+
 # ---- a real run, filmed and logged -----------------------------------------------------------
 
 
