@@ -146,7 +146,10 @@ def execute_run(
     row = db.get_run(run_id)
     if row["status"] == RunStatus.COMPLETED:
         raise RunTaken(f"run {run_id} is already completed")
-    if not db.claim_run(run_id, worker_name(), stale_after_s=stale_after_s, force=force, retry_failed=True):
+    claimed = patiently(lambda: db.claim_run(run_id, worker_name(), stale_after_s=stale_after_s,
+                                             force=force, retry_failed=True),
+                        f"run {run_id}: its claim", notice)
+    if not claimed:
         if db.get_run(run_id)["status"] == RunStatus.COMPLETED:  # finished since the read above
             raise RunTaken(f"run {run_id} is already completed")
         raise RunTaken(
@@ -178,7 +181,8 @@ def execute_run(
                 f"checkpoint; nothing was changed. `salctl runs resume {run_id} --restart` "
                 "deletes those epochs and trains it again from the start"
             )
-        removed = db.delete_epochs_after(run_id, trainer.recorded_epoch)
+        removed = patiently(lambda: db.delete_epochs_after(run_id, trainer.recorded_epoch),
+                            f"run {run_id}: the epochs after its checkpoint", notice)
         if removed:
             notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")
         view = None
@@ -234,11 +238,11 @@ def infer_ids(db: ResultsDB, run_id: str, cfg: RunConfig, device: str, run_dir: 
     from salctl.infer.auto import calibrate
 
     ids, res, path = calibrate(cfg, device, run_dir, run_id, notice)
-    db.set_alignment_ids(run_id, ids)
+    patiently(lambda: db.set_alignment_ids(run_id, ids), f"run {run_id}: its inferred IDs", notice)
     pairs = [[p.a, p.b] for p in res.pairs]
-    db.add_artifact(run_id, None, "alignment", str(path),
-                    {"method": cfg.train.infer_method, "pairs": pairs,
-                     "threshold": cfg.train.infer_threshold})
+    meta = {"method": cfg.train.infer_method, "pairs": pairs, "threshold": cfg.train.infer_threshold}
+    patiently(lambda: db.add_artifact(run_id, None, "alignment", str(path), meta),
+              f"run {run_id}: its inferred alignment", notice)
     notice(f"run {run_id}: inferred alignment ({cfg.train.infer_method}): "
            + ("; ".join("~".join(p) for p in pairs) or "no pair above the threshold"))
     return ids

@@ -595,6 +595,32 @@ def test_locked_past_busy_timeout_is_retried_then_fails_in_one_line(tmp_path, mo
         assert [e["epoch"] for e in db.run_epochs(run_id)] == [1]
 
 
+def test_a_run_claimed_while_another_writer_holds_the_lock_waits_for_it(tmp_path, monkeypatch):
+    """The claim is a write like an epoch's: a lock held past the busy timeout when a worker
+    starts is waited out, not a failed run."""
+    from salctl import launch, training
+
+    monkeypatch.setenv("SALCTL_BUSY_TIMEOUT_S", "0.2")
+
+    class Claimed(Exception):
+        pass
+
+    def stop(*_a, **_k):  # the trainer is built only once the run is claimed
+        raise Claimed("claimed")
+
+    monkeypatch.setattr(training, "Trainer", stop)
+    path = tmp_path / "r.db"
+    with ResultsDB(path) as db:
+        run_id = _create(db)
+        holder = _hold_write_lock(path, 1.0)
+        notices: list[str] = []
+        with pytest.raises(Claimed):
+            launch.execute_run(db, run_id, on_notice=notices.append)
+        holder.join()
+        assert any(n.startswith(f"run {run_id}: its claim: the database is locked") for n in notices), notices
+        assert db.get_run(run_id)["error"] == "Claimed: claimed"  # it got past the claim
+
+
 def test_create_if_absent_returns_the_run_of_the_same_config(tmp_path):
     with ResultsDB(tmp_path / "r.db") as db:
         first = _create(db, seed=3)

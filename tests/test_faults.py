@@ -5,6 +5,7 @@ run. The full campaign, with more trials of every fault, is run from the command
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -34,7 +35,7 @@ def test_nothing_written_is_lost_and_every_recovered_run_equals_a_clean_one(tmp_
                                         runs="inline"))
     bad = [r for r in rows if r["rows_lost"] or r["completed"] < r["runs"]
            or r["equal_to_clean"] < r["runs"] or r["said_why_in_one_line"] < r["failures"]]
-    assert bad == [], bad
+    assert bad == [], json.dumps(bad, indent=1)  # whole, with each trial's notes
     by = {r["fault"]: r for r in rows}
     # The faults that must stop a run did, and said why in one line; the others did not.
     assert by["full-disk"]["failures"] == 1
