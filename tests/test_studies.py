@@ -160,6 +160,19 @@ def test_ranking_puts_the_first_learner_first_and_never_learned_last():
     assert t.agrees("mw/a")
 
 
+def test_the_reachable_threshold_is_the_weakest_cells_best_seed():
+    from salctl.reports.study import render_peaks
+
+    t = StudyTable("t", "", [("Door Open", "mw/a"), ("Reach", "mw/b")], ["S", "H"], ["single", "high-fk"])
+    assert t.reachable() == (0.0, None)
+    t.peaks = {("mw/a", "S"): [1.0, 0.4], ("mw/a", "H"): [0.6, 0.9],
+               ("mw/b", "S"): [0.2, 0.7, 0.5], ("mw/b", "H"): []}  # H never evaluated mw/b
+    assert t.reachable() == (0.7, ("mw/b", "S"))
+    md = render_peaks(t)
+    assert "| `mw/b` | 0.2, 0.7, 0.5 | - |" in md
+    assert md.rstrip().endswith("0.7 (`mw/b` under S).")
+
+
 @pytest.mark.slow
 def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path):
     db = str(tmp_path / "r.db")
@@ -184,7 +197,7 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
 
     res = cli("study", "report", "table1", "--db", db, "--out", str(tmp_path / "rep"), "--json")
     assert res.code == 0, res.err
-    rows = json.loads(res.out)
+    rows = rows_json = json.loads(res.out)
     _, paper = paper_tables()
     values = {r.task: r.values for t in paper.values() for r in t.rows}
     columns = {"Single domain": "single", "FK&MW(50/50)": "50-50", "High FK": "high-fk",
@@ -193,6 +206,7 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     for r in rows:
         assert r["paper_value"] == values[r["task"]][columns[r["procedure"]]]
         assert r["seeds"] == 1 and r["value"] is not None
+        assert len(r["peak_success"]) == 1 and 0.0 <= r["peak_success"][0] <= 1.0
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()
     assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| [\d.]+ \(\d/1\) \| 6\.4 \|", md)
@@ -215,6 +229,11 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
             return [{k: v for k, v in e.items() if k != "wall_time_s"} for e in store.run_epochs(run_id)]
 
     assert rows(other, cell[0]["run_id"]) == rows(db, first["run_id"])
+    with ResultsDB(db) as store:  # a cell's peak is its run's best evaluation
+        best = max(e["tasks"]["mw/drawer-close-v3"]["success_rate"]
+                   for e in store.run_epochs(first["run_id"]))
+    assert next(r["peak_success"] for r in rows_json if r["table"] == "table4"
+                and r["procedure"] == "High FK" and r["task"] == "mw/drawer-close-v3") == [best]
 
     # Figure 7 is table1's SAL run at 50/50: the same database draws it.
     res = cli("study", "report", "fig7", "--db", db, "--out", str(tmp_path / "t"),

@@ -77,6 +77,15 @@ class StudyTable:
     """(task, header) -> (millions or None if untrained, seeds, seeds reached)."""
     paper: dict[tuple[str, str], float] = field(default_factory=dict)
     """(task, header) -> the paper's millions."""
+    peaks: dict[tuple[str, str], list[float]] = field(default_factory=dict)
+    """(task, header) -> each seed's best evaluation success, in seed order."""
+
+    def reachable(self) -> tuple[float, tuple[str, str] | None]:
+        """The highest threshold every trained cell reaches on at least one seed, and the cell
+        that sets it (None: no cell trained yet): the threshold at which no cell reads 0 for
+        want of success alone."""
+        best = [(max(v), key) for key, v in self.peaks.items() if v]
+        return min(best) if best else (0.0, None)
 
     def ranking(self, task: str, paper: bool) -> list[str]:
         """Headers ordered by who learned ``task`` first; those that never did (0) are left out."""
@@ -104,6 +113,7 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
     headers = list(dict.fromkeys(p.label for p in procs))
     paper_cols = [next(p.paper_column for p in procs if p.label == h) for h in headers]
     reach = first_reach(sel.frame, threshold)
+    peak = sel.frame.groupby(["run_id", "task"])["success_rate"].max().to_dict()
     runs_of: dict[str, list] = {h: [] for h in headers}
     for col in sel.columns:
         for r in col.runs:
@@ -120,6 +130,8 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
                 got = [reach[r.run_id, task] for r in runs if (r.run_id, task) in reach]
                 value = (sum(got) / len(got) if got else 0.0) if runs else None
                 t.ours[task, h] = (value, len(runs), len(got))
+                t.peaks[task, h] = [float(peak[r.run_id, task]) for r in sorted(runs, key=lambda r: r.seed)
+                                    if (r.run_id, task) in peak]
                 if pc is not None and task in values:
                     t.paper[task, h] = values[task][pc]
         return t
@@ -177,8 +189,23 @@ def render_md(tables: list[StudyTable]) -> str:
         agree = sum(t.agrees(task) for _, task in t.rows)
         total += ["", "", f"{agree}/{len(t.rows)}"]
         lines.append("| " + " | ".join(total) + " |")
-        parts.append("\n".join(lines) + "\n")
+        parts.append("\n".join(lines) + "\n\n" + render_peaks(t))
     return "\n".join(parts)
+
+
+def render_peaks(t: StudyTable) -> str:
+    """How close each cell came: every seed's best evaluation success, and the highest
+    threshold every cell reaches on some seed."""
+    lines = [f"Best evaluation success per seed ({t.name}):", "",
+             "| task | " + " | ".join(t.headers) + " |", "|---|" + "---|" * len(t.headers)]
+    for _, task in t.rows:
+        cells = [", ".join(f"{v:.1f}" for v in t.peaks.get((task, h), [])) or "-" for h in t.headers]
+        lines.append(f"| `{task}` | " + " | ".join(cells) + " |")
+    level, cell = t.reachable()
+    if cell is not None:
+        lines += ["", f"Highest threshold every cell reaches on at least one seed: {level:.1f} "
+                      f"(`{cell[0]}` under {cell[1]})."]
+    return "\n".join(lines) + "\n"
 
 
 def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
@@ -192,6 +219,7 @@ def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
                 rows.append({
                     "table": t.name, "task": task, "paper_task": paper_name, "procedure": h,
                     "value": value, "seeds": seeds, "seeds_reached": reached,
+                    "peak_success": t.peaks.get((task, h), []),
                     "paper_value": t.paper.get((task, h)),
                     "first_ours": first_ours[0] if first_ours else None,
                     "first_paper": first_paper[0] if first_paper else None,
