@@ -426,6 +426,51 @@ def test_matches_rliable():
     assert ours.high == pytest.approx(interval["x"][1][0], abs=0.02)
 
 
+# -- compare ---------------------------------------------------------------------------------
+
+
+def test_compare_gives_each_procedure_against_single_with_an_interval(cli, tmp_path):
+    db = str(tmp_path / "c.db")
+    with ResultsDB(db) as store:
+        for seed in range(3):  # SAL ahead of single on reach at every seed; equal on push
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {REACH: [0, 2, 4 + seed]})
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {MICRO: [seed, 1, 1]})
+            _add_run(store, "sal", "manual", "50-50", seed, 1.0,
+                     {REACH: [5, 8, 10 - seed], MICRO: [1, 1, seed]})
+        _add_run(store, "sal", "manual", "high-fk", 0, 1.0, {REACH: [9, 9, 9]}, epochs=2)
+    res = cli("report", "compare", "--db", db, "--json")
+    assert res.code == 0, res.err
+    rows = {(r["task"], r["procedure"], r["metric"]): r for r in json.loads(res.out)}
+    reach = rows[REACH, SAL, "success AUC"]
+    # Areas over 3 epochs: SAL (0.5 + 0.8 + 1.0 - 0.1 s) / 3, single (0 + 0.2 + 0.4 + 0.1 s) / 3,
+    # at s = 0, 1, 2: means 2.2 / 3 and 0.7 / 3.
+    assert reach["difference"] == pytest.approx((2.2 - 0.7) / 3)
+    assert reach["verdict"] == "higher than single" and reach["low"] > 0
+    assert (reach["seeds"], reach["single_seeds"], reach["epochs"]) == ([0, 1, 2], [0, 1, 2], 3)
+    micro = rows[MICRO, SAL, "success AUC"]  # the same areas, seed by seed reversed
+    assert micro["difference"] == pytest.approx(0.0, abs=1e-12)
+    assert micro["verdict"] == "inconclusive: the interval spans 0"
+    one = rows[REACH, HFK, "success AUC"]  # one seed, two epochs: the areas over those two
+    assert one["epochs"] == 2 and one["verdict"] == "too few seeds for an interval"
+    assert one["difference"] == pytest.approx(0.9 - 0.1)
+    assert (MICRO, HFK, "success AUC") not in rows  # High FK never trained the microwave
+    md = cli("report", "compare", "--db", db).out
+    assert f"| `{REACH}` | success AUC | 3 | {SAL} 0.733 (3) | 0.233 (3) | 0.500 [" in md
+    res = cli("report", "compare", "--db", db, "--arch", "sal")
+    assert res.code == 2 and "no run of architecture 'single' among the selected runs" in res.err
+    assert len(res.err.strip().splitlines()) == 1
+
+
+def test_return_curves_are_drawn_on_request(cli, db, tmp_path):
+    out = tmp_path / "fig"
+    res = cli("report", "curves", "--db", db, "--out", str(out), "--metric", "return", "--json")
+    assert res.code == 0, res.err
+    assert json.loads(res.out) == [str(out / f"returns_{d}.{s}") for d in ("mw", "fk", "all")
+                                   for s in ("png", "pdf")]
+    res = cli("report", "curves", "--db", db, "--metric", "reward")
+    assert res.code == 2 and "unknown metric 'reward'; valid metrics: success, return" in res.err
+
+
 # -- curves ----------------------------------------------------------------------------------
 
 

@@ -15,6 +15,7 @@ RUNS_OPTION = typer.Option(None, "--runs", help="Only these run ids (comma-separ
 ARCH_OPTION = typer.Option(None, "--arch", help="Only runs of these architectures (comma-separated).")
 ALIGNMENT_OPTION = typer.Option(None, "--alignment", help="Only runs with these alignments (comma-separated).")
 RATIO_OPTION = typer.Option(None, "--ratio", help="Only runs with these data ratios (comma-separated).")
+CURVE_METRICS = {"success": "success_rate", "return": "mean_return"}
 
 
 @app.command("tables")
@@ -53,24 +54,62 @@ def curves(
     db: str = DB_OPTION,
     out: Path = typer.Option(Path("figures"), "--out", help="Directory for curves_<mw|fk|all>.png and .pdf."),
     band: str = typer.Option("range", "--band", help="Shaded band: range (min-max over seeds, as the paper) or ci (95% stratified-bootstrap interval)."),
+    metric: str = typer.Option("success", "--metric", help="success (curves_<domain>) or return (returns_<domain>: the mean return, which shows learning before any success)."),
     runs: str | None = RUNS_OPTION,
     arch: str | None = ARCH_OPTION,
     alignment: str | None = ALIGNMENT_OPTION,
     ratio: str | None = RATIO_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print the written paths as a JSON list."),
 ) -> None:
-    """Mean success over tasks against env steps per task, one line per procedure: one figure
-    per domain and one for both, PNG and PDF at paper column width (3.3 in)."""
+    """Mean success (or return) over tasks against env steps per task, one line per procedure:
+    one figure per domain and one for all, PNG and PDF at paper column width (3.3 in)."""
     from salctl.errors import SalctlError
     from salctl.reports.curves import BANDS, plot_curves
     from salctl.reports.tables import select
 
     if band not in BANDS:
         raise SalctlError(f"unknown band {band!r}; valid bands: {', '.join(BANDS)}")
+    if metric not in CURVE_METRICS:
+        raise SalctlError(f"unknown metric {metric!r}; valid metrics: {', '.join(CURVE_METRICS)}")
     sel = select(db, runs=runs, arch=arch, alignment=alignment, ratio=ratio)
-    paths = plot_curves(sel, out, band)
+    paths = plot_curves(sel, out, band, CURVE_METRICS[metric])
     if json_out:
         print_json([str(p) for p in paths])
         return
     for p in paths:
         typer.echo(str(p))
+
+
+@app.command("compare")
+def compare(
+    db: str = DB_OPTION,
+    baseline: str = typer.Option("single", "--baseline", help="The architecture every other procedure is compared with."),
+    runs: str | None = RUNS_OPTION,
+    arch: str | None = ARCH_OPTION,
+    alignment: str | None = ALIGNMENT_OPTION,
+    ratio: str | None = RATIO_OPTION,
+    json_out: bool = typer.Option(False, "--json", help="Print the comparisons as JSON."),
+) -> None:
+    """Every procedure against the single-domain learner, task by task: the areas under the
+    success and return curves (mean over evaluations, over the epochs every compared run has),
+    procedure minus baseline, with a 95% bootstrap interval over seeds and whether it lies
+    above or below 0."""
+    import dataclasses
+
+    from salctl.errors import SalctlError
+    from salctl.reports.findings import compare as compare_runs
+    from salctl.reports.findings import render_compare_md
+    from salctl.reports.tables import select
+
+    sel = select(db, runs=runs, arch=arch, alignment=alignment, ratio=ratio)
+    if not any(c.arch == baseline for c in sel.columns):
+        raise SalctlError(f"no run of architecture {baseline!r} among the selected runs of {db}: "
+                          "nothing to compare with")
+    rows = compare_runs(sel, baseline)
+    if not rows:
+        raise SalctlError(f"no task of the selected runs of {db} was trained both by {baseline} "
+                          "and by another procedure")
+    if json_out:
+        print_json([dataclasses.asdict(r) for r in rows])
+        return
+    typer.echo(render_compare_md(rows, baseline), nl=False)

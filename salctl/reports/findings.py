@@ -11,6 +11,9 @@ each procedure's seeds with replacement, apart (the runs of two procedures are n
 agrees with the paper when the interval lies on the paper's side of zero, goes against it on
 the other side, and is inconclusive when it spans zero; with fewer than two seeds on either
 side there is no interval.
+
+`compare` asks the same of any runs, with no claim to test: every procedure against the
+single-domain learner, task by task (``salctl report compare``).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CLAIMS", "METRICS", "Claim", "Finding", "findings", "render_md"]
+__all__ = ["CLAIMS", "METRICS", "Claim", "Comparison", "Finding", "compare", "findings", "render_md"]
 
 METRICS = {"success_rate": "success AUC", "mean_return": "return AUC"}
 REPS = 4000
@@ -139,7 +142,8 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
 def _f(v: float | None, metric: str) -> str:
     if v is None:
         return "-"
-    return f"{v:.3f}" if metric == "success AUC" else f"{v:.0f}"
+    text = f"{v:.3f}" if metric == "success AUC" else f"{v:.0f}"
+    return text.lstrip("-") if float(text) == 0 else text  # no "-0"
 
 
 def render_md(rows: list[Finding]) -> str:
@@ -160,3 +164,74 @@ def render_md(rows: list[Finding]) -> str:
 
 def to_dicts(rows: list[Finding]) -> list[dict[str, Any]]:
     return [asdict(r) for r in rows]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One procedure against the single-domain learner on one task, by one metric."""
+
+    task: str
+    metric: str
+    epochs: int
+    """The areas are over epochs 1..epochs, the ones every compared run has."""
+    procedure: str
+    seeds: list[int]
+    single_seeds: list[int]
+    mean: float
+    single_mean: float
+    difference: float
+    low: float | None
+    high: float | None
+    verdict: str
+
+
+def compare(sel, baseline: str = "single") -> list[Comparison]:
+    """Every procedure of ``sel`` (`salctl.reports.tables.Selection`) against the procedure of
+    architecture ``baseline`` on each task both trained: the areas under its success and return
+    curves (module docstring), procedure minus baseline, with a 95% bootstrap interval over
+    seeds. Tasks no baseline run trained are left out."""
+    frame = sel.frame
+    base = [c for c in sel.columns if c.arch == baseline]
+    out = []
+    for task in sel.tasks:
+        singles = [r for c in base for r in c.runs_with(task)]
+        if not singles:
+            continue
+        for col in sel.columns:
+            mine = col.runs_with(task) if col.arch != baseline else []
+            if not mine:
+                continue
+            runs = {r.run_id: ("treated", r.seed) for r in mine}
+            runs.update({r.run_id: ("single", r.seed) for r in singles})
+            last = frame[frame["run_id"].isin(list(runs)) & (frame["task"] == task)]
+            upto = int(last.groupby("run_id")["epoch"].max().min())
+            for metric, name in METRICS.items():
+                t = _scores(frame, runs, {"treated"}, [task], metric, upto)
+                c = _scores(frame, runs, {"single"}, [task], metric, upto)
+                tv, cv = np.array(list(t.values())), np.array(list(c.values()))
+                low = high = None
+                if tv.size < 2 or cv.size < 2:
+                    verdict = "too few seeds for an interval"
+                else:
+                    low, high = _interval(tv, cv)
+                    verdict = (f"higher than {baseline}" if low > 0 else f"lower than {baseline}"
+                               if high < 0 else "inconclusive: the interval spans 0")
+                out.append(Comparison(task, name, upto, col.label, sorted(t), sorted(c),
+                                      float(tv.mean()), float(cv.mean()),
+                                      float(tv.mean() - cv.mean()), low, high, verdict))
+    return out
+
+
+def render_compare_md(rows: list[Comparison], baseline: str = "single") -> str:
+    """The comparisons as one Markdown table."""
+    lines = [
+        f"| task | metric | epochs | procedure (seeds) | {baseline} (seeds) | difference [95% CI] | verdict |",
+        "|---|---|---:|---|---|---|---|",
+    ]
+    for r in rows:
+        ci = "" if r.low is None else f" [{_f(r.low, r.metric)}, {_f(r.high, r.metric)}]"
+        lines.append(
+            f"| `{r.task}` | {r.metric} | {r.epochs} | {r.procedure} {_f(r.mean, r.metric)} "
+            f"({len(r.seeds)}) | {_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | "
+            f"{_f(r.difference, r.metric)}{ci} | {r.verdict} |")
+    return "\n".join(lines) + "\n"
