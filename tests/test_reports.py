@@ -497,6 +497,20 @@ def test_curves_images(cli, db, tmp_path, band):
     _check_images(paths)
 
 
+def test_a_legend_says_shared_settings_once_and_wraps_long_labels():
+    from salctl.reports.curves import LEGEND_WIDTH, legend_labels
+
+    names, shared = legend_labels(["FE&FK&MW(33.3/33.3/33.3), train.epochs=10, sac.tau=0.01",
+                                   "Single domain, train.epochs=10, sac.tau=0.01"])
+    assert names == ["FE&FK&MW(33.3/33.3/33.3)", "Single domain"]
+    assert shared == "train.epochs=10, sac.tau=0.01"
+    names, shared = legend_labels(["Single domain, sac.batch_size=256", "High FK"])
+    assert names == ["Single domain, sac.batch_size=256", "High FK"] and shared == ""
+    (long,), shared = legend_labels(["pad-max / unique / 50-50, " + ", ".join(f"train.f{i}={i}" for i in range(9))])
+    assert shared == "" and max(len(line) for line in long.splitlines()) <= LEGEND_WIDTH
+    assert long.replace("\n", " ").startswith("pad-max / unique / 50-50, train.f0=0")
+
+
 def test_curve_values(db):
     from salctl.reports.curves import curves
     from salctl.reports.tables import select

@@ -11,6 +11,7 @@ paper) or the 95% stratified-bootstrap interval of the mean over (run, task) sco
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +30,8 @@ return curves that show learning before any success."""
 FIG_SIZE_IN = (3.3, 2.4)
 """One column of a two-column paper."""
 FONT_PT = 8
+LEGEND_WIDTH = 40
+"""Characters per legend line: a label longer than this wraps."""
 CI_REPS = 1000
 
 
@@ -101,6 +104,17 @@ def _steps_label(x: float, _pos: int) -> str:
     return f"{x:g}"
 
 
+def legend_labels(labels: list[str]) -> tuple[list[str], str]:
+    """Column labels as a legend at column width shows them: the settings every line shares
+    (a label's ``, ``-separated parts after its name) said once, and each label wrapped to
+    `LEGEND_WIDTH` characters. Returns the labels and the shared settings ("" if none)."""
+    parts = [label.split(", ") for label in labels]
+    common = set.intersection(*(set(p[1:]) for p in parts)) if len(parts) > 1 else set()
+    names = [", ".join(q for j, q in enumerate(p) if j == 0 or q not in common) for p in parts]
+    shared = ", ".join(q for q in parts[0][1:] if q in common) if parts else ""
+    return [textwrap.fill(n, LEGEND_WIDTH) for n in names], shared
+
+
 def _figure(lines: list[Curve], title: str, band: str, metric: str = "success_rate"):
     import matplotlib
 
@@ -109,10 +123,11 @@ def _figure(lines: list[Curve], title: str, band: str, metric: str = "success_ra
     import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=FIG_SIZE_IN)
-    for i, c in enumerate(lines):
+    names, shared = legend_labels([c.label for c in lines])
+    for i, (c, name) in enumerate(zip(lines, names, strict=True)):
         color = f"C{i % 10}"
         ax.plot(c.env_steps, c.mean, color=color, lw=1.2, marker="o" if len(c.epochs) < 3 else None,
-                ms=3, label=c.label)
+                ms=3, label=name)
         ax.fill_between(c.env_steps, c.low, c.high, color=color, alpha=0.2, lw=0)
     ax.set_xlabel("env steps per task")
     ax.set_ylabel(METRICS[metric][1])
@@ -122,7 +137,8 @@ def _figure(lines: list[Curve], title: str, band: str, metric: str = "success_ra
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_steps_label))
     ax.grid(alpha=0.3, lw=0.5)
     shade = "min-max over seeds" if band == "range" else "95% bootstrap CI"
-    ax.legend(title=f"shaded: {shade}", loc="best", frameon=False)
+    head = f"shaded: {shade}" + (f"\nall: {textwrap.fill(shared, LEGEND_WIDTH)}" if shared else "")
+    ax.legend(title=head, loc="best", frameon=False)
     fig.tight_layout()
     return fig
 
