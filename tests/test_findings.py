@@ -75,3 +75,21 @@ def test_areas_cover_only_the_epochs_every_compared_run_has():
     rows = findings(*_sel(curves), TASKS)
     dc = _by(rows, "drawer-close-high-fk")
     assert dc.epochs == 2 and dc.difference == 0.0
+
+
+def test_no_success_on_either_side_is_equal_not_inconclusive():
+    # The kitchen at CPU scale: every seed of both procedures at 0; the interval [0, 0] is no
+    # evidence either way, and the verdict must say the sides are equal.
+    zero = {"fk/slide-cabinet": [0.0, 0.0, 0.0]}
+    curves = {("single-fk", s): zero for s in range(3)}
+    curves |= {("high-mw", s): zero for s in range(3)}
+    # Beside it, equal means but different seeds: still inconclusive.
+    curves |= {("single-mw", s): {"mw/drawer-close-v3": [0.1 * s, 0.0, 0.0]} for s in range(3)}
+    curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.1 * (2 - s), 0.0, 0.0],
+                                "fk/slide-cabinet": [0.0, 0.0, 0.0]} for s in range(3)}
+    rows = findings(*_sel(curves), TASKS)
+    sc = _by(rows, "slide-cabinet-high-mw")
+    assert sc.verdict.startswith("equal") and (sc.low, sc.high, sc.difference) == (0.0, 0.0, 0.0)
+    md = render_md([sc])
+    assert "| 0.000 | equal" in md and "[" not in md.split("|")[-3]
+    assert _by(rows, "drawer-close-high-fk").verdict == "inconclusive: the interval spans 0"

@@ -10,7 +10,8 @@ scores over seeds, treated minus single, with a 95% percentile bootstrap interva
 each procedure's seeds with replacement, apart (the runs of two procedures are not paired). It
 agrees with the paper when the interval lies on the paper's side of zero, goes against it on
 the other side, and is inconclusive when it spans zero; with fewer than two seeds on either
-side there is no interval.
+side there is no interval, and where both sides score the same on every seed (no success on
+either, say) the verdict says they are equal.
 
 `compare` asks the same of any runs, with no claim to test: every procedure against the
 single-domain learner, task by task (``salctl report compare``).
@@ -99,6 +100,22 @@ def _interval(t: np.ndarray, c: np.ndarray, seed: int = 0) -> tuple[float, float
     return float(low), float(high)
 
 
+EQUAL = "equal: every seed of both sides scores the same"
+
+
+def _judge(t: np.ndarray, c: np.ndarray) -> tuple[float | None, float | None, int | None, str | None]:
+    """The interval of ``t`` minus ``c`` and which side of zero it lies on (+1 above, -1
+    below, 0 spanning), or a verdict in words where no interval can be judged: too few seeds,
+    or both sides the same number on every seed (no success on either side, say), where a
+    zero-width interval is no evidence either way."""
+    if t.size < 2 or c.size < 2:
+        return None, None, None, "too few seeds for an interval"
+    if np.all(t == t[0]) and np.all(c == t[0]):
+        return 0.0, 0.0, None, EQUAL
+    low, high = _interval(t, c)
+    return low, high, int(low > 0) - int(high < 0), None
+
+
 def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
              claims: tuple[Claim, ...] = CLAIMS) -> list[Finding]:
     """Every claim, by each metric, on the runs of ``sel`` (`salctl.reports.tables.Selection`);
@@ -125,13 +142,12 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
             low = high = None
             if not t.size or not c.size:
                 verdict = "no finished run of " + (claim.treated if not t.size else "single") + " yet"
-            elif t.size < 2 or c.size < 2:
-                verdict = "too few seeds for an interval"
             else:
-                low, high = _interval(t, c)
-                side = claim.sign * (low > 0) - claim.sign * (high < 0)
-                verdict = ("agrees with the paper" if side > 0 else "against the paper" if side < 0
-                           else "inconclusive: the interval spans 0")
+                low, high, side, verdict = _judge(t, c)
+                if verdict is None:
+                    side *= claim.sign
+                    verdict = ("agrees with the paper" if side > 0 else "against the paper" if side < 0
+                               else "inconclusive: the interval spans 0")
             out.append(Finding(
                 claim.claim, claim.source, name, tasks, upto, claim.treated, sorted(treated), sorted(single),
                 float(t.mean()) if t.size else None, float(c.mean()) if c.size else None,
@@ -146,6 +162,12 @@ def _f(v: float | None, metric: str) -> str:
     return text.lstrip("-") if float(text) == 0 else text  # no "-0"
 
 
+def _difference(r: Finding | Comparison) -> str:
+    """The difference cell of a Markdown row: the difference and its interval, if any."""
+    ci = "" if r.low is None or r.verdict == EQUAL else f" [{_f(r.low, r.metric)}, {_f(r.high, r.metric)}]"
+    return _f(r.difference, r.metric) + ci
+
+
 def render_md(rows: list[Finding]) -> str:
     """The findings as one Markdown table."""
     lines = [
@@ -153,12 +175,10 @@ def render_md(rows: list[Finding]) -> str:
         "|---|---|---|---:|---|---|---|---|",
     ]
     for r in rows:
-        ci = "" if r.low is None else f" [{_f(r.low, r.metric)}, {_f(r.high, r.metric)}]"
         lines.append(
             f"| {r.claim} ({r.source}) | {r.metric} | {', '.join(r.tasks)} | {r.epochs} | "
             f"{r.treated} {_f(r.treated_mean, r.metric)} ({len(r.treated_seeds)}) | "
-            f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | "
-            f"{_f(r.difference, r.metric)}{ci} | {r.verdict} |")
+            f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | {_difference(r)} | {r.verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -209,13 +229,10 @@ def compare(sel, baseline: str = "single") -> list[Comparison]:
                 t = _scores(frame, runs, {"treated"}, [task], metric, upto)
                 c = _scores(frame, runs, {"single"}, [task], metric, upto)
                 tv, cv = np.array(list(t.values())), np.array(list(c.values()))
-                low = high = None
-                if tv.size < 2 or cv.size < 2:
-                    verdict = "too few seeds for an interval"
-                else:
-                    low, high = _interval(tv, cv)
-                    verdict = (f"higher than {baseline}" if low > 0 else f"lower than {baseline}"
-                               if high < 0 else "inconclusive: the interval spans 0")
+                low, high, side, verdict = _judge(tv, cv)
+                if verdict is None:
+                    verdict = (f"higher than {baseline}" if side > 0 else f"lower than {baseline}"
+                               if side < 0 else "inconclusive: the interval spans 0")
                 out.append(Comparison(task, name, upto, col.label, sorted(t), sorted(c),
                                       float(tv.mean()), float(cv.mean()),
                                       float(tv.mean() - cv.mean()), low, high, verdict))
@@ -229,9 +246,8 @@ def render_compare_md(rows: list[Comparison], baseline: str = "single") -> str:
         "|---|---|---:|---|---|---|---|",
     ]
     for r in rows:
-        ci = "" if r.low is None else f" [{_f(r.low, r.metric)}, {_f(r.high, r.metric)}]"
         lines.append(
             f"| `{r.task}` | {r.metric} | {r.epochs} | {r.procedure} {_f(r.mean, r.metric)} "
             f"({len(r.seeds)}) | {_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | "
-            f"{_f(r.difference, r.metric)}{ci} | {r.verdict} |")
+            f"{_difference(r)} | {r.verdict} |")
     return "\n".join(lines) + "\n"
