@@ -566,3 +566,38 @@ def test_a_curve_point_needs_every_task_of_its_seed(tmp_path):
     assert list(c.epochs) == [1, 2] and list(c.mean) == [0.0, 0.0]
     (c,) = curves(select(path), [REACH], "range", "mean_return")
     assert list(c.epochs) == [1, 2, 3]
+
+
+def test_the_task_grid_draws_each_task_alone_with_a_color_per_procedure(cli, tmp_path):
+    import matplotlib.colors
+
+    from salctl.reports.curves import task_grid
+    from salctl.reports.tables import select
+
+    db = str(tmp_path / "g.db")
+    with ResultsDB(db) as store:
+        for seed in range(2):
+            # successes of 10 episodes per epoch
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {REACH: [1, 2, 3 + seed]})
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {MICRO: [0, 0, 0]})
+            _add_run(store, "sal", "manual", "high-fk", seed, 1.0, {REACH: [5, 6, 7]})  # no kitchen
+    fig = task_grid(select(db))
+    grid = {(ax.get_subplotspec().rowspan.start, ax.get_title() or None): ax for ax in fig.axes}
+    columns = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert sorted(columns) == sorted([REACH, MICRO]) and len(fig.axes) == 4  # success, return
+    reach = next(ax for (row, title), ax in grid.items() if title == REACH)
+    micro = next(ax for (row, title), ax in grid.items() if title == MICRO)
+    assert [ln.get_label() for ln in reach.lines] == ["Single domain", "High FK"]
+    assert [ln.get_label() for ln in micro.lines] == ["Single domain"]  # High FK never trained it
+    # Single domain's line keeps its color from column to column; each line is its own task's
+    # mean over seeds, not a mean over the figure's tasks.
+    assert matplotlib.colors.same_color(reach.lines[0].get_color(), micro.lines[0].get_color())
+    assert list(reach.lines[0].get_ydata()) == pytest.approx([0.1, 0.2, 0.35])
+    assert list(micro.lines[0].get_ydata()) == [0.0, 0.0, 0.0]
+    returns = [ax for ax in fig.axes if ax.get_subplotspec().rowspan.start == 1]
+    assert {ax.get_ylabel() for ax in returns} == {"mean return", ""}
+    out = tmp_path / "fig"
+    res = cli("report", "curves", "--db", db, "--out", str(out), "--per-task", "--json")
+    assert res.code == 0, res.err
+    assert json.loads(res.out)[-2:] == [str(out / "tasks.png"), str(out / "tasks.pdf")]
+    assert (out / "tasks.pdf").read_bytes().startswith(b"%PDF")

@@ -211,7 +211,7 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     md = (tmp_path / "rep" / "table4.md").read_text()
     assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| [\d.]+ \(\d/1\) \| 6\.4 \|", md)
     # Success and return curves of every procedure, and the findings (one seed: no interval).
-    for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all"):
+    for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all", "tasks"):
         assert (tmp_path / "rep" / f"{name}.png").stat().st_size > 0
     found = json.loads((tmp_path / "rep" / "findings.json").read_text())
     assert len(found) == 8 and {f["verdict"] for f in found} == {"too few seeds for an interval"}

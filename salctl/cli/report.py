@@ -55,6 +55,7 @@ def curves(
     out: Path = typer.Option(Path("figures"), "--out", help="Directory for curves_<mw|fk|all>.png and .pdf."),
     band: str = typer.Option("range", "--band", help="Shaded band: range (min-max over seeds, as the paper) or ci (95% stratified-bootstrap interval)."),
     metric: str = typer.Option("success", "--metric", help="success (curves_<domain>) or return (returns_<domain>: the mean return, which shows learning before any success)."),
+    per_task: bool = typer.Option(False, "--per-task", help="Also tasks.png/.pdf: one column per task, its success curve above its return curve."),
     runs: str | None = RUNS_OPTION,
     arch: str | None = ARCH_OPTION,
     alignment: str | None = ALIGNMENT_OPTION,
@@ -64,7 +65,7 @@ def curves(
     """Mean success (or return) over tasks against env steps per task, one line per procedure:
     one figure per domain and one for all, PNG and PDF at paper column width (3.3 in)."""
     from salctl.errors import SalctlError
-    from salctl.reports.curves import BANDS, plot_curves
+    from salctl.reports.curves import BANDS, plot_curves, plot_task_grid
     from salctl.reports.tables import select
 
     if band not in BANDS:
@@ -73,6 +74,8 @@ def curves(
         raise SalctlError(f"unknown metric {metric!r}; valid metrics: {', '.join(CURVE_METRICS)}")
     sel = select(db, runs=runs, arch=arch, alignment=alignment, ratio=ratio)
     paths = plot_curves(sel, out, band, CURVE_METRICS[metric])
+    if per_task:
+        paths += plot_task_grid(sel, out, band)
     if json_out:
         print_json([str(p) for p in paths])
         return

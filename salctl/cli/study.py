@@ -278,7 +278,7 @@ def report(
         return
     sel = select(db, runs=finished)
     rs.relabel(sel, labels)
-    from salctl.reports.curves import plot_curves
+    from salctl.reports.curves import plot_curves, plot_task_grid
 
     if study.report == "tables":
         from salctl.reports import findings as rf
@@ -291,6 +291,7 @@ def report(
         (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2) + "\n")
         written += [out / "findings.md", out / "findings.json"]
         written += plot_curves(sel, out, "range") + plot_curves(sel, out, "range", "mean_return")
+        written += plot_task_grid(sel, out, "range")
         if json_out:
             typer.echo(rs.to_json(tables), nl=False)
             return
@@ -300,7 +301,7 @@ def report(
         console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
         return
 
-    paths = plot_curves(sel, out, "range")
+    paths = plot_curves(sel, out, "range") + plot_task_grid(sel, out, "range")
     success = build_tables(sel, threshold)["success"]
     path = out / "success.md"
     path.write_text(render(success, "md"))

@@ -7,6 +7,7 @@ and seeds of the procedure at each epoch), so procedures trained on different nu
 share a scale. A seed's curve is its mean success over the figure's tasks at each evaluation;
 the line is the mean over seeds, the band either the min-max over seeds (``range``, as the
 paper) or the 95% stratified-bootstrap interval of the mean over (run, task) scores (``ci``).
+`plot_task_grid` draws every task on its own, success above return, in one figure.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
 from salctl.reports.tables import Column, Selection
 
-__all__ = ["BANDS", "METRICS", "Curve", "curves", "plot_curves"]
+__all__ = ["BANDS", "METRICS", "Curve", "curves", "plot_curves", "plot_task_grid", "task_grid"]
 
 BANDS = ("range", "ci")
 METRICS = {"success_rate": ("curves", "mean success rate"), "mean_return": ("returns", "mean return")}
@@ -33,6 +34,11 @@ FONT_PT = 8
 LEGEND_WIDTH = 40
 """Characters per legend line: a label longer than this wraps."""
 CI_REPS = 1000
+STYLE = {
+    "font.size": FONT_PT, "axes.titlesize": FONT_PT, "axes.labelsize": FONT_PT,
+    "xtick.labelsize": 7, "ytick.labelsize": 7, "legend.fontsize": 7,
+    "legend.title_fontsize": 7, "pdf.fonttype": 42,
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -115,32 +121,101 @@ def legend_labels(labels: list[str]) -> tuple[list[str], str]:
     return [textwrap.fill(n, LEGEND_WIDTH) for n in names], shared
 
 
+def _draw(ax, lines: list[Curve], names: list[str], colors: list[str], metric: str) -> None:
+    """The lines of one panel, each with its band, on the axes ``ax``."""
+    import matplotlib.ticker
+
+    for c, name, color in zip(lines, names, colors, strict=True):
+        ax.plot(c.env_steps, c.mean, color=color, lw=1.2, marker="o" if len(c.epochs) < 3 else None,
+                ms=3, label=name)
+        ax.fill_between(c.env_steps, c.low, c.high, color=color, alpha=0.2, lw=0)
+    if metric == "success_rate":
+        ax.set_ylim(-0.02, 1.02)
+    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_steps_label))
+    ax.grid(alpha=0.3, lw=0.5)
+
+
+def _legend_title(band: str, shared: str, wrap: bool = True) -> str:
+    """What the band shows and the settings every line shares, on lines of `LEGEND_WIDTH`
+    (``wrap``) or on one line."""
+    shade = "min-max over seeds" if band == "range" else "95% bootstrap CI"
+    if not shared:
+        return f"shaded: {shade}"
+    return f"shaded: {shade}\nall: {textwrap.fill(shared, LEGEND_WIDTH)}" if wrap else f"shaded: {shade}; all: {shared}"
+
+
 def _figure(lines: list[Curve], title: str, band: str, metric: str = "success_rate"):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=FIG_SIZE_IN)
     names, shared = legend_labels([c.label for c in lines])
-    for i, (c, name) in enumerate(zip(lines, names, strict=True)):
-        color = f"C{i % 10}"
-        ax.plot(c.env_steps, c.mean, color=color, lw=1.2, marker="o" if len(c.epochs) < 3 else None,
-                ms=3, label=name)
-        ax.fill_between(c.env_steps, c.low, c.high, color=color, alpha=0.2, lw=0)
+    _draw(ax, lines, names, [f"C{i % 10}" for i in range(len(lines))], metric)
     ax.set_xlabel("env steps per task")
     ax.set_ylabel(METRICS[metric][1])
-    if metric == "success_rate":
-        ax.set_ylim(-0.02, 1.02)
     ax.set_title(title)
-    ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_steps_label))
-    ax.grid(alpha=0.3, lw=0.5)
-    shade = "min-max over seeds" if band == "range" else "95% bootstrap CI"
-    head = f"shaded: {shade}" + (f"\nall: {textwrap.fill(shared, LEGEND_WIDTH)}" if shared else "")
-    ax.legend(title=head, loc="best", frameon=False)
+    ax.legend(title=_legend_title(band, shared), loc="best", frameon=False)
     fig.tight_layout()
     return fig
+
+
+PANEL_IN = (2.2, 1.8)
+"""One panel of the per-task grid."""
+
+
+def task_grid(sel: Selection, band: str = "range"):
+    """The per-task figure: one column per task of the runs, the success curve above the return
+    curve, one line per procedure that trained the task; a procedure keeps its color in every
+    panel, so that a claim about one task reads off its own column."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    tasks = list(sel.tasks)
+    if not tasks:
+        raise SalctlError("no task rows among the selected runs: nothing to draw")
+    labels = [c.label for c in sel.columns]
+    names, shared = legend_labels(labels)
+    color = {label: f"C{i % 10}" for i, label in enumerate(labels)}
+    name = dict(zip(labels, names, strict=True))
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(len(METRICS), len(tasks), squeeze=False, sharex="col",
+                                 figsize=(PANEL_IN[0] * len(tasks), PANEL_IN[1] * len(METRICS) + 0.6))
+        for j, task in enumerate(tasks):
+            for i, metric in enumerate(METRICS):
+                lines = curves(sel, [task], band, metric)
+                ax = axes[i][j]
+                _draw(ax, lines, [name[c.label] for c in lines], [color[c.label] for c in lines], metric)
+                if i == 0:
+                    ax.set_title(task)
+                if i == len(METRICS) - 1:
+                    ax.set_xlabel("env steps per task")
+                if j == 0:
+                    ax.set_ylabel(METRICS[metric][1])
+        handles = [Line2D([], [], color=color[lb], lw=1.2) for lb in labels]
+        fig.legend(handles, names, title=_legend_title(band, shared, wrap=False),
+                   loc="lower center", ncol=min(len(labels), 5), frameon=False)
+        fig.tight_layout(rect=(0, 0.12, 1, 1))
+    return fig
+
+
+def plot_task_grid(sel: Selection, out: Path, band: str = "range") -> list[Path]:
+    """Write `task_grid` as ``tasks.png`` and ``.pdf`` under ``out``; returns the paths."""
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    fig = task_grid(sel, band)
+    paths = []
+    for suffix in ("png", "pdf"):
+        path = out / f"tasks.{suffix}"
+        fig.savefig(path, dpi=200)
+        paths.append(path)
+    plt.close(fig)
+    return paths
 
 
 def plot_curves(sel: Selection, out: Path, band: str = "range",
@@ -161,12 +236,7 @@ def plot_curves(sel: Selection, out: Path, band: str = "range",
     if len(figures) > 1:
         figures.append(("all", list(sel.tasks), " + ".join(title for _, _, title in figures)))
     paths: list[Path] = []
-    style = {
-        "font.size": FONT_PT, "axes.titlesize": FONT_PT, "axes.labelsize": FONT_PT,
-        "xtick.labelsize": 7, "ytick.labelsize": 7, "legend.fontsize": 7,
-        "legend.title_fontsize": 7, "pdf.fonttype": 42,
-    }  # fmt: skip
-    with plt.rc_context(style):
+    with plt.rc_context(STYLE):
         for name, tasks, title in figures:
             lines = curves(sel, tasks, band, metric)
             count = f"{len(tasks)} task{'s' if len(tasks) != 1 else ''}"
