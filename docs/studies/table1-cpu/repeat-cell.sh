@@ -4,14 +4,14 @@
 # the same configuration in this folder's results.db. Runs are deterministic on a CPU, so they
 # are the same. Usage: repeat-cell.sh [PROCEDURE] [SEED]   (default: single-mw 0; procedures:
 # single-mw, single-fk, 50-50, high-fk, high-mw). SCALE and DB override the scale (cpu) and the
-# database compared with (this folder's results.db).
+# database compared with (this folder's results.db); WORK keeps the fresh run in a folder of your choice.
 set -euo pipefail
 proc=${1:-single-mw}
 seed=${2:-0}
 here=$(cd "$(dirname "$0")" && pwd)
 scale=${SCALE:-cpu}
 db=${DB:-$here/results.db}
-work=$(mktemp -d)
+work=${WORK:-$(mktemp -d)}
 # The study ran two runs at once on two cores, one torch thread each: the same thread count
 # gives the same floating-point sums.
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MKL_NUM_THREADS=${MKL_NUM_THREADS:-1}
