@@ -132,6 +132,9 @@ class TensorBoardLog:
         gif, (height, width) = _as_gif(Path(path))
         image = Summary.Image(height=height, width=width, colorspace=3, encoded_image_string=gif)
         tag = f"video/{meta.get('domain', Path(path).stem)}"
+        # SummaryWriter's public add_image encodes one PNG frame and add_video needs moviepy; an
+        # animated GIF goes in as an image summary through the writer's own event file (one
+        # file per run, which TensorBoard reads back whole).
         self._w._get_file_writer().add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]),
                                                self._step(epoch))
         self._w.flush()
