@@ -289,7 +289,11 @@ def report(
                             list(sel.tasks))
         (out / "findings.md").write_text(rf.render_md(found))
         (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2) + "\n")
-        written += [out / "findings.md", out / "findings.json"]
+        # Beside the paper's claims, every procedure against single on each task by itself.
+        per_task = rf.compare(sel)
+        (out / "compare.md").write_text(rf.render_compare_md(per_task))
+        (out / "compare.json").write_text(json.dumps(rf.to_dicts(per_task), indent=2) + "\n")
+        written += [out / "findings.md", out / "findings.json", out / "compare.md", out / "compare.json"]
         written += plot_curves(sel, out, "range") + plot_curves(sel, out, "range", "mean_return")
         written += plot_task_grid(sel, out, "range")
         if json_out:
@@ -297,7 +301,8 @@ def report(
             return
         header = f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n\n"
         typer.echo(header + rs.render_md(tables) + "\nFindings (areas under the learning curves, "
-                   "treated minus single):\n\n" + rf.render_md(found), nl=False)
+                   "treated minus single):\n\n" + rf.render_md(found) + "\nEach task by itself "
+                   "(procedure minus single):\n\n" + rf.render_compare_md(per_task), nl=False)
         console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
         return
 

@@ -182,7 +182,7 @@ def render_md(rows: list[Finding]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def to_dicts(rows: list[Finding]) -> list[dict[str, Any]]:
+def to_dicts(rows: list[Finding] | list[Comparison]) -> list[dict[str, Any]]:
     return [asdict(r) for r in rows]
 
 
