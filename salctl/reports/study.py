@@ -102,6 +102,10 @@ class StudyTable:
         return ours[:1] == theirs[:1]
 
 
+PAPER_THRESHOLD = 0.9
+"""The success rate the paper's Tables 1, 4 and 5 count samples up to."""
+
+
 def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) -> list[StudyTable]:
     """Table 1 (every task), then one table per domain (4: Meta-World, 5: the kitchen), of the
     selection ``sel`` (`salctl.reports.selection.select` over the study's runs) whose runs
@@ -136,9 +140,11 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
                     t.paper[task, h] = values[task][pc]
         return t
 
+    # The paper's values are at 90%: a table at another threshold says so in its title.
+    paper_at = "" if threshold == PAPER_THRESHOLD else f", ours at {pct} where the paper's are at 90%"
     what = (f"millions of the task's samples consumed by gradient updates up to its first "
             f"evaluation with success >= {pct} (ours: mean over the seeds that reached it, n/N; "
-            f"0 where none did), the paper's value beside each")
+            f"0 where none did), the paper's value beside each{paper_at}")
     out = []
     every = [(f"{row.paper} ({pt.domain.upper()})", row.task)
              for pt in paper.values() for row in pt.rows if row.task in trained]
