@@ -601,3 +601,19 @@ def test_the_task_grid_draws_each_task_alone_with_a_color_per_procedure(cli, tmp
     assert res.code == 0, res.err
     assert json.loads(res.out)[-2:] == [str(out / "tasks.png"), str(out / "tasks.pdf")]
     assert (out / "tasks.pdf").read_bytes().startswith(b"%PDF")
+
+
+def test_compare_says_the_settings_every_procedure_shares_once(cli, tmp_path):
+    cfg = _ramp(0.5)  # every run: a ramp other than the preset's
+    path = str(tmp_path / "shared.db")
+    with ResultsDB(path) as store:
+        for seed in range(2):
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {REACH: [0, 1, 2 + seed]}, config=cfg)
+            _add_run(store, "sal", "manual", "high-fk", seed, 1.0, {REACH: [5, 6, 7]}, config=cfg)
+    res = cli("report", "compare", "--db", path)
+    assert res.code == 0, res.err
+    assert res.out.startswith("All procedures: train.ratio_ramp=0.5.\n\n| task |")
+    assert f"| `{REACH}` | success AUC | 3 | High FK 0.600 (2) |" in res.out
+    assert res.out.count("ratio_ramp") == 1
+    rows = json.loads(cli("report", "compare", "--db", path, "--json").out)  # JSON keeps whole labels
+    assert {r["procedure"] for r in rows} == {"High FK, train.ratio_ramp=0.5"}

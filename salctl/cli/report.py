@@ -100,6 +100,7 @@ def compare(
     import dataclasses
 
     from salctl.errors import SalctlError
+    from salctl.reports.curves import shared_settings
     from salctl.reports.findings import compare as compare_runs
     from salctl.reports.findings import render_compare_md
     from salctl.reports.tables import select
@@ -115,4 +116,8 @@ def compare(
     if json_out:
         print_json([dataclasses.asdict(r) for r in rows])
         return
-    typer.echo(render_compare_md(rows, baseline), nl=False)
+    # The settings every procedure shares, said once above the table instead of in every row.
+    names, shared = shared_settings([c.label for c in sel.columns])
+    short = dict(zip((c.label for c in sel.columns), names, strict=True))
+    rows = [dataclasses.replace(r, procedure=short[r.procedure]) for r in rows]
+    typer.echo((f"All procedures: {shared}.\n\n" if shared else "") + render_compare_md(rows, baseline), nl=False)

@@ -110,14 +110,21 @@ def _steps_label(x: float, _pos: int) -> str:
     return f"{x:g}"
 
 
-def legend_labels(labels: list[str]) -> tuple[list[str], str]:
-    """Column labels as a legend at column width shows them: the settings every line shares
-    (a label's ``, ``-separated parts after its name) said once, and each label wrapped to
-    `LEGEND_WIDTH` characters. Returns the labels and the shared settings ("" if none)."""
+def shared_settings(labels: list[str]) -> tuple[list[str], str]:
+    """Column labels without the settings every one of them has (a label's ``, ``-separated
+    parts after its name), and those settings joined ("" if none)."""
     parts = [label.split(", ") for label in labels]
     common = set.intersection(*(set(p[1:]) for p in parts)) if len(parts) > 1 else set()
     names = [", ".join(q for j, q in enumerate(p) if j == 0 or q not in common) for p in parts]
     shared = ", ".join(q for q in parts[0][1:] if q in common) if parts else ""
+    return names, shared
+
+
+def legend_labels(labels: list[str]) -> tuple[list[str], str]:
+    """Column labels as a legend at column width shows them: `shared_settings` said once, and
+    each label wrapped to `LEGEND_WIDTH` characters. Returns the labels and the shared
+    settings ("" if none)."""
+    names, shared = shared_settings(labels)
     return [textwrap.fill(n, LEGEND_WIDTH) for n in names], shared
 
 
