@@ -210,19 +210,21 @@ def task_grid(sel: Selection, band: str = "range"):
     return fig
 
 
-def plot_task_grid(sel: Selection, out: Path, band: str = "range") -> list[Path]:
-    """Write `task_grid` as ``tasks.png`` and ``.pdf`` under ``out``; returns the paths."""
+def _save(fig, stem: Path, dpi: int) -> list[Path]:
+    """``fig`` as ``stem.png`` and ``stem.pdf``, then closed; returns the two paths."""
     import matplotlib.pyplot as plt
 
-    out.mkdir(parents=True, exist_ok=True)
-    fig = task_grid(sel, band)
-    paths = []
-    for suffix in ("png", "pdf"):
-        path = out / f"tasks.{suffix}"
-        fig.savefig(path, dpi=200)
-        paths.append(path)
+    paths = [stem.with_name(f"{stem.name}.{suffix}") for suffix in ("png", "pdf")]
+    for path in paths:
+        fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return paths
+
+
+def plot_task_grid(sel: Selection, out: Path, band: str = "range") -> list[Path]:
+    """Write `task_grid` as ``tasks.png`` and ``.pdf`` under ``out``; returns the paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    return _save(task_grid(sel, band), out / "tasks", dpi=200)
 
 
 def plot_curves(sel: Selection, out: Path, band: str = "range",
@@ -248,9 +250,5 @@ def plot_curves(sel: Selection, out: Path, band: str = "range",
             lines = curves(sel, tasks, band, metric)
             count = f"{len(tasks)} task{'s' if len(tasks) != 1 else ''}"
             fig = _figure(lines, f"{title} ({count})", band, metric)
-            for suffix in ("png", "pdf"):
-                path = out / f"{METRICS[metric][0]}_{name}.{suffix}"
-                fig.savefig(path, dpi=300)
-                paths.append(path)
-            plt.close(fig)
+            paths += _save(fig, out / f"{METRICS[metric][0]}_{name}", dpi=300)
     return paths
