@@ -11,10 +11,14 @@ import pytest
 from salctl.reports.findings import CLAIMS, findings, render_md
 
 TASKS = ["mw/drawer-close-v3", "fk/slide-cabinet"]
+SAMPLES = {"high-fk": 0.5}
+"""Millions of a task's samples updated per epoch, by procedure (else 1): High FK gives each
+Meta-World task fewer."""
 
 
 def _sel(curves: dict[tuple[str, int], dict[str, list[float]]]):
-    """A selection of runs: (procedure, seed) -> task -> success per epoch (return = 100 x)."""
+    """A selection of runs: (procedure, seed) -> task -> success per epoch (return = 100 x,
+    samples updated `SAMPLES` million per epoch)."""
     rows, procedure_of = [], {}
     for (proc, seed), tasks in curves.items():
         run_id = f"{proc}-{seed}"
@@ -22,7 +26,8 @@ def _sel(curves: dict[tuple[str, int], dict[str, list[float]]]):
         for task, values in tasks.items():
             for epoch, v in enumerate(values, 1):
                 rows.append({"run_id": run_id, "seed": seed, "epoch": epoch, "task": task,
-                             "success_rate": v, "mean_return": 100 * v})
+                             "success_rate": v, "mean_return": 100 * v,
+                             "samples_updated": epoch * 1_000_000 * SAMPLES.get(proc, 1)})
     return SimpleNamespace(frame=pd.DataFrame(rows), tasks=TASKS), procedure_of
 
 
@@ -93,3 +98,28 @@ def test_no_success_on_either_side_is_equal_not_inconclusive():
     md = render_md([sc])
     assert "| 0.000 | equal" in md and "[" not in md.split("|")[-3]
     assert _by(rows, "drawer-close-high-fk").verdict == "inconclusive: the interval spans 0"
+
+
+def test_samples_to_the_threshold_count_only_seeds_that_reached_it_and_fewer_is_faster():
+    # drawer-close: single reaches 90% at epoch 2 or 3; High FK at epoch 3 on every seed, but at
+    # half a million samples per epoch: fewer samples, the paper's side (Table 4), though later
+    # in epochs (its success AUC is lower).
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.0, 0.9 if s else 0.5, 1.0]} for s in range(3)}
+    curves |= {("single-fk", s): {"fk/slide-cabinet": [0.0, 0.0, 0.3]} for s in range(3)}
+    curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.0, 0.0, 0.9],
+                                "fk/slide-cabinet": [0.0, 0.0, 0.9 if s < 2 else 0.0]} for s in range(3)}
+    rows = findings(*_sel(curves), TASKS)
+    dc = _by(rows, "drawer-close-high-fk", "samples to 90% (M)")
+    # High FK: 1.5M on every seed; single: 3M (seed 0), 2M (seeds 1, 2).
+    assert (dc.treated_mean, dc.single_mean) == (1.5, pytest.approx(7 / 3))
+    assert dc.verdict == "agrees with the paper" and dc.high < 0
+    assert _by(rows, "drawer-close-high-fk").verdict == "against the paper"  # by area: later
+    # The kitchen: High FK's seeds 0 and 1 reached 90% in the slide cabinet, no single seed did.
+    fk = _by(rows, "high-fk-kitchen", "samples to 90% (M)")
+    assert fk.treated_seeds == [0, 1] and fk.verdict == "no seed of single reached 90% in every task"
+    sc = next(r for r in findings(*_sel(curves), TASKS, threshold=0.3)
+              if r.metric == "samples to 30% (M)" and r.claim.startswith("High FK speeds"))
+    assert (sc.treated_seeds, sc.single_seeds) == ([0, 1], [0, 1, 2])
+    # A procedure with no run says so by every measure, not that it never reached the threshold.
+    assert {r.verdict for r in rows if r.treated == "50-50"} == {"no finished run of 50-50 yet"}
+    assert "| samples to 90% (M) | mw/drawer-close-v3 | 3 | high-fk 1.50 (3) | 2.33 (3) | -0.83 [" in render_md(rows)

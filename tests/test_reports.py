@@ -456,6 +456,14 @@ def test_compare_gives_each_procedure_against_single_with_an_interval(cli, tmp_p
     assert (MICRO, HFK, "success AUC") not in rows  # High FK never trained the microwave
     md = cli("report", "compare", "--db", db).out
     assert f"| `{REACH}` | success AUC | 3 | {SAL} 0.733 (3) | 0.233 (3) | 0.500 [" in md
+    # With --threshold, the tables' measure too: SAL reaches 40% on reach at epoch 1, single at 3.
+    rows = json.loads(cli("report", "compare", "--db", db, "--threshold", "0.4", "--json").out)
+    samples = [r for r in rows if r["metric"] == "samples to 40% (M)"]
+    assert [(r["task"], r["procedure"]) for r in samples] == [(REACH, SAL)]  # none reached on micro
+    assert (samples[0]["mean"], samples[0]["single_mean"]) == (1.0, 3.0)
+    assert samples[0]["verdict"] == "fewer samples than single"
+    res = cli("report", "compare", "--db", db, "--threshold", "1.5")
+    assert res.code == 2 and res.err.strip().endswith("--threshold must be in (0, 1], not 1.5")
     res = cli("report", "compare", "--db", db, "--arch", "sal")
     assert res.code == 2 and "no run of architecture 'single' among the selected runs" in res.err
     assert len(res.err.strip().splitlines()) == 1

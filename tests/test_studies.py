@@ -222,11 +222,15 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all", "tasks"):
         assert (tmp_path / "rep" / f"{name}.png").stat().st_size > 0
     found = json.loads((tmp_path / "rep" / "findings.json").read_text())
-    assert len(found) == 8 and {f["verdict"] for f in found} == {"too few seeds for an interval"}
+    assert len(found) == 12  # 4 claims by success area, return area and samples to 90%
+    assert all(f["verdict"] == "too few seeds for an interval" or f["verdict"].startswith("no seed of ")
+               for f in found)
     # Each task by itself too: the three SAL procedures against single, by both metrics.
     per_task = json.loads((tmp_path / "rep" / "compare.json").read_text())
     assert {r["procedure"] for r in per_task} == {"FK&MW(50/50)", "High FK", "High MW"}
-    assert len(per_task) == 3 * 2 * len({r["task"] for r in per_task})
+    areas = [r for r in per_task if "AUC" in r["metric"]]
+    assert len(areas) == 3 * 2 * len({r["task"] for r in per_task})
+    assert {r["metric"] for r in per_task} - {r["metric"] for r in areas} <= {"samples to 90% (M)"}
 
     # One cell again, alone, in another database: the same run, the same records.
     other = str(tmp_path / "cell.db")

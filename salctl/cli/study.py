@@ -286,11 +286,11 @@ def report(
         tables = rs.study_tables(study, sel, labels, threshold)
         written = rs.write(tables, out)
         found = rf.findings(sel, {r["run_id"]: p.key for p in study.procedures for r in runs[p.key]},
-                            list(sel.tasks))
+                            list(sel.tasks), threshold=threshold)
         (out / "findings.md").write_text(rf.render_md(found))
         (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2) + "\n")
         # Beside the paper's claims, every procedure against single on each task by itself.
-        per_task = rf.compare(sel)
+        per_task = rf.compare(sel, threshold=threshold)
         (out / "compare.md").write_text(rf.render_compare_md(per_task))
         (out / "compare.json").write_text(json.dumps(rf.to_dicts(per_task), indent=2) + "\n")
         written += [out / "findings.md", out / "findings.json", out / "compare.md", out / "compare.json"]

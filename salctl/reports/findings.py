@@ -11,7 +11,9 @@ each procedure's seeds with replacement, apart (the runs of two procedures are n
 agrees with the paper when the interval lies on the paper's side of zero, goes against it on
 the other side, and is inconclusive when it spans zero; with fewer than two seeds on either
 side there is no interval, and where both sides score the same on every seed (no success on
-either, say) the verdict says they are equal.
+either, say) the verdict says they are equal. A third measure is the tables' own: the samples
+consumed by gradient updates up to the first evaluation at the threshold success, summed over
+the claim's tasks, over the seeds that reached it in every one (fewer is faster).
 
 `compare` asks the same of any runs, with no claim to test: every procedure against the
 single-domain learner, task by task (``salctl report compare``).
@@ -92,6 +94,28 @@ def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks
     return out
 
 
+def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
+                  threshold: float, upto: int) -> dict[int, float]:
+    """Seed -> the task's samples (millions) consumed by gradient updates up to its first
+    evaluation at ``threshold`` success, summed over ``tasks`` (the paper's Tables 1, 4 and 5
+    measure), for the runs of ``procedures`` through epoch ``upto``; a seed counts only when it
+    reached the threshold in every task."""
+    from salctl.reports.tables import first_reach
+
+    ids = [r for r, (p, _) in runs.items() if p in procedures]
+    f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks) & (frame["epoch"] <= upto)]
+    reach = first_reach(f, threshold)
+    seeds = {r: s for r, (_, s) in runs.items() if r in ids}
+    out: dict[int, list[float]] = {}
+    for (run, _task), value in reach.items():
+        out.setdefault(seeds[run], []).append(value)
+    return {s: float(sum(v)) for s, v in out.items() if len(v) == len(tasks)}
+
+
+def _samples_name(threshold: float) -> str:
+    return f"samples to {threshold * 100:g}% (M)"
+
+
 def _interval(t: np.ndarray, c: np.ndarray, seed: int = 0) -> tuple[float, float]:
     rng = np.random.default_rng(seed)
     bt = t[rng.integers(0, t.size, size=(REPS, t.size))].mean(axis=1)
@@ -117,9 +141,11 @@ def _judge(t: np.ndarray, c: np.ndarray) -> tuple[float | None, float | None, in
 
 
 def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
-             claims: tuple[Claim, ...] = CLAIMS) -> list[Finding]:
+             claims: tuple[Claim, ...] = CLAIMS, threshold: float = 0.9) -> list[Finding]:
     """Every claim, by each metric, on the runs of ``sel`` (`salctl.reports.tables.Selection`);
-    ``procedure_of`` maps each run id to its procedure key in the study."""
+    ``procedure_of`` maps each run id to its procedure key in the study. Beside the two areas,
+    the samples to ``threshold`` success (the tables' own measure; fewer is faster), over the
+    seeds that reached it in every task of the claim."""
     frame = sel.frame
     seeds = frame.groupby("run_id")["seed"].first().to_dict()
     runs = {r: (p, int(seeds[r])) for r, p in procedure_of.items() if r in seeds}
@@ -134,18 +160,28 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
         ids = [r for r, (p, _) in runs.items() if p in singles | {claim.treated}]
         last = frame[frame["run_id"].isin(ids)].groupby("run_id")["epoch"].max()
         upto = int(last.min()) if len(last) else 0
-        for metric, name in METRICS.items():
-            treated = _scores(frame, runs, {claim.treated}, tasks, metric, upto)
-            single = _scores(frame, runs, singles, tasks, metric, upto)
+        for metric, name in [*METRICS.items(), (None, _samples_name(threshold))]:
+            if metric is None:  # samples to the threshold: fewer is faster
+                treated = _reach_scores(frame, runs, {claim.treated}, tasks, threshold, upto)
+                single = _reach_scores(frame, runs, singles, tasks, threshold, upto)
+                faster = -1
+            else:
+                treated = _scores(frame, runs, {claim.treated}, tasks, metric, upto)
+                single = _scores(frame, runs, singles, tasks, metric, upto)
+                faster = 1
             t, c = np.array(list(treated.values())), np.array(list(single.values()))
             diff = float(t.mean() - c.mean()) if t.size and c.size else None
             low = high = None
+            ran = {p for _, (p, _) in runs.items()}
             if not t.size or not c.size:
-                verdict = "no finished run of " + (claim.treated if not t.size else "single") + " yet"
+                lacking = claim.treated if not t.size else "single"
+                verdict = (f"no finished run of {lacking} yet"
+                           if metric is not None or not ran & ({claim.treated} if not t.size else singles)
+                           else f"no seed of {lacking} reached {threshold * 100:g}% in every task")
             else:
                 low, high, side, verdict = _judge(t, c)
                 if verdict is None:
-                    side *= claim.sign
+                    side *= claim.sign * faster
                     verdict = ("agrees with the paper" if side > 0 else "against the paper" if side < 0
                                else "inconclusive: the interval spans 0")
             out.append(Finding(
@@ -158,7 +194,8 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
 def _f(v: float | None, metric: str) -> str:
     if v is None:
         return "-"
-    text = f"{v:.3f}" if metric == "success AUC" else f"{v:.0f}"
+    text = (f"{v:.3f}" if metric == "success AUC" else f"{v:.2f}" if metric.startswith("samples")
+            else f"{v:.0f}")
     return text.lstrip("-") if float(text) == 0 else text  # no "-0"
 
 
@@ -205,11 +242,12 @@ class Comparison:
     verdict: str
 
 
-def compare(sel, baseline: str = "single") -> list[Comparison]:
+def compare(sel, baseline: str = "single", threshold: float | None = None) -> list[Comparison]:
     """Every procedure of ``sel`` (`salctl.reports.tables.Selection`) against the procedure of
     architecture ``baseline`` on each task both trained: the areas under its success and return
-    curves (module docstring), procedure minus baseline, with a 95% bootstrap interval over
-    seeds. Tasks no baseline run trained are left out."""
+    curves (module docstring), and with ``threshold`` the samples to that success over the seeds
+    that reached it, procedure minus baseline, with a 95% bootstrap interval over seeds. Tasks
+    no baseline run trained are left out."""
     frame = sel.frame
     base = [c for c in sel.columns if c.arch == baseline]
     out = []
@@ -225,13 +263,21 @@ def compare(sel, baseline: str = "single") -> list[Comparison]:
             runs.update({r.run_id: ("single", r.seed) for r in singles})
             last = frame[frame["run_id"].isin(list(runs)) & (frame["task"] == task)]
             upto = int(last.groupby("run_id")["epoch"].max().min())
-            for metric, name in METRICS.items():
-                t = _scores(frame, runs, {"treated"}, [task], metric, upto)
-                c = _scores(frame, runs, {"single"}, [task], metric, upto)
+            metrics = [*METRICS.items()] + ([(None, _samples_name(threshold))] if threshold else [])
+            for metric, name in metrics:
+                if metric is None:
+                    t = _reach_scores(frame, runs, {"treated"}, [task], threshold, upto)
+                    c = _reach_scores(frame, runs, {"single"}, [task], threshold, upto)
+                    if not t or not c:
+                        continue  # no seed of a side reached it: the tables say so
+                else:
+                    t = _scores(frame, runs, {"treated"}, [task], metric, upto)
+                    c = _scores(frame, runs, {"single"}, [task], metric, upto)
                 tv, cv = np.array(list(t.values())), np.array(list(c.values()))
                 low, high, side, verdict = _judge(tv, cv)
                 if verdict is None:
-                    verdict = (f"higher than {baseline}" if side > 0 else f"lower than {baseline}"
+                    more, less = ("more samples", "fewer samples") if metric is None else ("higher", "lower")
+                    verdict = (f"{more} than {baseline}" if side > 0 else f"{less} than {baseline}"
                                if side < 0 else "inconclusive: the interval spans 0")
                 out.append(Comparison(task, name, upto, col.label, sorted(t), sorted(c),
                                       float(tv.mean()), float(cv.mean()),

@@ -110,8 +110,9 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
     """Table 1 (every task), then one table per domain (4: Meta-World, 5: the kitchen), of the
     selection ``sel`` (`salctl.reports.selection.select` over the study's runs) whose runs
     ``labels`` maps to procedure labels."""
-    from salctl.reports.tables import first_reach
+    from salctl.reports.tables import check_threshold, first_reach
 
+    check_threshold(threshold)
     columns, paper = paper_tables()
     procs = study.procedures
     headers = list(dict.fromkeys(p.label for p in procs))

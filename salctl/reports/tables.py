@@ -185,12 +185,18 @@ def _success_table(sel: Selection, threshold: float) -> Table:
     return Table("success", title, list(sel.tasks), cols, headers, {}, {}, success, aggregates)
 
 
+def check_threshold(threshold: float) -> float:
+    """``threshold`` if it is a success rate a task can reach after its first evaluation."""
+    if not 0.0 < threshold <= 1.0:
+        raise SalctlError(f"--threshold must be in (0, 1], not {threshold}")
+    return threshold
+
+
 def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
     """One table per domain (Tables 4, Meta-World, and 5, Franka Kitchen), Table 1 (every
     domain, against the single-domain baseline) and the final-success table, each present only
     when it has rows and columns."""
-    if not 0.0 < threshold <= 1.0:
-        raise SalctlError(f"--threshold must be in (0, 1], not {threshold}")
+    check_threshold(threshold)
     reach = first_reach(sel.frame, threshold)
     pct = f"{threshold * 100:g}%"
     out: dict[str, Table] = {}
