@@ -149,6 +149,7 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
     frame = sel.frame
     seeds = frame.groupby("run_id")["seed"].first().to_dict()
     runs = {r: (p, int(seeds[r])) for r, p in procedure_of.items() if r in seeds}
+    ran = {p for p, _ in runs.values()}
     out = []
     for claim in claims:
         tasks = [t for t in study_tasks
@@ -172,12 +173,10 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
             t, c = np.array(list(treated.values())), np.array(list(single.values()))
             diff = float(t.mean() - c.mean()) if t.size and c.size else None
             low = high = None
-            ran = {p for _, (p, _) in runs.items()}
             if not t.size or not c.size:
-                lacking = claim.treated if not t.size else "single"
-                verdict = (f"no finished run of {lacking} yet"
-                           if metric is not None or not ran & ({claim.treated} if not t.size else singles)
-                           else f"no seed of {lacking} reached {threshold * 100:g}% in every task")
+                lacking, keys = (claim.treated, {claim.treated}) if not t.size else ("single", singles)
+                verdict = (f"no seed of {lacking} reached {threshold * 100:g}% in every task"
+                           if metric is None and keys & ran else f"no finished run of {lacking} yet")
             else:
                 low, high, side, verdict = _judge(t, c)
                 if verdict is None:
