@@ -625,3 +625,21 @@ def test_compare_says_the_settings_every_procedure_shares_once(cli, tmp_path):
     assert res.out.count("ratio_ramp") == 1
     rows = json.loads(cli("report", "compare", "--db", path, "--json").out)  # JSON keeps whole labels
     assert {r["procedure"] for r in rows} == {"High FK, train.ratio_ramp=0.5"}
+
+
+def test_the_task_grid_legend_fits_a_narrow_figure(tmp_path):
+    from salctl.reports.curves import task_grid
+    from salctl.reports.tables import select
+
+    db = str(tmp_path / "n.db")
+    with ResultsDB(db) as store:  # four procedures with long labels, on two tasks
+        for arch in ("sal", "pad-heads", "pad-max", "trans-max"):
+            _add_run(store, arch, "unique", "50-50", 0, 1.0, {REACH: [1, 2, 3], MICRO: [0, 0, 1]})
+    fig = task_grid(select(db))
+    fig.canvas.draw()
+    (legend,) = fig.legends
+    box, page = legend.get_window_extent(), fig.bbox
+    assert len(legend.get_texts()) == 4
+    assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0  # nothing cut off
+    lowest = min(ax.get_tightbbox().y0 for ax in fig.axes)
+    assert box.y1 <= lowest + 1  # below the panels, not over them

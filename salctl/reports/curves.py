@@ -189,9 +189,14 @@ def task_grid(sel: Selection, band: str = "range"):
     names, shared = legend_labels(labels)
     color = {label: f"C{i % 10}" for i, label in enumerate(labels)}
     name = dict(zip(labels, names, strict=True))
+    # The legend below the panels, one column per panel's width (a label of `LEGEND_WIDTH`
+    # characters at 7 pt takes about one), as many rows as that needs.
+    ncol = max(1, min(len(labels), len(tasks)))
+    legend_in = 0.3 + 0.15 * -(-len(labels) // ncol)
+    height = PANEL_IN[1] * len(METRICS) + legend_in
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(len(METRICS), len(tasks), squeeze=False, sharex="col",
-                                 figsize=(PANEL_IN[0] * len(tasks), PANEL_IN[1] * len(METRICS) + 0.6))
+                                 figsize=(PANEL_IN[0] * len(tasks), height))
         for j, task in enumerate(tasks):
             for i, metric in enumerate(METRICS):
                 lines = curves(sel, [task], band, metric)
@@ -204,9 +209,9 @@ def task_grid(sel: Selection, band: str = "range"):
                 if j == 0:
                     ax.set_ylabel(METRICS[metric][1])
         handles = [Line2D([], [], color=color[lb], lw=1.2) for lb in labels]
-        fig.legend(handles, names, title=_legend_title(band, shared, wrap=False),
-                   loc="lower center", ncol=min(len(labels), 5), frameon=False)
-        fig.tight_layout(rect=(0, 0.12, 1, 1))
+        title = _legend_title(band, shared, wrap=len(tasks) < 3)
+        fig.legend(handles, names, title=title, loc="lower center", ncol=ncol, frameon=False)
+        fig.tight_layout(rect=(0, (legend_in + 0.15 * title.count("\n")) / height, 1, 1))
     return fig
 
 
