@@ -104,13 +104,13 @@ def compare(
     from salctl.reports.curves import shared_settings
     from salctl.reports.findings import compare as compare_runs
     from salctl.reports.findings import render_compare_md
-    from salctl.reports.tables import check_threshold, select
+    from salctl.reports.tables import select
 
     sel = select(db, runs=runs, arch=arch, alignment=alignment, ratio=ratio)
     if not any(c.arch == baseline for c in sel.columns):
         raise SalctlError(f"no run of architecture {baseline!r} among the selected runs of {db}: "
                           "nothing to compare with")
-    rows = compare_runs(sel, baseline, threshold if threshold is None else check_threshold(threshold))
+    rows = compare_runs(sel, baseline, threshold)
     if not rows:
         raise SalctlError(f"no task of the selected runs of {db} was trained both by {baseline} "
                           "and by another procedure")

@@ -300,8 +300,8 @@ def report(
             typer.echo(rs.to_json(tables), nl=False)
             return
         header = f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n\n"
-        typer.echo(header + rs.render_md(tables) + "\nFindings (areas under the learning curves, "
-                   "treated minus single):\n\n" + rf.render_md(found) + "\nEach task by itself "
+        typer.echo(header + rs.render_md(tables) + "\nFindings (areas under the learning curves and "
+                   "samples to the threshold, treated minus single):\n\n" + rf.render_md(found) + "\nEach task by itself "
                    "(procedure minus single):\n\n" + rf.render_compare_md(per_task), nl=False)
         console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
         return

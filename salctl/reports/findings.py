@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from salctl.reports.tables import PAPER_THRESHOLD, check_threshold, first_reach
+
 __all__ = ["CLAIMS", "METRICS", "Claim", "Comparison", "Finding", "compare", "findings", "render_md"]
 
 METRICS = {"success_rate": "success AUC", "mean_return": "return AUC"}
@@ -100,8 +102,6 @@ def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str],
     evaluation at ``threshold`` success, summed over ``tasks`` (the paper's Tables 1, 4 and 5
     measure), for the runs of ``procedures`` through epoch ``upto``; a seed counts only when it
     reached the threshold in every task."""
-    from salctl.reports.tables import first_reach
-
     ids = [r for r, (p, _) in runs.items() if p in procedures]
     f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks) & (frame["epoch"] <= upto)]
     reach = first_reach(f, threshold)
@@ -141,7 +141,7 @@ def _judge(t: np.ndarray, c: np.ndarray) -> tuple[float | None, float | None, in
 
 
 def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
-             claims: tuple[Claim, ...] = CLAIMS, threshold: float = 0.9) -> list[Finding]:
+             claims: tuple[Claim, ...] = CLAIMS, threshold: float = PAPER_THRESHOLD) -> list[Finding]:
     """Every claim, by each metric, on the runs of ``sel`` (`salctl.reports.tables.Selection`);
     ``procedure_of`` maps each run id to its procedure key in the study. Beside the two areas,
     the samples to ``threshold`` success (the tables' own measure; fewer is faster), over the
@@ -247,6 +247,8 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
     curves (module docstring), and with ``threshold`` the samples to that success over the seeds
     that reached it, procedure minus baseline, with a 95% bootstrap interval over seeds. Tasks
     no baseline run trained are left out."""
+    if threshold is not None:
+        check_threshold(threshold)
     frame = sel.frame
     base = [c for c in sel.columns if c.arch == baseline]
     out = []

@@ -102,15 +102,11 @@ class StudyTable:
         return ours[:1] == theirs[:1]
 
 
-PAPER_THRESHOLD = 0.9
-"""The success rate the paper's Tables 1, 4 and 5 count samples up to."""
-
-
 def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) -> list[StudyTable]:
     """Table 1 (every task), then one table per domain (4: Meta-World, 5: the kitchen), of the
     selection ``sel`` (`salctl.reports.selection.select` over the study's runs) whose runs
     ``labels`` maps to procedure labels."""
-    from salctl.reports.tables import check_threshold, first_reach
+    from salctl.reports.tables import PAPER_THRESHOLD, check_threshold, first_reach
 
     check_threshold(threshold)
     columns, paper = paper_tables()
@@ -142,7 +138,8 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
         return t
 
     # The paper's values are at 90%: a table at another threshold says so in its title.
-    paper_at = "" if threshold == PAPER_THRESHOLD else f", ours at {pct} where the paper's are at 90%"
+    paper_at = ("" if threshold == PAPER_THRESHOLD
+                else f", ours at {pct} where the paper's are at {PAPER_THRESHOLD * 100:g}%")
     what = (f"millions of the task's samples consumed by gradient updates up to its first "
             f"evaluation with success >= {pct} (ours: mean over the seeds that reached it, n/N; "
             f"0 where none did), the paper's value beside each{paper_at}")

@@ -185,6 +185,10 @@ def _success_table(sel: Selection, threshold: float) -> Table:
     return Table("success", title, list(sel.tasks), cols, headers, {}, {}, success, aggregates)
 
 
+PAPER_THRESHOLD = 0.9
+"""The success rate the paper's Tables 1, 4 and 5 count samples up to."""
+
+
 def check_threshold(threshold: float) -> float:
     """``threshold`` if it is a success rate a task can reach after its first evaluation."""
     if not 0.0 < threshold <= 1.0:
@@ -192,7 +196,7 @@ def check_threshold(threshold: float) -> float:
     return threshold
 
 
-def build_tables(sel: Selection, threshold: float = 0.9) -> dict[str, Table]:
+def build_tables(sel: Selection, threshold: float = PAPER_THRESHOLD) -> dict[str, Table]:
     """One table per domain (Tables 4, Meta-World, and 5, Franka Kitchen), Table 1 (every
     domain, against the single-domain baseline) and the final-success table, each present only
     when it has rows and columns."""
