@@ -195,6 +195,13 @@ class RunConfig:
     """Seed of environments, networks, buffers and exploration."""
     preset: str = "mini"
     """Name of the preset the values started from."""
+    reward_versions: dict[str, str] = field(default_factory=lambda: _current_reward_versions())
+    """Domain -> the reward version its tasks train and evaluate on, for every versioned domain
+    (`salctl.envs.registry.Domain.reward_versions`; the kitchen's are in docs/domains.md,
+    "Reward versions"). Every run records the versions of all versioned domains, trained or
+    not, so a changed reward makes a new procedure: reports never put runs of different
+    rewards in one column. A run stored before versions existed reads as each domain's first
+    version (`from_dict`)."""
     net: NetConfig = field(default_factory=NetConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -224,10 +231,20 @@ class RunConfig:
             return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
 
         top = fields({k: v for k, v in data.items() if k not in _SECTIONS})
+        if "reward_versions" not in top:
+            from salctl.envs.registry import first_reward_versions
+
+            top["reward_versions"] = first_reward_versions()
         return cls(**top, **{k: kind(**fields(data[k])) for k, kind in _SECTIONS.items()})
 
 
 _SECTIONS = {"net": NetConfig, "sac": SACConfig, "train": TrainConfig}
+
+
+def _current_reward_versions() -> dict[str, str]:
+    from salctl.envs.registry import current_reward_versions
+
+    return current_reward_versions()
 
 
 def _observers(kind: type) -> frozenset[str]:

@@ -58,7 +58,8 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
     rng = np.random.default_rng(0)
     step_s = act_s = 0.0
     for d in plan.domains:
-        env = TaskVectorEnv(d.name, d.tasks, cfg.seed, t.max_episode_steps, t.vector)
+        env = TaskVectorEnv(d.name, d.tasks, cfg.seed, t.max_episode_steps, t.vector,
+                            d.reward_version)
         obs = env.reset(seed=cfg.seed)
         idx = np.arange(d.n_tasks)
         actions = rng.uniform(-1, 1, (d.n_tasks, d.action_dim)).astype(np.float32)

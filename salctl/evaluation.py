@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -79,15 +79,21 @@ class Unit:
 
 @dataclass
 class EvalResult:
-    """Per task key: successes, each episode's return by episode index, and the kept states."""
+    """Per task key: successes, each episode's return by episode index, the kept states and
+    the episodes that raised each of the domain's diagnostics (`salctl.envs.Domain.diagnostics`)."""
 
     successes: dict[str, int]
     returns: dict[str, dict[int, float]]
     states: dict[str, np.ndarray]
+    diagnostics: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def merge(self, other: EvalResult) -> None:
         for k, v in other.successes.items():
             self.successes[k] = self.successes.get(k, 0) + v
+        for k, flags in other.diagnostics.items():
+            mine = self.diagnostics.setdefault(k, {})
+            for name, n in flags.items():
+                mine[name] = mine.get(name, 0) + n
         for k, v in other.returns.items():
             self.returns.setdefault(k, {}).update(v)
         self.states.update(other.states)
@@ -96,6 +102,13 @@ class EvalResult:
         """The task's mean return, summed in episode order (however the episodes were dealt)."""
         rets = self.returns[key]
         return float(sum(rets[e] for e in sorted(rets)) / len(rets))
+
+
+def diagnostic_rates(result: EvalResult, episodes: int) -> dict[str, float]:
+    """``NAME@TASK_KEY`` -> the fraction of the ``episodes`` of that task that raised the
+    diagnostic ``NAME`` (`salctl.envs.Domain.diagnostics`), as an epoch stores it."""
+    return {f"{name}@{key}": n / episodes
+            for key, flags in result.diagnostics.items() for name, n in flags.items()}
 
 
 def task_units(specs: Sequence[DomainSpec], episodes: int) -> list[Unit]:
@@ -163,6 +176,8 @@ def evaluate_units(actor, specs: Sequence[DomainSpec], units: Sequence[Unit], en
 
 
 def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
+    from salctl.envs.registry import DOMAINS
+
     out = EvalResult({}, {}, {})
     dev = next(actor.parameters()).device
     for u in units:
@@ -170,6 +185,8 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
         key = spec.task_keys[u.task_index]
         env = envs[(u.domain_index, u.task_index)]
         succ, rets = 0, out.returns.setdefault(key, {})
+        names = DOMAINS[spec.name].diagnostics if spec.name in DOMAINS else ()
+        flagged = out.diagnostics.setdefault(key, dict.fromkeys(names, 0)) if names else {}
         for ep in range(u.first, u.first + u.count):
             ret = 0.0
             keep = sched.keep_states if ep == 0 else 0
@@ -181,7 +198,7 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
             if not sched.deterministic:
                 gen = torch.Generator().manual_seed(seed_of(
                     sched.seed, 5, sched.epoch, global_offsets[u.domain_index] + u.task_index, ep))
-            live, solved = True, False
+            live, solved, raised = True, False, set()
             for k in range(sched.max_episode_steps):
                 if k < keep:
                     kept.append(np.asarray(obs, np.float64).copy())
@@ -192,6 +209,7 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
                 if live:
                     ret += float(reward)
                     solved |= float(info["success"]) > 0
+                    raised.update(n for n in names if float(info.get(n, 0.0)) > 0)
                     if sched.stop_at_success and solved:
                         live = False
                 if terminated or truncated:
@@ -199,6 +217,8 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
                 if not live and k + 1 >= keep:
                     break
             succ += int(solved)
+            for n in raised:
+                flagged[n] += 1
             rets[ep] = ret
             if kept:
                 out.states[key] = np.stack(kept)
@@ -217,7 +237,7 @@ def open_envs(specs: Sequence[DomainSpec], units: Sequence[Unit], seed: int,
         if key not in envs:
             spec = specs[u.domain_index]
             envs[key] = make_env(spec.name, spec.task_keys[u.task_index].split("/", 1)[1], seed,
-                                 max_episode_steps)
+                                 max_episode_steps, spec.reward_version)
     return envs
 
 

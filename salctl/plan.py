@@ -50,6 +50,9 @@ class DomainSpec:
     """This domain's tasks in the run, e.g. ``("mw/reach-v3", ...)``; local task index = position."""
     task_ids: tuple[int, ...]
     """One-hot slot of each task; tasks of different domains may share one (alignment)."""
+    reward_version: str | None = None
+    """The domain's reward version (`salctl.config.RunConfig.reward_versions`); None for a
+    domain whose reward is not versioned."""
 
     def __post_init__(self) -> None:
         if len(self.task_keys) != len(self.task_ids):
@@ -278,6 +281,7 @@ def plan_run(
             goal_dim=DOMAINS[d].goal_dim,
             task_keys=tuple(keys),
             task_ids=tuple(slot[alignment_ids[k]] for k in keys),
+            reward_version=cfg.reward_versions.get(d),
         )
         for d in DOMAINS
         if (keys := [k for k in cfg.tasks if split_key(k)[0] == d])

@@ -126,6 +126,26 @@ def _coerce(cls: type, section: str, values: dict, source: str) -> dict:
     return out
 
 
+def _reward_versions(base: dict[str, str], value: Any, source: str) -> dict[str, str]:
+    """``base`` with the domains named in ``value`` (``{fk: "1"}``) set to those versions."""
+    from salctl.envs.registry import get_domain
+
+    if not isinstance(value, dict):
+        raise SalctlError(f"{source}: reward_versions must be a mapping of domain to version, "
+                          f"e.g. {{fk: '2'}}")
+    out = dict(base)
+    for name, version in value.items():
+        try:
+            domain = get_domain(str(name))
+        except SalctlError as e:
+            raise SalctlError(f"{source}: reward_versions: {e}") from None
+        try:
+            out[domain.name] = domain.check_reward_version(str(version))
+        except SalctlError as e:
+            raise SalctlError(f"{source}: {e}") from None
+    return out
+
+
 def apply_overrides(base: RunConfig, data: dict[str, Any], source: str) -> RunConfig:
     """``base`` with the fields named in ``data`` replaced; unknown or mistyped keys refused."""
     top: dict[str, Any] = {}
@@ -138,6 +158,8 @@ def apply_overrides(base: RunConfig, data: dict[str, Any], source: str) -> RunCo
         elif key in _TOP:
             if key == "tasks":
                 value = tuple(value) if isinstance(value, list | tuple) else value
+            if key == "reward_versions":
+                value = _reward_versions(base.reward_versions, value, source)
             top[key] = value
         elif key != "preset":
             raise SalctlError(

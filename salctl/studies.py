@@ -18,7 +18,7 @@ comes from in the paper and which readings are ours.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from salctl.errors import SalctlError
@@ -55,6 +55,11 @@ class Procedure:
     """Domains whose tasks it trains (the single-domain baseline: one)."""
     paper_column: str | None = None
     """Its column in the paper's Tables 4 and 5 (`salctl/data/paper_tables.yaml`)."""
+    tasks: tuple[str, ...] | None = None
+    """Its own task set at every scale (None: the scale's tasks of ``domains``)."""
+    config: dict[str, Any] | None = None
+    """Fields it sets over the study's configuration, as a config file writes them
+    (``{"reward_versions": {"fk": "1"}}``)."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,9 @@ class Study:
     report: str
     """What ``study report`` makes: ``tables`` (Tables 1, 4, 5 beside the paper's values),
     ``curves`` (success curves and the final-success table) or ``tsne`` (Figure 7)."""
+    scale_config: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Scale name -> fields this study sets over that scale's configuration (a study of ours
+    with a budget of its own)."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +92,18 @@ class Scale:
 def _sal(key: str, label: str, alignment: str, ratio: str = "50-50",
          paper_column: str | None = None) -> Procedure:
     return Procedure(key, label, "sal", alignment, ratio, PAPER_DOMAINS, paper_column)
+
+
+KITCHEN_TASKS = ("slide-cabinet", "light-switch", "microwave", "bottom-right-burner",
+                 "right-hinge-cabinet")
+"""The kitchen study's tasks: the slide cabinet and light switch (the paper's Table 5: 14.9M,
+about 117k steps), the microwave (76.8M), the bottom-right burner (6.4M) and the right hinge
+door (the paper's "Top Left Hinge Cabinet", 125.9M; docs/domains.md)."""
+
+
+def _kitchen(task: str) -> Procedure:
+    return Procedure(task, "Single domain", "single", "unique", domains=("fk",),
+                     paper_column="single", tasks=(f"fk/{task}",))
 
 
 _SINGLES = (
@@ -142,6 +162,22 @@ STUDIES: dict[str, Study] = {
             "t-SNE of a table1 SAL run's translation and trunk latents, first and last epoch",
             (_sal("50-50", "FK&MW(50/50)", "manual", "50-50"),),
             1, "one run: table1's SAL run at 50/50, seed 0", "tsne",
+        ),
+        Study(
+            "kitchen", "ours, not the paper's: its Table 5 single-domain column",
+            "single-domain SAC on one kitchen task per run, 128 samples of the task per "
+            "gradient step, up to 150k env steps: which kitchen tasks learn, and how fast",
+            (
+                *(_kitchen(t) for t in KITCHEN_TASKS),
+                Procedure("slide-cabinet-v1", "Single domain, reward 1", "single", "unique",
+                          domains=("fk",), tasks=("fk/slide-cabinet",),
+                          config={"reward_versions": {"fk": "1"}}),
+            ),
+            3, "ours: one seed of each task first, then 3 seeds of those that learn", "tables",
+            scale_config={"cpu": {
+                "sac": {"batch_size": 128},
+                "train": {"epochs": 30, "steps_per_epoch": 5000, "buffer_capacity": 150_000},
+            }},
         ),
     )
 }
@@ -204,22 +240,40 @@ def check_seeds(seeds: int | None, study: Study) -> int:
 def _tasks(scale: Scale, proc: Procedure) -> str:
     from salctl.envs.registry import DOMAINS
 
+    if proc.tasks is not None:
+        return ",".join(proc.tasks)
     every = scale.tasks or tuple(f"{d}/{t}" for d in PAPER_DOMAINS for t in DOMAINS[d].tasks)
     return ",".join(t for t in every if t.split("/", 1)[0] in proc.domains)
 
 
-def _grid(scale: Scale, proc: Procedure) -> dict[str, Any]:
-    return {"arch": proc.arch, "alignment": proc.alignment, "ratio": proc.ratio,
-            "tasks": _tasks(scale, proc)}
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``over``'s fields, sections (``train:``, ...) merged field by field."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def study_config(study: Study, scale: Scale) -> dict[str, Any]:
+    """The configuration every procedure of ``study`` starts from at ``scale``."""
+    return _merged(scale.config, study.scale_config.get(scale.name, {}))
+
+
+def _grid(study: Study, scale: Scale, proc: Procedure) -> dict[str, Any]:
+    out: dict[str, Any] = {"arch": proc.arch, "alignment": proc.alignment, "ratio": proc.ratio,
+                           "tasks": _tasks(scale, proc)}
+    if proc.config:
+        out = {"config": _merged(study_config(study, scale), proc.config), **out}
+    return out
 
 
 def spec(study: Study, scale: Scale, seeds: int) -> dict[str, Any]:
-    """The sweep spec of ``study`` at ``scale``: the scale's config, seeds 0..seeds-1, one
-    grid per procedure (`salctl.sweep.parse_spec` reads it)."""
+    """The sweep spec of ``study`` at ``scale``: the study's config at that scale, seeds
+    0..seeds-1, one grid per procedure (`salctl.sweep.parse_spec` reads it)."""
     return {
-        "config": scale.config,
+        "config": study_config(study, scale),
         "seed": list(range(seeds)),
-        "grids": [_grid(scale, p) for p in study.procedures],
+        "grids": [_grid(study, scale, p) for p in study.procedures],
     }
 
 
@@ -232,13 +286,13 @@ def spec_yaml(study: Study, scale: Scale, seeds: int) -> str:
     return head + yaml.safe_dump(spec(study, scale, seeds), sort_keys=False, width=100)
 
 
-def plan_procedure(scale: Scale, proc: Procedure, seeds: Sequence[int], device: str = "cpu",
-                   allow_oversize: bool = True) -> list:
-    """The checked `salctl.plan.RunPlan` of each seed of ``proc`` at ``scale``."""
+def plan_procedure(study: Study, scale: Scale, proc: Procedure, seeds: Sequence[int],
+                   device: str = "cpu", allow_oversize: bool = True) -> list:
+    """The checked `salctl.plan.RunPlan` of each seed of ``proc`` of ``study`` at ``scale``."""
     from salctl.sweep import plan
 
-    grid = {"config": [scale.config], "seed": list(seeds),
-            **{k: [v] for k, v in _grid(scale, proc).items()}}
+    grid = {"config": [study_config(study, scale)], "seed": list(seeds),
+            **{k: [v] for k, v in _grid(study, scale, proc).items()}}
     return plan(grid, f"{scale.name}/{proc.key}", device, allow_oversize)
 
 
@@ -251,7 +305,7 @@ def procedure_hash(config: dict[str, Any]) -> str:
 
 def procedure_hashes(study: Study, scale: Scale) -> dict[str, str]:
     """procedure_hash -> procedure key, for every procedure of ``study`` at ``scale``."""
-    return {procedure_hash(plan_procedure(scale, p, [0])[0].config.to_dict()): p.key
+    return {procedure_hash(plan_procedure(study, scale, p, [0])[0].config.to_dict()): p.key
             for p in study.procedures}
 
 
@@ -293,7 +347,7 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
     procs = []
     try:
         for proc in study.procedures:
-            planned = plan_procedure(scale, proc, [0])[0]
+            planned = plan_procedure(study, scale, proc, [0])[0]
             est = estimate(planned, budget_s)
             procs.append({"procedure": proc.key, "label": proc.label, "runs": seeds,
                           "tasks": est["tasks"], "gradient_steps": est["gradient_steps"],

@@ -54,6 +54,7 @@ from salctl.evaluation import (
     EvalResult,
     EvalSchedule,
     ParallelEvaluator,
+    diagnostic_rates,
     evaluate_units,
     open_envs,
     seed_of,
@@ -171,6 +172,7 @@ class Trainer:
                     {s.name: s.tasks for s in self.specs},
                     {s.name: (s.obs_dim, s.action_dim) for s in self.specs},
                     self.cfg.seed, t.max_episode_steps, t.workers or cores,
+                    {s.name: s.reward_version for s in self.specs},
                 )
             else:
                 from salctl.decoupled import DecoupledCollector
@@ -190,7 +192,7 @@ class Trainer:
             tasks = list(s.tasks)
             if self._collector is None:
                 self._envs[s.name] = TaskVectorEnv(
-                    s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector
+                    s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector, s.reward_version
                 )
         # Same construction seed as the training envs (Meta-World: the same 50 goals per task);
         # every evaluation episode is reset with a seed of its own.
@@ -639,7 +641,7 @@ class Trainer:
             wall_time_s=part["train_s"] + part.get("eval_s", 0.0) + (t1 - t0),
             shares=part["shares"],
             tasks=tasks,
-            stats=part["stats"],
+            stats={**part["stats"], **diagnostic_rates(res, t.eval_episodes)},
         )
         self._pending = None  # handed over: a checkpoint from here on owes no evaluation
         if on_epoch is not None:

@@ -496,12 +496,14 @@ def _check_spread(values) -> None:
 
 @pytest.mark.parametrize("high_density", [False, True])
 def test_caging_base_matches_metaworld(high_density):
+    """Reward version 1 is Meta-World's push caging term exactly."""
     from metaworld.sawyer_xyz_env import SawyerXYZEnv
 
     rng = np.random.default_rng(5)
     got = []
     for c in _caging_cases(1500, 1 + high_density):
         mw, ours, a4, a9 = _pair(c)
+        ours.reward_version = "1"
         radius, pad_thresh, xz_thresh = (rng.uniform(0.01, 0.03), rng.uniform(0.03, 0.07),
                                          rng.uniform(0.003, 0.01))
         want = SawyerXYZEnv._gripper_caging_reward(
@@ -513,6 +515,31 @@ def test_caging_base_matches_metaworld(high_density):
         assert have == pytest.approx(want, abs=1e-12, rel=0), c
         got.append(have)
     _check_spread(got)
+
+
+@pytest.mark.parametrize("high_density", [False, True])
+def test_caging_base_version_2_takes_the_pad_margins_from_the_reset_pads(high_density):
+    """Version 2 is Meta-World's term wherever the pads are where they were at reset (there
+    Meta-World's margin, from the current pads, is the same number), and differs elsewhere."""
+    from metaworld.sawyer_xyz_env import SawyerXYZEnv
+
+    differ = 0
+    for c in _caging_cases(600, 7 + high_density):
+        kw = dict(obj_radius=0.015, pad_success_thresh=0.05, xz_thresh=0.005,
+                  high_density=high_density)
+        at_reset = dict(c, init_lpad=c["lpad"], init_rpad=c["rpad"])
+        mw, ours, a4, a9 = _pair(at_reset)
+        assert ours.reward_version == "2"
+        want = SawyerXYZEnv._gripper_caging_reward(mw, a4, c["obj"], object_reach_radius=0.01,
+                                                   **kw)
+        have = ours._caging_base(None, _U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9, **kw)
+        assert have == pytest.approx(want, abs=1e-12, rel=0), c
+        mw, ours, a4, a9 = _pair(c)
+        v2 = ours._caging_base(None, _U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9, **kw)
+        ours.reward_version = "1"
+        v1 = ours._caging_base(None, _U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9, **kw)
+        differ += abs(v2 - v1) > 1e-6
+    assert differ >= 10  # where the pads start within 5 cm along y, the two agree
 
 
 def test_sweep_and_pick_place_grasp_terms_match_metaworld():

@@ -81,7 +81,7 @@ def test_the_paper_preset_reaches_every_value_of_tables_4_and_5():
 
 def test_studies_are_the_papers_grids():
     s = studies.STUDIES
-    assert list(s) == ["fig2", "fig3", "fig6", "table1", "fig7"]
+    assert list(s) == ["fig2", "fig3", "fig6", "table1", "fig7", "kitchen"]
     assert [p.arch for p in s["fig2"].procedures] == ["sal", "pad-heads", "pad-max", "trans-max"]
     assert {p.alignment for p in s["fig2"].procedures} == {"unique"}
     assert [p.alignment for p in s["fig3"].procedures] == ["random-0", "random-1", "manual"]
@@ -105,7 +105,7 @@ def test_a_written_spec_is_the_sweep_the_study_runs(tmp_path, scale):
     path.write_text(studies.spec_yaml(study, sc, 2))
     plans = sw.plan(sw.read_spec(path), str(path), "cpu", allow_oversize=True)
     expected = [p.config.config_hash() for proc in study.procedures
-                for p in studies.plan_procedure(sc, proc, [0, 1])]
+                for p in studies.plan_procedure(study, sc, proc, [0, 1])]
     assert [p.config.config_hash() for p in plans] == expected
     singles = [p for p in plans if p.config.arch == "single"]
     assert {d.name for p in singles for d in p.domains} == {"mw", "fk"}
@@ -134,7 +134,7 @@ def test_sweep_specs_with_grids_refuse_bad_grids(tmp_path, cli):
 def test_bad_study_input_is_one_line_and_writes_nothing(cli, tmp_path):
     out = tmp_path / "spec.yaml"
     cases = [
-        (("plan", "fig9"), "unknown study 'fig9'; valid studies: fig2, fig3, fig6, table1, fig7"),
+        (("plan", "fig9"), "unknown study 'fig9'; valid studies: fig2, fig3, fig6, table1, fig7, kitchen"),
         (("plan", "table1", "--scale", "huge"), "unknown scale 'huge'; valid scales: mini, cpu, paper"),
         (("plan", "table1", "--seeds", "0"), "--seeds must be at least 1"),
         (("run", "table1", "--scale", "mini", "--seeds", "-1"), "--seeds must be at least 1"),
@@ -262,7 +262,7 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
 
     with ResultsDB(db) as store:
         proc = studies.get_study("table1").procedures[0]
-        create_run(store, studies.plan_procedure(studies.get_scale("cpu"), proc, [0])[0],
+        create_run(store, studies.plan_procedure(studies.get_study("table1"), studies.get_scale("cpu"), proc, [0])[0],
                    tmp_path / "runs")
     res = cli("study", "report", "table1", "--db", db)
     assert res.code == 2 and "at scales mini, cpu; pass --scale" in res.err

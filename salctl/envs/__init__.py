@@ -43,12 +43,22 @@ __all__ = [
 
 
 def make_env(
-    domain: str, task: str, seed: int = 0, max_episode_steps: int | None = None
+    domain: str, task: str, seed: int = 0, max_episode_steps: int | None = None,
+    reward_version: str | None = None,
 ) -> gym.Env:
-    """A gymnasium environment for ``domain``/``task``, seeded with ``seed``."""
+    """A gymnasium environment for ``domain``/``task``, seeded with ``seed``.
+
+    ``reward_version``: one of the domain's `Domain.reward_versions` (None: its current one);
+    a domain with a single, unversioned reward takes none.
+    """
     d = check_task(domain, task)
+    kw = {}
+    if d.reward_versions:
+        kw["reward_version"] = d.check_reward_version(reward_version or d.reward_versions[-1])
+    elif reward_version:
+        d.check_reward_version(reward_version)
     return d.load().make_task_env(
-        task, seed=seed, max_episode_steps=max_episode_steps or d.max_episode_steps
+        task, seed=seed, max_episode_steps=max_episode_steps or d.max_episode_steps, **kw
     )
 
 

@@ -65,6 +65,7 @@ class _Layout:
     obs_dim: int
     action_dim: int
     blocks: dict[str, str]
+    reward_version: str | None = None
 
 
 def _views(layout: _Layout, shms: dict[str, shared_memory.SharedMemory]) -> dict[str, np.ndarray]:
@@ -86,7 +87,8 @@ def _worker(conn, layouts: list[_Layout], mine: list[tuple[int, int]], seed: int
     shms = [{k: shared_memory.SharedMemory(name=v) for k, v in lay.blocks.items()}
             for lay in layouts]
     views = [_views(lay, s) for lay, s in zip(layouts, shms, strict=True)]
-    envs = {(d, i): make_env(layouts[d].domain, layouts[d].tasks[i], seed, max_episode_steps)
+    envs = {(d, i): make_env(layouts[d].domain, layouts[d].tasks[i], seed, max_episode_steps,
+                             layouts[d].reward_version)
             for d, i in mine}
     def handle(cmd, arg) -> None:
         if cmd == "reset":
@@ -127,7 +129,9 @@ class ParallelCollector:
         seed: int,
         max_episode_steps: int,
         workers: int,
+        reward_versions: Mapping[str, str | None] | None = None,
     ):
+        """``reward_versions``: domain -> its reward version (`salctl.envs.make_env`)."""
         self.domains = list(domains)
         shares = deal_tasks(self.domains, [len(domains[d]) for d in self.domains], workers)
         self.workers = len(shares)
@@ -143,7 +147,8 @@ class ParallelCollector:
                 blocks[field] = shared_memory.SharedMemory(create=True, size=int(size))
             self._shms.append(blocks)
             self._layouts.append(_Layout(name, tuple(domains[name]), obs_dim, action_dim,
-                                         {k: b.name for k, b in blocks.items()}))
+                                         {k: b.name for k, b in blocks.items()},
+                                         (reward_versions or {}).get(name)))
         self._views = [_views(lay, s) for lay, s in zip(self._layouts, self._shms, strict=True)]
         self._pool = WorkerPool(
             _worker, [(self._layouts, mine, seed, max_episode_steps) for mine in shares],

@@ -9,7 +9,8 @@ Observation: Box(-inf, inf, (62,), float64) = the kitchen's 59-d array (9 robot 
 qvel, 21 object qpos, 20 object qvel, with the kitchen's observation noise), then the 3-d goal
 position of the task's judged point. No task ID. Every observation is a fresh array.
 Action: Box(-1, 1, (9,), float32), joint velocities of the 7 arm joints and the 2 fingers.
-``info["success"]`` (0.0 or 1.0) on every step and at reset, with ``progress`` (the task joint's
+``info["success"]`` (0.0 or 1.0) on every step and at reset, with ``kitchen_completed`` (the
+kitchen's own, laxer rule, `KITCHEN_THRESHOLD`: a diagnostic), ``progress`` (the task joint's
 fraction of the way from its initial to its goal value), ``obj_to_target`` (judged point to its
 goal position, m), ``grasp_reward`` and ``in_place_reward`` (the reward's two terms) and, for the
 kettle, ``tilt_deg``; ``terminated`` is always False and ``truncated`` becomes True at
@@ -45,6 +46,26 @@ SUCCESS_PROGRESS = 0.9
 """Joint-progress rule: at least 90% of the way from the initial to the goal joint value."""
 MAX_TILT_DEG = 20.0
 """The kettle counts as upright while its z axis is less than this far from world z."""
+REWARD_VERSIONS: dict[str, str] = {
+    "1": "the first port: Meta-World's formulas term by term, each pad term's margin from the "
+         "current pad (the slide cabinet's reward stays flat until a pad is within 5 cm of its "
+         "handle along the grasp axis)",
+    "2": "push (slide cabinet): each pad term's margin from the pads at reset, so the caging "
+         "term rises along the approach as Meta-World's push does (docs/domains.md, \"Reward "
+         "versions\")",
+}
+"""The kitchen's reward versions, oldest first; a run records the one it trained on
+(`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
+REWARD_VERSION = "2"
+"""The version a new run trains on."""
+KITCHEN_THRESHOLD = 0.3
+"""The kitchen's own completion rule (gymnasium-robotics' ``BONUS_THRESH``): the task's joint
+within 0.3 of its goal value in joint space (the kettle: its 7-d free joint within 0.3 of the
+kitchen's kettle goal). Far laxer than ours (the slide cabinet completes at 19% of its travel):
+``info["kitchen_completed"]`` reports it as a diagnostic of how close a learner came, never as
+the record."""
+KETTLE_KITCHEN_GOAL = (-0.23, 0.75, 1.62, 0.99, 0.0, 0.0, -0.06)
+"""gymnasium-robotics' ``OBS_ELEMENT_GOALS["kettle"]``: position, then orientation quaternion."""
 KNOB_POINTER = (0.0, 0.048, 0.038)
 """The red tip of a burner knob's handle in the knob's body frame (oven_chain.xml), 4.8 cm off
 the knob axis: the knob sites themselves lie on the axis and do not move when a knob turns."""
@@ -266,15 +287,18 @@ class FrankaKitchenTask(gym.Env):
 
     metadata = {"render_modes": [], "render_fps": 12}
 
-    def __init__(self, task: str, seed: int = 0, max_episode_steps: int = 500):
+    def __init__(self, task: str, seed: int = 0, max_episode_steps: int = 500,
+                 reward_version: str = REWARD_VERSION):
         if task not in TASKS:
             raise SalctlError(
                 f"unknown Franka Kitchen task {task!r}; valid tasks: {', '.join(TASKS)}"
             )
         if max_episode_steps < 1:
             raise SalctlError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        check_reward_version(reward_version)
         _load()
         self.task = task
+        self.reward_version = str(reward_version)
         self.definition = TASKS[task]
         self.max_episode_steps = int(max_episode_steps)
         self._kitchen = _KitchenEnv(tasks_to_complete=[], terminate_on_tasks_completed=False)
@@ -292,7 +316,8 @@ class FrankaKitchenTask(gym.Env):
         self.spec = gym.envs.registration.EnvSpec(
             id=f"salctl/FrankaKitchen-{task}-v0",
             entry_point="salctl.envs.fk:FrankaKitchenTask",
-            kwargs={"task": task, "seed": int(seed), "max_episode_steps": self.max_episode_steps},
+            kwargs={"task": task, "seed": int(seed), "max_episode_steps": self.max_episode_steps,
+                    "reward_version": self.reward_version},
             max_episode_steps=None,
         )
 
@@ -459,13 +484,25 @@ class FrankaKitchenTask(gym.Env):
     # from the reset state (initial pads, tcp, object) come from ours.
     def _caging_base(self, d, u, lpad, rpad, tcp, obj, action, obj_radius,
                      pad_success_thresh, xz_thresh, high_density):
-        """SawyerXYZEnv._gripper_caging_reward (as push-v3 calls it)."""
+        """SawyerXYZEnv._gripper_caging_reward (as push-v3 calls it).
+
+        Meta-World takes each pad term's margin from the current pad and the object's initial
+        position: while the object has not moved, the pad's distance sits at the margin's edge,
+        where the long-tail tolerance is 0.1, until the pad is within ``pad_success_thresh`` of
+        the object along the grasp axis. The Sawyer's pads start within a few cm of their objects
+        along world y, so that costs Meta-World little; the Franka's start 28-37 cm from the
+        slide cabinet's handle along its grasp axis, so reward version 1 pays nothing for the
+        approach. Version 2 takes the margin from the pads at reset, as Meta-World takes its
+        x-z margin from the reset state: each pad term then rises from 0.1 at reset to 1 within
+        the threshold (docs/domains.md, "Reward versions").
+        """
         so = float(obj @ u)
         soi = float(self._init_reach @ u)
         cag = []
-        for pad in (lpad, rpad):
+        for pad, pad0 in ((lpad, self._init_lpad), (rpad, self._init_rpad)):
             sp = float(pad @ u)
-            margin = abs(abs(sp - soi) - pad_success_thresh)
+            ref = sp if self.reward_version == "1" else float(pad0 @ u)
+            margin = abs(abs(ref - soi) - pad_success_thresh)
             cag.append(_tol(abs(sp - so), obj_radius, pad_success_thresh, margin))
         caging_y = _hp(cag[0], cag[1])
         xz_margin = self._xz_margin0 - xz_thresh
@@ -629,8 +666,14 @@ class FrankaKitchenTask(gym.Env):
         reward, grasp, in_place = self._reward_fn(d, self._gripper(d), point, to_goal, action)
         if success:
             reward = 10.0
+        if self._free:
+            off = d.qpos[self._qadr:self._qadr + 7] - np.asarray(KETTLE_KITCHEN_GOAL)
+            kitchen_gap = _norm(off)
+        else:
+            kitchen_gap = abs(float(d.qpos[self._qadr]) - self._qg)
         info = {
             "success": float(success),
+            "kitchen_completed": float(kitchen_gap < KITCHEN_THRESHOLD),
             "progress": progress,
             "obj_to_target": to_goal,
             "grasp_reward": float(grasp),
@@ -680,11 +723,24 @@ class FrankaKitchenTask(gym.Env):
     def close(self) -> None:
         self._kitchen.close()
 
-def make_task_env(task: str, seed: int, max_episode_steps: int) -> gym.Env:
-    """The Franka Kitchen task ``task``; its first ``reset()`` without a seed uses ``seed``."""
+def check_reward_version(version: str) -> str:
+    """``version`` when it is one of `REWARD_VERSIONS`, else a one-line error naming them."""
+    if str(version) not in REWARD_VERSIONS:
+        raise SalctlError(
+            f"unknown Franka Kitchen reward version {version!r}; valid versions: "
+            f"{', '.join(REWARD_VERSIONS)}"
+        )
+    return str(version)
+
+
+def make_task_env(task: str, seed: int, max_episode_steps: int,
+                  reward_version: str = REWARD_VERSION) -> gym.Env:
+    """The Franka Kitchen task ``task`` with the reward of ``reward_version``
+    (`REWARD_VERSIONS`); its first ``reset()`` without a seed uses ``seed``."""
     if task not in TASKS:
         raise SalctlError(f"unknown Franka Kitchen task {task!r}; valid tasks: {', '.join(TASKS)}")
-    return FrankaKitchenTask(task, seed=seed, max_episode_steps=max_episode_steps)
+    return FrankaKitchenTask(task, seed=seed, max_episode_steps=max_episode_steps,
+                             reward_version=reward_version)
 
 
 def set_task_progress(env: gym.Env, fraction: float) -> None:

@@ -68,6 +68,17 @@ class Domain:
     step_cost: float = 1.0
     """Relative cost of one simulator step (a Meta-World step is 1), used only to deal
     evaluation work evenly over worker processes (`salctl.evaluation.deal_units`)."""
+    diagnostics: tuple[str, ...] = ()
+    """``info`` keys (0.0 or 1.0 on every step) that evaluation counts beside success: the
+    episodes in which each was ever 1 before the episode's evaluation stopped, stored with each
+    epoch as the rate ``NAME@TASK_KEY`` among the epoch's statistics. Diagnostics only: success
+    stays the record."""
+    reward_versions: tuple[str, ...] = ()
+    """The domain's reward versions, oldest first; the last is the one new runs train on.
+    Empty: one unversioned reward. A versioned domain's ``make_task_env`` takes
+    ``reward_version``; every run records the version of each versioned domain
+    (`salctl.config.RunConfig.reward_versions`), so a changed reward is a new procedure and the
+    runs recorded before it keep theirs."""
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[a-z][a-z0-9_-]*", self.name or ""):
@@ -84,6 +95,15 @@ class Domain:
                              ("table", f"table-{self.name}")):
             if not getattr(self, field):
                 object.__setattr__(self, field, value)
+
+    def check_reward_version(self, version: str) -> str:
+        """``version`` when this domain has it, else a one-line error naming the valid ones."""
+        if str(version) not in self.reward_versions:
+            valid = ", ".join(self.reward_versions) or "none (its reward is not versioned)"
+            raise SalctlError(
+                f"unknown {self.name} reward version {version!r}; valid versions: {valid}"
+            )
+        return str(version)
 
     def task_keys(self) -> tuple[str, ...]:
         return tuple(f"{self.name}/{t}" for t in self.tasks)
@@ -207,6 +227,8 @@ DOMAINS: dict[str, Domain] = _Registry({
         goal_dim=3,
         module="salctl.envs.fk",
         step_cost=5.0,  # bench/envs.py: a kitchen step costs about five Meta-World ones
+        reward_versions=("1", "2"),  # salctl.envs.fk.REWARD_VERSIONS
+        diagnostics=("kitchen_completed",),  # salctl.envs.fk.KITCHEN_THRESHOLD
         label="Franka Kitchen",
         short="FK",
         marker="^",
@@ -253,6 +275,16 @@ def _load_plugins() -> None:
 def all_task_keys() -> tuple[str, ...]:
     """Every registered task key, in registry order."""
     return tuple(k for d in DOMAINS.values() for k in d.task_keys())
+
+
+def current_reward_versions() -> dict[str, str]:
+    """Domain -> the reward version a new run trains on, for every versioned domain."""
+    return {d.name: d.reward_versions[-1] for d in DOMAINS.values() if d.reward_versions}
+
+
+def first_reward_versions() -> dict[str, str]:
+    """Domain -> its first reward version: what a run stored before versions existed used."""
+    return {d.name: d.reward_versions[0] for d in DOMAINS.values() if d.reward_versions}
 
 
 def get_domain(name: str) -> Domain:

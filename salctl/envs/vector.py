@@ -50,6 +50,7 @@ class TaskVectorEnv:
         seed: int = 0,
         max_episode_steps: int | None = None,
         mode: str = "sync",
+        reward_version: str | None = None,
     ):
         for t in tasks:
             check_task(domain, t)
@@ -59,7 +60,8 @@ class TaskVectorEnv:
         self.tasks = tuple(tasks)
         self.num_envs = len(self.tasks)
         fns = [
-            functools.partial(make_env, domain, t, seed, max_episode_steps) for t in self.tasks
+            functools.partial(make_env, domain, t, seed, max_episode_steps, reward_version)
+            for t in self.tasks
         ]
         # Tasks of one domain share the observation shape but not its bounds (goal ranges).
         mode_kw = gym.vector.AutoresetMode.SAME_STEP
