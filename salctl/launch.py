@@ -11,6 +11,7 @@ epoch (the loop's callback), and ends it completed, or failed with its error. `s
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import socket
 import threading
@@ -257,7 +258,8 @@ def summary(db: ResultsDB, run_id: str) -> dict:
 
 
 def versions() -> dict[str, str]:
-    """Versions of the software a run's numbers depend on."""
+    """Versions of the software a run's numbers depend on, and the code that trained it
+    (`code_identity`: ``salctl_source``, and ``salctl_commit`` in a git checkout)."""
     from importlib.metadata import PackageNotFoundError, version
 
     out = {}
@@ -266,4 +268,35 @@ def versions() -> dict[str, str]:
             out[pkg] = version(pkg)
         except PackageNotFoundError:
             out[pkg] = "not installed"
+    return {**out, **code_identity()}
+
+
+@functools.cache
+def code_identity() -> dict[str, str]:
+    """What code this process runs: ``salctl_source``, the sha256 (16 hex digits) of every file
+    of the imported salctl package (path and bytes, in path order), which tells two trainings
+    apart whether or not they ran from a checkout; and where the package lies in a git checkout,
+    ``salctl_commit``, its HEAD commit, with ``+dirty`` when the package's files differ from it."""
+    import hashlib
+    import subprocess
+
+    root = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and "__pycache__" not in p.parts
+                       and p.suffix not in (".pyc", ".pyo")):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    out = {"salctl_source": digest.hexdigest()[:16]}
+    try:
+        git = ["git", "-C", str(root)]
+        head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+        # A checkout of salctl itself, not some other repository the package was installed in.
+        ours = subprocess.run([*git, "ls-files", "--error-unmatch", "__init__.py"],
+                              capture_output=True, timeout=10).returncode == 0
+        if head.returncode == 0 and ours:
+            dirty = subprocess.run([*git, "status", "--porcelain", "--", "."],
+                                   capture_output=True, text=True, timeout=10).stdout.strip()
+            out["salctl_commit"] = head.stdout.strip() + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass  # no git here: the source hash still names the code
     return out

@@ -73,7 +73,9 @@ class Study:
     seeds_source: str
     report: str
     """What ``study report`` makes: ``tables`` (Tables 1, 4, 5 beside the paper's values),
-    ``curves`` (success curves and the final-success table) or ``tsne`` (Figure 7)."""
+    ``curves`` (success curves and the final-success table), ``tsne`` (Figure 7) or
+    ``learning`` (which tasks each procedure learns and how fast, `salctl.reports.learning`,
+    with success and return curves per task)."""
     scale_config: dict[str, dict[str, Any]] = field(default_factory=dict)
     """Scale name -> fields this study sets over that scale's configuration (a study of ours
     with a budget of its own)."""
@@ -173,7 +175,7 @@ STUDIES: dict[str, Study] = {
                           domains=("fk",), tasks=("fk/slide-cabinet",),
                           config={"reward_versions": {"fk": "1"}}),
             ),
-            3, "ours: one seed of each task first, then 3 seeds of those that learn", "tables",
+            3, "ours: one seed of each task first, then 3 seeds of those that learn", "learning",
             scale_config={"cpu": {
                 "sac": {"batch_size": 128},
                 "train": {"epochs": 30, "steps_per_epoch": 5000, "buffer_capacity": 150_000},
@@ -323,6 +325,20 @@ def runs_by_scale(store, study: Study) -> dict[str, dict[str, list[dict[str, Any
                 procs = out.setdefault(scale, {p.key: [] for p in study.procedures})
                 procs[hashes[h]].append(run)
     return {s: out[s] for s in SCALES if s in out}
+
+
+def code_versions(runs: Sequence[dict[str, Any]]) -> dict[str, list[str]]:
+    """The code each run was trained by (its recorded ``salctl_commit``, else its
+    ``salctl_source`` hash, else ``unrecorded`` for a run stored before runs recorded their
+    code) -> the run ids trained by it."""
+    out: dict[str, list[str]] = {}
+    for r in runs:
+        v = r.get("versions") or {}
+        code = v.get("salctl_commit") or v.get("salctl_source") or "unrecorded"
+        if code.endswith("+dirty"):  # a dirty checkout: the source hash tells its states apart
+            code = f"{code} ({v.get('salctl_source', '?')})"
+        out.setdefault(code, []).append(r["run_id"])
+    return out
 
 
 def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import json
 import re
 from pathlib import Path
@@ -256,6 +258,25 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
               "--perplexity", "4", "--json")
     assert res.code == 0, res.err
     assert any(p.endswith(".png") for p in json.loads(res.out))
+
+    # Every run records the code that trained it; a study trained by two versions says so.
+    import sqlite3
+
+    from salctl.launch import code_identity
+
+    with ResultsDB(db) as store:
+        recorded = store.get_run(first["run_id"])["versions"]
+    assert recorded["salctl_source"] == code_identity()["salctl_source"]
+    assert len(recorded["salctl_source"]) == 16
+    report = ("study", "report", "table1", "--db", db, "--out", str(tmp_path / "again"))
+    assert "versions of salctl's code" not in cli(*report).err
+    with contextlib.closing(sqlite3.connect(db)) as conn, conn:
+        conn.execute("UPDATE runs SET versions_json = ? WHERE run_id = ?",
+                     (json.dumps({**recorded, "salctl_source": "0" * 16, "salctl_commit": "abc"}),
+                      first["run_id"]))
+    res = cli(*report)
+    assert res.code == 0 and "trained by 2 versions of salctl's code" in res.err
+    assert "abc: 1 run(s)" in res.err
 
     # The same study at another scale in the same database: the report asks which.
     from salctl.launch import create_run

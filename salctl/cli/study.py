@@ -266,6 +266,16 @@ def report(
                 for rid in [r["run_id"]]]
     if not finished:
         raise SalctlError(f"no run of study {name} at scale {sc.name} in {db} has finished an epoch")
+    from salctl.studies import code_versions
+
+    codes = code_versions([r for p in study.procedures for r in runs[p.key]
+                           if r["run_id"] in set(finished)])
+    if len(codes) > 1:
+        console(stderr=True).print(
+            f"warning: the {len(finished)} runs of this study were trained by {len(codes)} "
+            f"versions of salctl's code: " + "; ".join(
+                f"{code}: {len(ids)} run(s)" for code, ids in codes.items()),
+            soft_wrap=True, markup=False)
     if study.report == "tsne":
         from salctl.db import ResultsDB
         from salctl.reports.tsne import TsneParams, draw
@@ -303,6 +313,19 @@ def report(
         typer.echo(header + rs.render_md(tables) + "\nFindings (areas under the learning curves and "
                    "samples to the threshold, treated minus single):\n\n" + rf.render_md(found) + "\nEach task by itself "
                    "(procedure minus single):\n\n" + rf.render_compare_md(per_task), nl=False)
+        console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
+        return
+
+    if study.report == "learning":
+        from salctl.reports import learning
+
+        rows = learning.learning_rows(sel, threshold)
+        written = learning.write(rows, out, threshold) + plot_task_grid(sel, out, "range")
+        if json_out:
+            print_json(json.loads(written[1].read_text()))
+            return
+        typer.echo(f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n")
+        typer.echo(learning.render_md(rows, threshold), nl=False)
         console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
         return
 

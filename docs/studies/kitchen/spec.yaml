@@ -1,0 +1,53 @@
+# salctl study kitchen (ours, not the paper's: its Table 5 single-domain column) at scale cpu, 1 seed(s).
+# Run it with `salctl sweep FILE` or `salctl study run kitchen --scale cpu`.
+config:
+  preset: cpu
+  sac:
+    batch_size: 128
+  train:
+    epochs: 30
+    steps_per_epoch: 5000
+    eval_episodes: 10
+    max_episode_steps: 500
+    buffer_capacity: 150000
+    latent_states: 64
+seed:
+- 0
+grids:
+- arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/slide-cabinet
+- arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/light-switch
+- arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/microwave
+- arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/bottom-right-burner
+- arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/right-hinge-cabinet
+- config:
+    preset: cpu
+    sac:
+      batch_size: 128
+    train:
+      epochs: 30
+      steps_per_epoch: 5000
+      eval_episodes: 10
+      max_episode_steps: 500
+      buffer_capacity: 150000
+      latent_states: 64
+    reward_versions:
+      fk: '1'
+  arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/slide-cabinet

@@ -1,0 +1,85 @@
+"""The kitchen's reward is versioned: a run records the version it trains on, runs stored before
+versions existed keep version 1, a config file may choose one, and reports never put runs of
+different versions in one column."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from salctl.config import RunConfig
+from salctl.db import ResultsDB
+from salctl.errors import SalctlError
+from salctl.presets import PRESETS, config_from_mapping
+from tests.test_reports import _add_run
+
+
+def test_a_new_run_records_the_current_versions_and_an_old_one_reads_as_version_1():
+    cfg = PRESETS["mini"]
+    assert cfg.reward_versions == {"fk": "2"}
+    assert cfg.to_dict()["reward_versions"] == {"fk": "2"}
+    stored_before = cfg.to_dict()
+    del stored_before["reward_versions"]  # a run stored before versions existed
+    old = RunConfig.from_dict(stored_before)
+    assert old.reward_versions == {"fk": "1"}
+    assert old.config_hash() != cfg.config_hash()
+    assert RunConfig.from_dict(json.loads(cfg.to_json())) == cfg
+
+
+def test_a_config_file_chooses_a_version_and_a_wrong_one_is_one_line():
+    cfg = config_from_mapping({"preset": "cpu", "reward_versions": {"fk": 1}}, "k.yaml")
+    assert cfg.reward_versions == {"fk": "1"}
+    assert cfg.config_hash() != PRESETS["cpu"].config_hash()
+    for value, message in [
+        ({"fk": "7"}, "k.yaml: unknown fk reward version '7'; valid versions: 1, 2"),
+        ({"mw": "1"}, "k.yaml: unknown mw reward version '1'; valid versions: none"),
+        ({"zz": "1"}, "k.yaml: reward_versions: unknown domain 'zz'"),
+        ("2", "k.yaml: reward_versions must be a mapping of domain to version"),
+    ]:
+        with pytest.raises(SalctlError) as err:
+            config_from_mapping({"reward_versions": value}, "k.yaml")
+        assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def test_the_planned_run_builds_its_environments_on_its_version():
+    from salctl.envs import make_env
+    from salctl.evaluation import open_envs, task_units
+    from salctl.plan import plan_run
+
+    for version in ("1", "2"):
+        cfg = config_from_mapping({"reward_versions": {"fk": version},
+                                   "tasks": ["mw/reach-v3", "fk/slide-cabinet"]}, "test")
+        plan = plan_run(cfg.with_defaults(), "cpu")
+        by_name = {d.name: d for d in plan.domains}
+        assert by_name["fk"].reward_version == version and by_name["mw"].reward_version is None
+        envs = open_envs(plan.domains, task_units(plan.domains, 1), 0, 5)
+        try:
+            got = {k: getattr(e.unwrapped, "reward_version", None) for k, e in envs.items()}
+        finally:
+            for e in envs.values():
+                e.close()
+        assert sorted(got.values(), key=str) == [version, None]
+    env = make_env("fk", "slide-cabinet")
+    assert env.unwrapped.reward_version == "2"
+    env.close()
+
+
+def test_reports_never_put_two_reward_versions_in_one_column(cli, tmp_path):
+    path = str(tmp_path / "versions.db")
+    mini = PRESETS["mini"].to_dict()
+    old = {k: v for k, v in mini.items() if k != "reward_versions"}
+    v1 = {**mini, "reward_versions": {"fk": "1"}}
+    with ResultsDB(path) as store:
+        for seed in (0, 1):
+            _add_run(store, "single", "unique", "50-50", seed, 1.0, {"fk/microwave": [9, 9, 9]},
+                     config=mini)
+        _add_run(store, "single", "unique", "50-50", 0, 1.0, {"fk/microwave": [0, 0, 0]},
+                 config=v1)
+        _add_run(store, "single", "unique", "50-50", 0, 1.0, {"fk/microwave": [0, 0, 9]},
+                 config=old)
+    rows = json.loads(cli("report", "tables", "--db", path, "--format", "json").out)
+    cells = [r for r in rows if r["table"] == "table5" and r["task"] == "fk/microwave"]
+    assert len(cells) == 3
+    assert sorted(c["seeds"] for c in cells) == [1, 1, 2]
+    assert any("reward_versions.fk=1" in c["procedure"] for c in cells)
