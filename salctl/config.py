@@ -117,8 +117,15 @@ class TrainConfig:
     summed up to there."""
     max_episode_steps: int = 500
     """Episode length (truncation) in both domains."""
+    ratio_ramp_steps: int = 2_000_000
+    """Gradient steps over which a high-* ratio moves linearly from 90/10 to 50/50: by default
+    the paper preset's whole run (2M gradient steps), at every scale, so that a shorter run
+    follows the paper's schedule and stays in its early regime (40k steps of a cpu run end near
+    89/11; docs/protocol.md, "The data ratio"). 0: the ramp is ``ratio_ramp``, a fraction of
+    the run's own length (how runs stored before this field ramped)."""
     ratio_ramp: float = 1.0
-    """Fraction of the run over which a high-* ratio moves linearly to 50/50."""
+    """With ``ratio_ramp_steps`` 0 only: the fraction of the run over which a high-* ratio
+    moves linearly to 50/50."""
     vector: str = "sync"
     """How each domain's tasks are stepped together: ``sync`` or ``async`` (subprocesses);
     with ``collector: inline`` only."""
@@ -235,10 +242,18 @@ class RunConfig:
             from salctl.envs.registry import first_reward_versions
 
             top["reward_versions"] = first_reward_versions()
-        return cls(**top, **{k: kind(**fields(data[k])) for k, kind in _SECTIONS.items()})
+        sections = {k: fields(data[k]) for k in _SECTIONS}
+        for (section, name), value in _BEFORE.items():
+            sections[section].setdefault(name, value)
+        return cls(**top, **{k: kind(**sections[k]) for k, kind in _SECTIONS.items()})
 
 
 _SECTIONS = {"net": NetConfig, "sac": SACConfig, "train": TrainConfig}
+
+_BEFORE: dict[tuple[str, str], Any] = {("train", "ratio_ramp_steps"): 0}
+"""Fields added after runs were stored whose default is not what those runs did: the value a
+stored configuration without the field stands for (`RunConfig.from_dict`). The top-level
+``reward_versions`` is read the same way (each domain's first version)."""
 
 
 def _current_reward_versions() -> dict[str, str]:

@@ -71,7 +71,7 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
     from salctl.ratio import batch_counts
 
     counts = batch_counts(cfg.sac.batch_size, cfg.ratio, {d.name: d.n_tasks for d in plan.domains},
-                          progress=0.5, ramp=t.ratio_ramp)
+                          progress=0.5)  # a batch's size, whatever its shares
 
     def fake(d, k: np.ndarray) -> Batch:
         n = int(k.sum())
@@ -130,7 +130,7 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
     # Samples of a task per epoch once a ratio is at equal shares: the unit of the tables
     # (docs/protocol.md, "The paper's grid").
     even = batch_counts(cfg.sac.batch_size, cfg.ratio, {d.name: d.n_tasks for d in plan.domains},
-                        progress=1.0, ramp=t.ratio_ramp)
+                        progress=1.0)
     per_task = float(np.mean(np.concatenate(list(even.values()))))
     replay = plan.replay_bytes()
     from salctl.checkpoints import disk_rows_bound

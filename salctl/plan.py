@@ -164,8 +164,10 @@ def _check_settings(cfg: RunConfig) -> None:
     ):
         if getattr(t, name) < 1:
             raise SalctlError(f"train.{name} must be at least 1")
-    if t.warmup_steps < 0 or t.ratio_ramp < 0:
-        raise SalctlError("train.warmup_steps and train.ratio_ramp must not be negative")
+    if t.warmup_steps < 0 or t.ratio_ramp < 0 or t.ratio_ramp_steps < 0:
+        raise SalctlError(
+            "train.warmup_steps, train.ratio_ramp and train.ratio_ramp_steps must not be negative"
+        )
     if t.eval_goals not in EVAL_GOALS:
         raise SalctlError(
             f"unknown train.eval_goals {t.eval_goals!r}; valid: {', '.join(EVAL_GOALS)}"

@@ -55,6 +55,17 @@ def shares(ratio: str, domains: Sequence[str], progress: float, ramp: float = 1.
     return {d: (hi if d == favoured else lo) for d in domains}
 
 
+def ramp_progress(ramp_steps: int, gradient_steps: int, run_progress: float,
+                  ramp: float = 1.0) -> float:
+    """How far a ``high-*`` schedule has moved towards equal shares, in [0, 1]: with
+    ``ramp_steps`` > 0 the gradient steps taken over ``ramp_steps`` (the paper's schedule in
+    absolute steps, `salctl.config.TrainConfig.ratio_ramp_steps`), else ``run_progress`` (the
+    fraction of the run done) over ``ramp``."""
+    if ramp_steps > 0:
+        return min(1.0, max(0.0, gradient_steps / ramp_steps))
+    return 1.0 if ramp <= 0 else min(1.0, max(0.0, run_progress) / ramp)
+
+
 def split_batch(
     batch_size: int, share: Mapping[str, float], tasks_per_domain: Mapping[str, int], step: int = 0
 ) -> dict[str, np.ndarray]:

@@ -61,7 +61,7 @@ from salctl.evaluation import (
     task_units,
 )
 from salctl.plan import RunPlan
-from salctl.ratio import batch_counts, shares
+from salctl.ratio import batch_counts, ramp_progress, shares
 from salctl.records import EpochRecord, TaskEpoch
 from salctl.sac import MultiTaskSAC
 
@@ -659,12 +659,12 @@ class Trainer:
         a non-finite statistic ends the run (`TrainingDiverged`)."""
         cfg, t = self.cfg, self.cfg.train
         clock = time.perf_counter
-        progress = self.env_steps / total_steps
-        share = shares(cfg.ratio, list(n_tasks), progress, t.ratio_ramp)
+        progress = ramp_progress(t.ratio_ramp_steps, self.learner.updates,
+                                 self.env_steps / total_steps, t.ratio_ramp)
+        share = shares(cfg.ratio, list(n_tasks), progress)
         for _ in range(t.updates_per_step):
             counts = batch_counts(
-                cfg.sac.batch_size, cfg.ratio, n_tasks, progress, t.ratio_ramp,
-                self.learner.updates,
+                cfg.sac.batch_size, cfg.ratio, n_tasks, progress, 1.0, self.learner.updates,
             )
             t0 = clock()
             batches = {d: self.buffers[d].sample(c) for d, c in counts.items() if c.sum() > 0}

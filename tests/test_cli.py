@@ -148,7 +148,7 @@ def test_crash_marks_the_run_failed_and_resume_completes_it(cli, tmp_path, monke
     [
         ("{vector: threads}", "unknown train.vector 'threads'; valid: sync, async"),
         ("{updates_per_step: 0}", "train.updates_per_step must be at least 1"),
-        ("{warmup_steps: -5}", "train.warmup_steps and train.ratio_ramp must not be negative"),
+        ("{warmup_steps: -5}", "train.warmup_steps, train.ratio_ramp and train.ratio_ramp_steps must not be negative"),
         ("{}\nsac: {actor_update: both}", "unknown sac.actor_update 'both'; valid: per-domain, joint"),
         ("{eval_goals: all}", "unknown train.eval_goals 'all'; valid: cycle, random"),
         ("{affinity_space: weights}",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import inspect
 
+import pytest
+
 from salctl.archs import ARCHS, default_alignment
 from salctl.presets import PRESETS
 
@@ -43,6 +45,29 @@ def test_ratio_schedules_start_at_90_10_and_end_at_50_50():
     assert HIGH_START == 0.9
     assert shares("high-fk", ["mw", "fk"], 0.0, PAPER.train.ratio_ramp)["fk"] == 0.9
     assert shares("high-fk", ["mw", "fk"], 1.0, PAPER.train.ratio_ramp)["fk"] == 0.5
+
+
+def test_the_ramp_is_the_papers_at_every_scale_and_stored_runs_keep_theirs():
+    """The ratio moves over the paper preset's 2M gradient steps at every scale, so a short run
+    stays in the paper's early regime; a run stored before the field ramped over its own length."""
+    from salctl.config import RunConfig
+    from salctl.presets import PRESETS
+    from salctl.ratio import ramp_progress, shares
+
+    t = PAPER.train
+    assert t.ratio_ramp_steps == t.epochs * t.steps_per_epoch * t.updates_per_step == 2_000_000
+    assert {p.train.ratio_ramp_steps for p in PRESETS.values()} == {2_000_000}
+    # A cpu-scale run: 40k steps per task, of which 1k warm-up, ends near 89/11.
+    end = ramp_progress(2_000_000, 39_000, 1.0)
+    assert shares("high-fk", ["mw", "fk"], end)["fk"] == pytest.approx(0.9 - 0.4 * 39 / 2000)
+    assert ramp_progress(2_000_000, 2_000_000, 0.1) == ramp_progress(2_000_000, 3_000_000, 1) == 1
+    # Stored before ratio_ramp_steps existed: the ramp over the run's own length.
+    stored = PRESETS["cpu"].to_dict()
+    del stored["train"]["ratio_ramp_steps"]
+    old = RunConfig.from_dict(stored).train
+    assert old.ratio_ramp_steps == 0
+    assert ramp_progress(old.ratio_ramp_steps, 39_000, 1.0, old.ratio_ramp) == 1.0
+    assert ramp_progress(0, 10, 0.25, 0.5) == 0.5
 
 
 def test_tables_count_to_90_percent_success():
