@@ -36,9 +36,9 @@ def _by(rows, claim_key, metric="success AUC"):
     return next(r for r in rows if r.claim == claim.claim and r.metric == metric)
 
 
-def test_a_faster_treated_procedure_agrees_and_a_slower_one_goes_against():
+def _faster_and_slower(seeds: int):
     curves = {}
-    for seed in range(3):
+    for seed in range(seeds):
         curves[("single-mw", seed)] = {"mw/drawer-close-v3": [0.0, 0.2 + 0.05 * seed, 0.5]}
         curves[("single-fk", seed)] = {"fk/slide-cabinet": [0.0, 0.1, 0.3 + 0.05 * seed]}
         # High FK: drawer-close faster than single (the paper's side); High MW: the slide
@@ -47,29 +47,43 @@ def test_a_faster_treated_procedure_agrees_and_a_slower_one_goes_against():
                                      "fk/slide-cabinet": [0.0, 0.1, 0.3]}
         curves[("high-mw", seed)] = {"mw/drawer-close-v3": [0.0, 0.2, 0.5],
                                      "fk/slide-cabinet": [0.0, 0.0, 0.05 * seed]}
-    sel, procs = _sel(curves)
-    rows = findings(sel, procs, TASKS)
+    return findings(*_sel(curves), TASKS)
+
+
+def test_a_faster_treated_procedure_agrees_and_a_slower_one_goes_against():
+    rows = _faster_and_slower(5)
     dc = _by(rows, "drawer-close-high-fk")
+    # Every treated seed above every single seed: the most extreme of 252 splits, and its mirror.
     assert dc.verdict == "agrees with the paper" and dc.low > 0
-    # Areas: (0.5 + 0.9 + 1.0 - 0.05 s) / 3 against (0.2 + 0.05 s + 0.5) / 3, over seeds 0-2.
-    assert dc.difference == pytest.approx((2.4 - 0.05) / 3 - 0.75 / 3, abs=1e-9)
+    assert dc.p == pytest.approx(2 / 252) and dc.smallest_p == pytest.approx(2 / 252)
+    # Areas: (0.5 + 0.9 + 1.0 - 0.05 s) / 3 against (0.2 + 0.05 s + 0.5) / 3, over seeds 0-4.
+    assert dc.difference == pytest.approx((2.4 - 0.1) / 3 - 0.8 / 3, abs=1e-9)
     sc = _by(rows, "slide-cabinet-high-mw")
     assert sc.verdict == "against the paper" and sc.high < 0
     assert _by(rows, "slide-cabinet-high-mw", "return AUC").verdict == "against the paper"
-    assert (dc.treated_seeds, dc.single_seeds) == ([0, 1, 2], [0, 1, 2])
+    assert (dc.treated_seeds, dc.single_seeds) == ([0, 1, 2, 3, 4], [0, 1, 2, 3, 4])
     # 50/50 was not run: its finding says so.
     assert {r.verdict for r in rows if r.treated == "50-50"} == {"no finished run of 50-50 yet"}
     assert "| drawer-close learns fastest under High FK" in render_md(rows)
 
 
+def test_three_seeds_against_three_cannot_reach_a_verdict_and_say_so():
+    """The same separation at 3 seeds a side: the smallest exact p is 2 / 20 = 0.10."""
+    dc = _by(_faster_and_slower(3), "drawer-close-high-fk")
+    assert dc.p == pytest.approx(0.1) and dc.low > 0  # the interval alone would have said "agrees"
+    assert dc.verdict == ("no verdict possible: 3 against 3 seeds cannot reach p <= 0.05 "
+                          "(the smallest exact p is 0.10; p = 0.10)")
+
+
 def test_equal_procedures_are_inconclusive_and_one_seed_has_no_interval():
     same = {"mw/drawer-close-v3": [0.1, 0.5], "fk/slide-cabinet": [0.0, 0.2]}
-    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.1 * s, 0.5]} for s in range(3)}
-    curves |= {("single-fk", s): {"fk/slide-cabinet": [0.0, 0.1 * s]} for s in range(3)}
-    curves |= {("50-50", s): same for s in range(3)}
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.1 * s, 0.5]} for s in range(5)}
+    curves |= {("single-fk", s): {"fk/slide-cabinet": [0.0, 0.1 * s]} for s in range(5)}
+    curves |= {("50-50", s): same for s in range(5)}
     curves |= {("high-fk", 0): same}
     rows = findings(*_sel(curves), TASKS)
-    assert _by(rows, "alignment-alone").verdict == "inconclusive: the interval spans 0"
+    alone = _by(rows, "alignment-alone")
+    assert alone.verdict == f"inconclusive: p = {alone.p:.2f} > 0.05" and alone.p > 0.5
     one = _by(rows, "high-fk-kitchen")
     assert one.verdict == "too few seeds for an interval" and one.low is None
 
@@ -96,22 +110,23 @@ def test_no_success_on_either_side_is_equal_not_inconclusive():
     sc = _by(rows, "slide-cabinet-high-mw")
     assert sc.verdict.startswith("equal") and (sc.low, sc.high, sc.difference) == (0.0, 0.0, 0.0)
     md = render_md([sc])
-    assert "| 0.000 | equal" in md and "[" not in md.split("|")[-3]
-    assert _by(rows, "drawer-close-high-fk").verdict == "inconclusive: the interval spans 0"
+    assert "| 0.000 | 1.000 | equal" in md and "[" not in md.split("|")[-4]
+    assert _by(rows, "drawer-close-high-fk").verdict.startswith(
+        "no verdict possible: 3 against 3 seeds")
 
 
 def test_samples_to_the_threshold_count_only_seeds_that_reached_it_and_fewer_is_faster():
     # drawer-close: single reaches 90% at epoch 2 or 3; High FK at epoch 3 on every seed, but at
     # half a million samples per epoch: fewer samples, the paper's side (Table 4), though later
     # in epochs (its success AUC is lower).
-    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.0, 0.9 if s else 0.5, 1.0]} for s in range(3)}
-    curves |= {("single-fk", s): {"fk/slide-cabinet": [0.0, 0.0, 0.3]} for s in range(3)}
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.0, 0.9 if s else 0.5, 1.0]} for s in range(5)}
+    curves |= {("single-fk", s): {"fk/slide-cabinet": [0.0, 0.0, 0.3]} for s in range(5)}
     curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.0, 0.0, 0.9],
-                                "fk/slide-cabinet": [0.0, 0.0, 0.9 if s < 2 else 0.0]} for s in range(3)}
+                                "fk/slide-cabinet": [0.0, 0.0, 0.9 if s < 2 else 0.0]} for s in range(5)}
     rows = findings(*_sel(curves), TASKS)
     dc = _by(rows, "drawer-close-high-fk", "samples to 90% (M)")
-    # High FK: 1.5M on every seed; single: 3M (seed 0), 2M (seeds 1, 2).
-    assert (dc.treated_mean, dc.single_mean) == (1.5, pytest.approx(7 / 3))
+    # High FK: 1.5M on every seed; single: 3M (seed 0), 2M (seeds 1-4).
+    assert (dc.treated_mean, dc.single_mean) == (1.5, pytest.approx(11 / 5))
     assert dc.verdict == "agrees with the paper" and dc.high < 0
     assert _by(rows, "drawer-close-high-fk").verdict == "against the paper"  # by area: later
     # The kitchen: High FK's seeds 0 and 1 reached 90% in the slide cabinet, no single seed did.
@@ -119,7 +134,7 @@ def test_samples_to_the_threshold_count_only_seeds_that_reached_it_and_fewer_is_
     assert fk.treated_seeds == [0, 1] and fk.verdict == "no seed of single reached 90% in every task"
     sc = next(r for r in findings(*_sel(curves), TASKS, threshold=0.3)
               if r.metric == "samples to 30% (M)" and r.claim.startswith("High FK speeds"))
-    assert (sc.treated_seeds, sc.single_seeds) == ([0, 1], [0, 1, 2])
+    assert (sc.treated_seeds, sc.single_seeds) == ([0, 1], [0, 1, 2, 3, 4])
     # A procedure with no run says so by every measure, not that it never reached the threshold.
     assert {r.verdict for r in rows if r.treated == "50-50"} == {"no finished run of 50-50 yet"}
-    assert "| samples to 90% (M) | mw/drawer-close-v3 | 3 | high-fk 1.50 (3) | 2.33 (3) | -0.83 [" in render_md(rows)
+    assert "| samples to 90% (M) | mw/drawer-close-v3 | 3 | high-fk 1.50 (5) | 2.20 (5) | -0.70 [" in render_md(rows)

@@ -443,13 +443,15 @@ def test_compare_gives_each_procedure_against_single_with_an_interval(cli, tmp_p
     rows = {(r["task"], r["procedure"], r["metric"]): r for r in json.loads(res.out)}
     reach = rows[REACH, SAL, "success AUC"]
     # Areas over 3 epochs: SAL (0.5 + 0.8 + 1.0 - 0.1 s) / 3, single (0 + 0.2 + 0.4 + 0.1 s) / 3,
-    # at s = 0, 1, 2: means 2.2 / 3 and 0.7 / 3.
+    # at s = 0, 1, 2: means 2.2 / 3 and 0.7 / 3. Every SAL seed above every single seed, but 3
+    # against 3 seeds cannot reach p <= 0.05: the verdict says so, the interval stands beside.
     assert reach["difference"] == pytest.approx((2.2 - 0.7) / 3)
-    assert reach["verdict"] == "higher than single" and reach["low"] > 0
+    assert reach["p"] == pytest.approx(0.1) and reach["low"] > 0
+    assert reach["verdict"].startswith("no verdict possible: 3 against 3 seeds")
     assert (reach["seeds"], reach["single_seeds"], reach["epochs"]) == ([0, 1, 2], [0, 1, 2], 3)
     micro = rows[MICRO, SAL, "success AUC"]  # the same areas, seed by seed reversed
     assert micro["difference"] == pytest.approx(0.0, abs=1e-12)
-    assert micro["verdict"] == "inconclusive: the interval spans 0"
+    assert micro["verdict"].startswith("no verdict possible") and micro["p"] == 1.0
     one = rows[REACH, HFK, "success AUC"]  # one seed, two epochs: the areas over those two
     assert one["epochs"] == 2 and one["verdict"] == "too few seeds for an interval"
     assert one["difference"] == pytest.approx(0.9 - 0.1)
@@ -461,7 +463,7 @@ def test_compare_gives_each_procedure_against_single_with_an_interval(cli, tmp_p
     samples = [r for r in rows if r["metric"] == "samples to 40% (M)"]
     assert [(r["task"], r["procedure"]) for r in samples] == [(REACH, SAL)]  # none reached on micro
     assert (samples[0]["mean"], samples[0]["single_mean"]) == (1.0, 3.0)
-    assert samples[0]["verdict"] == "fewer samples than single"
+    assert samples[0]["verdict"].startswith("no verdict possible")  # 3 against 3 again
     res = cli("report", "compare", "--db", db, "--threshold", "1.5")
     assert res.code == 2 and res.err.strip().endswith("--threshold must be in (0, 1], not 1.5")
     res = cli("report", "compare", "--db", db, "--arch", "sal")

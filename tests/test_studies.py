@@ -233,10 +233,12 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     assert len(areas) == 3 * 2 * len({r["task"] for r in per_task})
     assert {r["metric"] for r in per_task} - {r["metric"] for r in areas} <= {"samples to 90% (M)"}
 
-    # One cell again, alone, in another database: the same run, the same records.
+    # One cell again, alone, in another database: the same run, the same records. With the
+    # study's threads per run (--workers 2 on 2 cores: one each): another thread count sums
+    # some products in another order, which moves results in their eighth digit.
     other = str(tmp_path / "cell.db")
     res = cli("study", "run", "table1", "--scale", "mini", "--procedure", "high-fk", "--seed", "0",
-              "--db", other, "--device", "cpu", "--json")
+              "--db", other, "--device", "cpu", "--workers", "2", "--json")
     assert res.code == 0, res.err
     cell = json.loads(res.out)
     assert len(cell) == 1 and "1 runs (1 new)" in res.err

@@ -7,11 +7,14 @@ evaluations of the success rate (``success AUC``, 0 to 1) or of the mean return 
 AUC``, which shows learning before any success), over the epochs that every compared run
 has finished. The finding is the difference of the mean
 scores over seeds, treated minus single, with a 95% percentile bootstrap interval that draws
-each procedure's seeds with replacement, apart (the runs of two procedures are not paired). It
-agrees with the paper when the interval lies on the paper's side of zero, goes against it on
-the other side, and is inconclusive when it spans zero; with fewer than two seeds on either
-side there is no interval, and where both sides score the same on every seed (no success on
-either, say) the verdict says they are equal. A third measure is the tables' own: the samples
+each procedure's seeds with replacement, apart (the runs of two procedures are not paired),
+every resample enumerated where the seeds are few, and the exact permutation test's two-sided
+p-value (`salctl.reports.exact`). The verdict rests on the test, not the interval: the finding
+agrees with the paper when p <= 0.05 and the difference lies on the paper's side, goes against
+it on the other side, and is inconclusive when p > 0.05. Seed counts that cannot reach p <=
+0.05 (3 against 3: the smallest exact p is 0.10) get no verdict, and the text says so. With
+fewer than two seeds on either side there is no interval, and where both sides score the same
+on every seed (no success on either, say) the verdict says they are equal. A third measure is the tables' own: the samples
 consumed by gradient updates up to the first evaluation at the threshold success, summed over
 the claim's tasks, over the seeds that reached it in every one (fewer is faster).
 
@@ -26,12 +29,12 @@ from typing import Any
 
 import numpy as np
 
+from salctl.reports.exact import compare_seeds, no_verdict
 from salctl.reports.tables import PAPER_THRESHOLD, check_threshold, first_reach
 
 __all__ = ["CLAIMS", "METRICS", "Claim", "Comparison", "Finding", "compare", "findings", "render_md"]
 
 METRICS = {"success_rate": "success AUC", "mean_return": "return AUC"}
-REPS = 4000
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,10 @@ class Finding:
     low: float | None
     high: float | None
     verdict: str
+    p: float | None = None
+    """The exact permutation test's two-sided p-value (None: no test)."""
+    smallest_p: float | None = None
+    """The least p-value the two seed counts allow (0.10 for 3 against 3)."""
 
 
 def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
@@ -116,28 +123,35 @@ def _samples_name(threshold: float) -> str:
     return f"samples to {threshold * 100:g}% (M)"
 
 
-def _interval(t: np.ndarray, c: np.ndarray, seed: int = 0) -> tuple[float, float]:
-    rng = np.random.default_rng(seed)
-    bt = t[rng.integers(0, t.size, size=(REPS, t.size))].mean(axis=1)
-    bc = c[rng.integers(0, c.size, size=(REPS, c.size))].mean(axis=1)
-    low, high = np.percentile(bt - bc, [2.5, 97.5])
-    return float(low), float(high)
-
-
 EQUAL = "equal: every seed of both sides scores the same"
 
 
-def _judge(t: np.ndarray, c: np.ndarray) -> tuple[float | None, float | None, int | None, str | None]:
-    """The interval of ``t`` minus ``c`` and which side of zero it lies on (+1 above, -1
-    below, 0 spanning), or a verdict in words where no interval can be judged: too few seeds,
-    or both sides the same number on every seed (no success on either side, say), where a
-    zero-width interval is no evidence either way."""
+@dataclass(frozen=True)
+class _Judged:
+    low: float | None = None
+    high: float | None = None
+    p: float | None = None
+    smallest_p: float | None = None
+    side: int | None = None
+    """+1 / -1: treated above / below at p <= ALPHA; None: ``verdict`` says why not."""
+    verdict: str | None = None
+
+
+def _judge(t: np.ndarray, c: np.ndarray) -> _Judged:
+    """The exact bootstrap interval of ``t`` minus ``c``, the exact permutation p-value, and the
+    side the test comes down on (`salctl.reports.exact`); or a verdict in words where there is
+    none: too few seeds, both sides the same number on every seed (no success on either side,
+    say, where a zero-width interval is no evidence either way), seed counts that cannot reach
+    p <= 0.05, or a p-value above it."""
     if t.size < 2 or c.size < 2:
-        return None, None, None, "too few seeds for an interval"
+        return _Judged(verdict="too few seeds for an interval")
     if np.all(t == t[0]) and np.all(c == t[0]):
-        return 0.0, 0.0, None, EQUAL
-    low, high = _interval(t, c)
-    return low, high, int(low > 0) - int(high < 0), None
+        return _Judged(0.0, 0.0, 1.0, None, verdict=EQUAL)
+    test = compare_seeds(t, c)
+    if test.side == 0:
+        return _Judged(test.low, test.high, test.p, test.smallest_p,
+                       verdict=no_verdict(test, t.size, c.size))
+    return _Judged(test.low, test.high, test.p, test.smallest_p, test.side)
 
 
 def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
@@ -172,21 +186,20 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
                 faster = 1
             t, c = np.array(list(treated.values())), np.array(list(single.values()))
             diff = float(t.mean() - c.mean()) if t.size and c.size else None
-            low = high = None
+            low = high = p = least = None
             if not t.size or not c.size:
                 lacking, keys = (claim.treated, {claim.treated}) if not t.size else ("single", singles)
                 verdict = (f"no seed of {lacking} reached {threshold * 100:g}% in every task"
                            if metric is None and keys & ran else f"no finished run of {lacking} yet")
             else:
-                low, high, side, verdict = _judge(t, c)
-                if verdict is None:
-                    side *= claim.sign * faster
-                    verdict = ("agrees with the paper" if side > 0 else "against the paper" if side < 0
-                               else "inconclusive: the interval spans 0")
+                j = _judge(t, c)
+                low, high, p, least = j.low, j.high, j.p, j.smallest_p
+                verdict = j.verdict or ("agrees with the paper" if j.side * claim.sign * faster > 0
+                                        else "against the paper")
             out.append(Finding(
                 claim.claim, claim.source, name, tasks, upto, claim.treated, sorted(treated), sorted(single),
                 float(t.mean()) if t.size else None, float(c.mean()) if c.size else None,
-                diff, low, high, verdict))
+                diff, low, high, verdict, p, least))
     return out
 
 
@@ -204,17 +217,22 @@ def _difference(r: Finding | Comparison) -> str:
     return _f(r.difference, r.metric) + ci
 
 
+def _p(r: Finding | Comparison) -> str:
+    return "-" if r.p is None else f"{r.p:.3f}"
+
+
 def render_md(rows: list[Finding]) -> str:
     """The findings as one Markdown table."""
     lines = [
-        "| claim (source) | metric | tasks | epochs | treated (seeds) | single (seeds) | difference [95% CI] | verdict |",
-        "|---|---|---|---:|---|---|---|---|",
+        "| claim (source) | metric | tasks | epochs | treated (seeds) | single (seeds) | difference [95% CI] | p | verdict |",
+        "|---|---|---|---:|---|---|---|---:|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r.claim} ({r.source}) | {r.metric} | {', '.join(r.tasks)} | {r.epochs} | "
             f"{r.treated} {_f(r.treated_mean, r.metric)} ({len(r.treated_seeds)}) | "
-            f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | {_difference(r)} | {r.verdict} |")
+            f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | {_difference(r)} | {_p(r)} | "
+            f"{r.verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -239,6 +257,10 @@ class Comparison:
     low: float | None
     high: float | None
     verdict: str
+    p: float | None = None
+    """The exact permutation test's two-sided p-value (None: no test)."""
+    smallest_p: float | None = None
+    """The least p-value the two seed counts allow."""
 
 
 def compare(sel, baseline: str = "single", threshold: float | None = None) -> list[Comparison]:
@@ -275,26 +297,26 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
                     t = _scores(frame, runs, {"treated"}, [task], metric, upto)
                     c = _scores(frame, runs, {"single"}, [task], metric, upto)
                 tv, cv = np.array(list(t.values())), np.array(list(c.values()))
-                low, high, side, verdict = _judge(tv, cv)
-                if verdict is None:
-                    more, less = ("more samples", "fewer samples") if metric is None else ("higher", "lower")
-                    verdict = (f"{more} than {baseline}" if side > 0 else f"{less} than {baseline}"
-                               if side < 0 else "inconclusive: the interval spans 0")
+                j = _judge(tv, cv)
+                more, less = ("more samples", "fewer samples") if metric is None else ("higher", "lower")
+                verdict = j.verdict or (f"{more} than {baseline}" if j.side > 0
+                                        else f"{less} than {baseline}")
                 out.append(Comparison(task, name, upto, col.label, sorted(t), sorted(c),
                                       float(tv.mean()), float(cv.mean()),
-                                      float(tv.mean() - cv.mean()), low, high, verdict))
+                                      float(tv.mean() - cv.mean()), j.low, j.high, verdict, j.p,
+                                      j.smallest_p))
     return out
 
 
 def render_compare_md(rows: list[Comparison], baseline: str = "single") -> str:
     """The comparisons as one Markdown table."""
     lines = [
-        f"| task | metric | epochs | procedure (seeds) | {baseline} (seeds) | difference [95% CI] | verdict |",
-        "|---|---|---:|---|---|---|---|",
+        f"| task | metric | epochs | procedure (seeds) | {baseline} (seeds) | difference [95% CI] | p | verdict |",
+        "|---|---|---:|---|---|---|---:|---|",
     ]
     for r in rows:
         lines.append(
             f"| `{r.task}` | {r.metric} | {r.epochs} | {r.procedure} {_f(r.mean, r.metric)} "
             f"({len(r.seeds)}) | {_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | "
-            f"{_difference(r)} | {r.verdict} |")
+            f"{_difference(r)} | {_p(r)} | {r.verdict} |")
     return "\n".join(lines) + "\n"
