@@ -27,7 +27,8 @@ def _sel(curves: dict[tuple[str, int], dict[str, list[float]]]):
             for epoch, v in enumerate(values, 1):
                 rows.append({"run_id": run_id, "seed": seed, "epoch": epoch, "task": task,
                              "success_rate": v, "mean_return": 100 * v,
-                             "samples_updated": epoch * 1_000_000 * SAMPLES.get(proc, 1)})
+                             "samples_updated": epoch * 1_000_000 * SAMPLES.get(proc, 1),
+                             "task_env_steps": epoch * 1000})
     return SimpleNamespace(frame=pd.DataFrame(rows), tasks=TASKS), procedure_of
 
 
@@ -129,6 +130,13 @@ def test_samples_to_the_threshold_count_only_seeds_that_reached_it_and_fewer_is_
     assert (dc.treated_mean, dc.single_mean) == (1.5, pytest.approx(11 / 5))
     assert dc.verdict == "agrees with the paper" and dc.high < 0
     assert _by(rows, "drawer-close-high-fk").verdict == "against the paper"  # by area: later
+    # In env steps High FK is slower (3k on every seed against 2.2k): the two measures
+    # disagree, and the samples row says why.
+    steps = _by(rows, "drawer-close-high-fk", "env steps to 90% (k)")
+    assert (steps.treated_mean, steps.single_mean) == (3.0, pytest.approx(2.2))
+    assert steps.verdict == "against the paper" and not steps.note
+    assert dc.note.startswith("the measures disagree: fewer samples but more env steps")
+    assert "smaller share of each batch" in render_md([dc])
     # The kitchen: High FK's seeds 0 and 1 reached 90% in the slide cabinet, no single seed did.
     fk = _by(rows, "high-fk-kitchen", "samples to 90% (M)")
     assert fk.treated_seeds == [0, 1] and fk.verdict == "no seed of single reached 90% in every task"

@@ -134,13 +134,16 @@ def test_json_long_form_exact(cli, db):
         "table": "table4", "task": "total", "procedure": HFK, "config_hash": hfk_hash,
         "arch": "sal", "alignment": "manual", "ratio": "high-fk", "seeds": 1,
         "seeds_reached": None, "value": 4.0, "tasks": 2, "tasks_reached": 2,
+        # The paper's sum adds 0 for a task never reached; the mean over the tasks every
+        # column reached cannot reward learning less.
+        "common_tasks": [REACH], "common_mean": 3.0, "common_mean_env_steps_k": 0.3,
     }  # fmt: skip
     sal_hash = config_dict_hash({"arch": "sal", "alignment": "manual", "ratio": "50-50",
                                  "preset": "mini"})  # fmt: skip
     assert t4[REACH, SAL] == {
         "table": "table4", "task": REACH, "procedure": SAL, "config_hash": sal_hash,
         "arch": "sal", "alignment": "manual", "ratio": "50-50", "seeds": 3, "seeds_reached": 2,
-        "value": 0.75,
+        "value": 0.75, "env_steps_k": pytest.approx(0.15),  # env steps 100 and 200
     }  # fmt: skip
     hashes = {(r["table"], r["procedure"]): r["config_hash"] for r in rows}
     assert hashes["table1", "SAL (MTA)"] == hashes["success", SAL] == sal_hash
@@ -172,13 +175,16 @@ def test_markdown_marks_what_beats_the_baseline(cli, db):
     md = res.out
     t1 = md[md.index("### table1"):md.index("### table4")]
     assert "| Single env | SAL (MTA) | High FK |" in t1
-    assert f"| {REACH} | 1.5 (2/2) | **0.75** (2/3) | 3.0 (1/1) |" in t1
-    assert f"| {PUSH} | 0.0 (0/2) | 0.0 (0/3) | 1.0 (1/1) |" in t1  # baseline 0: not marked
-    assert f"| {MICRO} | 2.0 (2/2) | **1.3** (3/3) | **1.0** (1/1) |" in t1
-    assert "| total | 3.5 | 2.1 | 5.0 |" in t1
+    # Samples (M) / env steps (k) of the task to 90%, over the seeds that reached it.
+    assert f"| {REACH} | 1.5 / 0.15k (2/2) | **0.75** / 0.15k (2/3) | 3.0 / 0.3k (1/1) |" in t1
+    assert f"| {PUSH} | - (0/2) | - (0/3) | 1.0 / 0.1k (1/1) |" in t1  # never reached: "-"
+    assert f"| {MICRO} | 2.0 / 0.2k (2/2) | **1.3** / 0.267k (3/3) | **1.0** / 0.1k (1/1) |" in t1
+    assert "| total (the paper's sum) | 3.5 | 2.1 | 5.0 |" in t1
+    assert "| tasks reached | 2/3 | 2/3 | 3/3 |" in t1
+    assert "| mean over the 2 task(s) all reached | 1.8 / 0.175k | 1.0 / 0.208k | 2.0 / 0.2k |" in t1
     t4 = md[md.index("### table4"):md.index("### table5")]
     assert f"| task | {SD} | {SAL} | {HFK} |" in t4 and "**" not in t4
-    assert "| total | 1.5 | 0.75 | 4.0 |" in t4
+    assert "| total (the paper's sum) | 1.5 | 0.75 | 4.0 |" in t4
     assert "| IQM all |" in md and "0.62 [" in md
 
 
@@ -202,7 +208,7 @@ def test_latex_bold_and_escaping(cli, db, tmp_path):
     res = cli("report", "tables", "--db", db, "--format", "latex", "--out", str(tmp_path))
     assert res.code == 0, res.err
     tex = (tmp_path / "table1.tex").read_text()
-    assert r"\textbf{0.75} (2/3)" in tex and r"\textbf{1.3} (3/3)" in tex
+    assert r"\textbf{0.75} / 0.15k (2/3)" in tex and r"\textbf{1.3} / 0.267k (3/3)" in tex
     assert r"\begin{tabular}{lrrr}" in tex and r"\toprule" in tex
     assert "\x00" not in tex and "\x01" not in tex
     t4 = (tmp_path / "table4.tex").read_text()

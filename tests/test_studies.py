@@ -223,7 +223,7 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all", "tasks"):
         assert (tmp_path / "rep" / f"{name}.png").stat().st_size > 0
     found = json.loads((tmp_path / "rep" / "findings.json").read_text())
-    assert len(found) == 12  # 4 claims by success area, return area and samples to 90%
+    assert len(found) == 16  # 4 claims by success area, return area, samples and env steps to 90%
     assert all(f["verdict"] == "too few seeds for an interval" or f["verdict"].startswith("no seed of ")
                for f in found)
     # Each task by itself too: the three SAL procedures against single, by both metrics.

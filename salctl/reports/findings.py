@@ -24,7 +24,7 @@ single-domain learner, task by task (``salctl report compare``).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -84,6 +84,8 @@ class Finding:
     """The exact permutation test's two-sided p-value (None: no test)."""
     smallest_p: float | None = None
     """The least p-value the two seed counts allow (0.10 for 3 against 3)."""
+    note: str = ""
+    """On a samples-to-the-threshold row: where env steps to it point the other way, and why."""
 
 
 def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
@@ -104,14 +106,15 @@ def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks
 
 
 def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
-                  threshold: float, upto: int) -> dict[int, float]:
+                  threshold: float, upto: int, measure: str = "samples_updated") -> dict[int, float]:
     """Seed -> the task's samples (millions) consumed by gradient updates up to its first
-    evaluation at ``threshold`` success, summed over ``tasks`` (the paper's Tables 1, 4 and 5
-    measure), for the runs of ``procedures`` through epoch ``upto``; a seed counts only when it
-    reached the threshold in every task."""
+    evaluation at ``threshold`` success (the paper's Tables 1, 4 and 5 measure), or with
+    ``measure`` ``task_env_steps`` its env steps (thousands), summed over ``tasks``, for the
+    runs of ``procedures`` through epoch ``upto``; a seed counts only when it reached the
+    threshold in every task."""
     ids = [r for r, (p, _) in runs.items() if p in procedures]
     f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks) & (frame["epoch"] <= upto)]
-    reach = first_reach(f, threshold)
+    reach = first_reach(f, threshold, measure)
     seeds = {r: s for r, (_, s) in runs.items() if r in ids}
     out: dict[int, list[float]] = {}
     for (run, _task), value in reach.items():
@@ -121,6 +124,38 @@ def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str],
 
 def _samples_name(threshold: float) -> str:
     return f"samples to {threshold * 100:g}% (M)"
+
+
+def _steps_name(threshold: float) -> str:
+    return f"env steps to {threshold * 100:g}% (k)"
+
+
+def _reach_metrics(threshold: float) -> list[tuple[str, str]]:
+    """The two measures to the threshold: (measure column, metric name)."""
+    return [("samples_updated", _samples_name(threshold)),
+            ("task_env_steps", _steps_name(threshold))]
+
+
+def _disagree(rows: list) -> None:
+    """Where the samples and env steps to the threshold of one comparison point different ways
+    (one difference below zero, the other above), say why on the samples row."""
+    by = {}
+    for i, r in enumerate(rows):
+        key = (getattr(r, "claim", None), getattr(r, "task", None), r.treated if hasattr(r, "treated")
+               else r.procedure)
+        by.setdefault(key, {})[r.metric.split(" to ")[0]] = i
+    for names in by.values():
+        if "samples" not in names or "env steps" not in names:
+            continue
+        s, e = rows[names["samples"]], rows[names["env steps"]]
+        if s.difference is None or e.difference is None or s.difference * e.difference >= 0:
+            continue
+        faster = "samples" if s.difference < 0 else "env steps"
+        note = (f"the measures disagree: fewer {faster} but more "
+                f"{'env steps' if faster == 'samples' else 'samples'} than single; a ratio that "
+                f"gives this domain a smaller share of each batch consumes fewer of its samples "
+                f"per env step")
+        rows[names["samples"]] = replace(s, note=note)
 
 
 EQUAL = "equal: every seed of both sides scores the same"
@@ -175,10 +210,10 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
         ids = [r for r, (p, _) in runs.items() if p in singles | {claim.treated}]
         last = frame[frame["run_id"].isin(ids)].groupby("run_id")["epoch"].max()
         upto = int(last.min()) if len(last) else 0
-        for metric, name in [*METRICS.items(), (None, _samples_name(threshold))]:
-            if metric is None:  # samples to the threshold: fewer is faster
-                treated = _reach_scores(frame, runs, {claim.treated}, tasks, threshold, upto)
-                single = _reach_scores(frame, runs, singles, tasks, threshold, upto)
+        for metric, name in [*METRICS.items(), *_reach_metrics(threshold)]:
+            if metric not in METRICS:  # samples or env steps to the threshold: fewer is faster
+                treated = _reach_scores(frame, runs, {claim.treated}, tasks, threshold, upto, metric)
+                single = _reach_scores(frame, runs, singles, tasks, threshold, upto, metric)
                 faster = -1
             else:
                 treated = _scores(frame, runs, {claim.treated}, tasks, metric, upto)
@@ -190,7 +225,7 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
             if not t.size or not c.size:
                 lacking, keys = (claim.treated, {claim.treated}) if not t.size else ("single", singles)
                 verdict = (f"no seed of {lacking} reached {threshold * 100:g}% in every task"
-                           if metric is None and keys & ran else f"no finished run of {lacking} yet")
+                           if metric not in METRICS and keys & ran else f"no finished run of {lacking} yet")
             else:
                 j = _judge(t, c)
                 low, high, p, least = j.low, j.high, j.p, j.smallest_p
@@ -200,6 +235,7 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
                 claim.claim, claim.source, name, tasks, upto, claim.treated, sorted(treated), sorted(single),
                 float(t.mean()) if t.size else None, float(c.mean()) if c.size else None,
                 diff, low, high, verdict, p, least))
+    _disagree(out)
     return out
 
 
@@ -207,7 +243,7 @@ def _f(v: float | None, metric: str) -> str:
     if v is None:
         return "-"
     text = (f"{v:.3f}" if metric == "success AUC" else f"{v:.2f}" if metric.startswith("samples")
-            else f"{v:.0f}")
+            else f"{v:.1f}" if metric.startswith("env steps") else f"{v:.0f}")
     return text.lstrip("-") if float(text) == 0 else text  # no "-0"
 
 
@@ -215,6 +251,10 @@ def _difference(r: Finding | Comparison) -> str:
     """The difference cell of a Markdown row: the difference and its interval, if any."""
     ci = "" if r.low is None or r.verdict == EQUAL else f" [{_f(r.low, r.metric)}, {_f(r.high, r.metric)}]"
     return _f(r.difference, r.metric) + ci
+
+
+def _verdict(r: Finding | Comparison) -> str:
+    return f"{r.verdict}; {r.note}" if r.note else r.verdict
 
 
 def _p(r: Finding | Comparison) -> str:
@@ -232,7 +272,7 @@ def render_md(rows: list[Finding]) -> str:
             f"| {r.claim} ({r.source}) | {r.metric} | {', '.join(r.tasks)} | {r.epochs} | "
             f"{r.treated} {_f(r.treated_mean, r.metric)} ({len(r.treated_seeds)}) | "
             f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | {_difference(r)} | {_p(r)} | "
-            f"{r.verdict} |")
+            f"{_verdict(r)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -261,6 +301,8 @@ class Comparison:
     """The exact permutation test's two-sided p-value (None: no test)."""
     smallest_p: float | None = None
     """The least p-value the two seed counts allow."""
+    note: str = ""
+    """On a samples-to-the-threshold row: where env steps to it point the other way, and why."""
 
 
 def compare(sel, baseline: str = "single", threshold: float | None = None) -> list[Comparison]:
@@ -286,11 +328,11 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
             runs.update({r.run_id: ("single", r.seed) for r in singles})
             last = frame[frame["run_id"].isin(list(runs)) & (frame["task"] == task)]
             upto = int(last.groupby("run_id")["epoch"].max().min())
-            metrics = [*METRICS.items()] + ([(None, _samples_name(threshold))] if threshold else [])
+            metrics = [*METRICS.items()] + (_reach_metrics(threshold) if threshold else [])
             for metric, name in metrics:
-                if metric is None:
-                    t = _reach_scores(frame, runs, {"treated"}, [task], threshold, upto)
-                    c = _reach_scores(frame, runs, {"single"}, [task], threshold, upto)
+                if metric not in METRICS:
+                    t = _reach_scores(frame, runs, {"treated"}, [task], threshold, upto, metric)
+                    c = _reach_scores(frame, runs, {"single"}, [task], threshold, upto, metric)
                     if not t or not c:
                         continue  # no seed of a side reached it: the tables say so
                 else:
@@ -298,13 +340,15 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
                     c = _scores(frame, runs, {"single"}, [task], metric, upto)
                 tv, cv = np.array(list(t.values())), np.array(list(c.values()))
                 j = _judge(tv, cv)
-                more, less = ("more samples", "fewer samples") if metric is None else ("higher", "lower")
+                unit = name.split(" to ")[0]
+                more, less = (f"more {unit}", f"fewer {unit}") if metric not in METRICS else ("higher", "lower")
                 verdict = j.verdict or (f"{more} than {baseline}" if j.side > 0
                                         else f"{less} than {baseline}")
                 out.append(Comparison(task, name, upto, col.label, sorted(t), sorted(c),
                                       float(tv.mean()), float(cv.mean()),
                                       float(tv.mean() - cv.mean()), j.low, j.high, verdict, j.p,
                                       j.smallest_p))
+    _disagree(out)
     return out
 
 
@@ -318,5 +362,5 @@ def render_compare_md(rows: list[Comparison], baseline: str = "single") -> str:
         lines.append(
             f"| `{r.task}` | {r.metric} | {r.epochs} | {r.procedure} {_f(r.mean, r.metric)} "
             f"({len(r.seeds)}) | {_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | "
-            f"{_difference(r)} | {_p(r)} | {r.verdict} |")
+            f"{_difference(r)} | {_p(r)} | {_verdict(r)} |")
     return "\n".join(lines) + "\n"

@@ -40,7 +40,7 @@ from __future__ import annotations
 import csv
 import io
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +84,9 @@ class Cell:
     seeds: int
     reached: int
     bold: bool = False
+    steps: float | None = None
+    """Thousands of the task's env steps at its first evaluation at the threshold, mean over
+    the seeds that reached it (None: none did, or the task was not trained)."""
 
 
 @dataclass
@@ -97,22 +100,41 @@ class Table:
     headers: list[str]
     cells: dict[tuple[str, str], Cell]
     totals: dict[str, tuple[float, int, int]] = field(default_factory=dict)
-    """header -> (sum of values, tasks the column trained, tasks with a nonzero value)."""
+    """header -> (sum of values, tasks the column trained, tasks with a nonzero value). The sum
+    is the paper's total, which adds 0 for a task never reached and so rewards learning less."""
     success: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
     aggregates: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
+    common: list[str] = field(default_factory=list)
+    """The tasks every column trained and reached on some seed: the honest total is the mean
+    over these (`common_mean`), beside the tasks each column reached."""
+    common_mean: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """header -> (mean samples, mean env steps in thousands) over `common`."""
 
 
-def first_reach(frame: Any, threshold: float) -> dict[tuple[str, str], float]:
-    """(run, task) -> samples_updated in millions at the first epoch with success >= threshold."""
+REACH_MEASURES = {"samples_updated": 1e6, "task_env_steps": 1e3}
+"""The two measures of how fast a task reached the threshold, each with its display unit: the
+paper's, millions of the task's samples consumed by gradient updates, and thousands of the
+task's env steps. A procedure that gives a domain a smaller share of each batch consumes fewer of
+its samples per env step, so it can read faster in samples and not in env steps."""
+
+
+def first_reach(frame: Any, threshold: float,
+                measure: str = "samples_updated") -> dict[tuple[str, str], float]:
+    """(run, task) -> ``measure`` (`REACH_MEASURES`, in its display unit: millions of samples,
+    thousands of env steps) at the first epoch with success >= threshold."""
     hit = frame[frame["success_rate"] >= threshold].sort_values("epoch")
     first = hit.groupby(["run_id", "task"], sort=False).first()
-    return {k: float(v) / 1e6 for k, v in first["samples_updated"].items()}
+    unit = REACH_MEASURES[measure]
+    return {k: float(v) / unit for k, v in first[measure].items()}
 
 
 def threshold_table(
     name: str, title: str, tasks: list[str], cols: list[Column], headers: list[str],
-    reach: dict[tuple[str, str], float],
+    reach: dict[tuple[str, str], float], steps: dict[tuple[str, str], float] | None = None,
 ) -> Table:
+    """The cells of a threshold table: ``reach`` (`first_reach`: millions of samples) and
+    ``steps`` (thousands of env steps) per (run, task)."""
+    steps = steps or {}
     cells: dict[tuple[str, str], Cell] = {}
     totals: dict[str, tuple[float, int, int]] = {}
     for col, head in zip(cols, headers, strict=True):
@@ -124,12 +146,19 @@ def threshold_table(
                 continue
             values = [reach[r.run_id, task] for r in runs if (r.run_id, task) in reach]
             value = sum(values) / len(values) if values else 0.0
-            cells[task, head] = Cell(value, len(runs), len(values))
+            took = [steps[r.run_id, task] for r in runs if (r.run_id, task) in steps]
+            cells[task, head] = Cell(value, len(runs), len(values),
+                                     steps=sum(took) / len(took) if took else None)
             total += value
             trained += 1
-            learned += value > 0
+            learned += len(values) > 0
         totals[head] = (total, trained, learned)
-    return Table(name, title, tasks, cols, headers, cells, totals)
+    common = [t for t in tasks if all(cells[t, h].reached for h in headers)]
+    means = {h: (sum(cells[t, h].value for t in common) / len(common),
+                 sum(cells[t, h].steps or 0.0 for t in common) / len(common))
+             for h in headers} if common else {}
+    return Table(name, title, tasks, cols, headers, cells, totals, common=common,
+                 common_mean=means)
 
 
 def _mark_beats(table: Table, baseline: str) -> None:
@@ -140,7 +169,7 @@ def _mark_beats(table: Table, baseline: str) -> None:
         for head in table.headers:
             cell = table.cells[task, head]
             if head != baseline and base and cell.value and cell.value < base:
-                table.cells[task, head] = Cell(cell.value, cell.seeds, cell.reached, bold=True)
+                table.cells[task, head] = replace(cell, bold=True)
 
 
 def _success_table(sel: Selection, threshold: float) -> Table:
@@ -202,6 +231,7 @@ def build_tables(sel: Selection, threshold: float = PAPER_THRESHOLD) -> dict[str
     when it has rows and columns."""
     check_threshold(threshold)
     reach = first_reach(sel.frame, threshold)
+    steps = first_reach(sel.frame, threshold, "task_env_steps")
     pct = f"{threshold * 100:g}%"
     out: dict[str, Table] = {}
     for domain in DOMAINS.values():
@@ -210,10 +240,11 @@ def build_tables(sel: Selection, threshold: float = PAPER_THRESHOLD) -> dict[str
         if tasks and cols:
             title = (
                 f"Millions of {domain.label} task samples consumed by gradient updates "
-                f"up to the first evaluation with success >= {pct}: mean over the seeds that "
-                f"reached it (n/N seeds); 0 where none did"
+                f"up to the first evaluation with success >= {pct}, then thousands of its env "
+                f"steps: means over the seeds that reached it (n/N seeds); - where none did"
             )
-            out[name] = threshold_table(name, title, tasks, cols, [c.label for c in cols], reach)
+            out[name] = threshold_table(name, title, tasks, cols, [c.label for c in cols], reach,
+                                        steps)
     # Table 1: the single-domain baseline beside SAL with the manual alignment (paper Table 1).
     singles = [c for c in sel.columns if c.arch in ARCHS and ARCHS[c.arch].single_domain]
     sal = [c for c in sel.columns if c.arch == METHOD and c.alignment == MANUAL]
@@ -223,11 +254,12 @@ def build_tables(sel: Selection, threshold: float = PAPER_THRESHOLD) -> dict[str
         headers = [table1_label(c.label, c.arch, c.alignment, c.ratio, _domains(c)) for c in cols]
         title = (
             f"Millions of each task's samples consumed by gradient updates up to the first "
-            f"evaluation with success >= {pct} (n/N seeds); bold: fewer than the "
-            f"single-domain baseline"
+            f"evaluation with success >= {pct}, then thousands of its env steps (n/N seeds); "
+            f"- where none did"
         )
-        table = threshold_table("table1", title, list(sel.tasks), cols, headers, reach)
+        table = threshold_table("table1", title, list(sel.tasks), cols, headers, reach, steps)
         if singles:
+            table.title += "; bold: fewer samples than the single-domain baseline"
             _mark_beats(table, headers[0])
         out["table1"] = table
     out["success"] = _success_table(sel, threshold)
@@ -280,12 +312,24 @@ def _display_rows(table: Table, bold: tuple[str, str]) -> list[list[str]]:
         row = [task]
         for head in table.headers:
             c = table.cells[task, head]
+            if c.value is None:
+                row.append("-")
+                continue
+            if not c.reached:
+                row.append(f"- ({c.reached}/{c.seeds})")
+                continue
             text = millions(c.value)
             if c.bold:
                 text = f"{bold[0]}{text}{bold[1]}"
-            row.append(text if c.value is None else f"{text} ({c.reached}/{c.seeds})")
+            row.append(f"{text} / {c.steps:.3g}k ({c.reached}/{c.seeds})")
         rows.append(row)
-    rows.append(["total", *[millions(table.totals[h][0]) for h in table.headers]])
+    rows.append(["total (the paper's sum)", *[millions(table.totals[h][0]) for h in table.headers]])
+    rows.append(["tasks reached", *[f"{table.totals[h][2]}/{table.totals[h][1]}"
+                                    for h in table.headers]])
+    if table.common:
+        rows.append([f"mean over the {len(table.common)} task(s) all reached",
+                     *[f"{millions(table.common_mean[h][0])} / {table.common_mean[h][1]:.3g}k"
+                       for h in table.headers]])
     return rows
 
 
@@ -386,10 +430,13 @@ def long_form(table: Table) -> list[dict[str, Any]]:
         for task in table.tasks:
             c = table.cells[task, head]
             rows.append({**base, "task": task, "seeds": c.seeds, "seeds_reached": c.reached,
-                         "value": c.value})
+                         "value": c.value, "env_steps_k": c.steps})
         total, trained, learned = table.totals[head]
+        mean = table.common_mean.get(head)
         rows.append({**base, "task": "total", "seeds": len(col.runs), "seeds_reached": None,
-                     "value": total, "tasks": trained, "tasks_reached": learned})
+                     "value": total, "tasks": trained, "tasks_reached": learned,
+                     "common_tasks": table.common, "common_mean": mean[0] if mean else None,
+                     "common_mean_env_steps_k": mean[1] if mean else None})
     return rows
 
 
