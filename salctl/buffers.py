@@ -24,6 +24,13 @@ import numpy as np
 __all__ = ["FIELDS", "Batch", "ReplayBuffer"]
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
+
+
+def lazy_zeros(like: np.ndarray) -> np.ndarray:
+    """Zeros of ``like``'s shape and dtype whose pages the OS maps only when written:
+    ``np.zeros`` gets them from calloc, while ``np.zeros_like`` fills every page, so a restored
+    replay buffer would take its whole capacity in memory at once."""
+    return np.zeros(like.shape, like.dtype)
 """The stored arrays of a `ReplayBuffer`, each ``[n_tasks, capacity_per_task, ...]`` float32."""
 
 
@@ -175,7 +182,7 @@ class ReplayBuffer:
             n = int(np.max(d["size"]))
             for f in FIELDS:
                 # Fresh zeros rather than clearing the tail: untouched pages stay unallocated.
-                arr = np.zeros_like(getattr(self, f))
+                arr = lazy_zeros(getattr(self, f))
                 arr[:, :n] = d[f]
                 setattr(self, f, arr)
         self._pos = np.asarray(d["pos"], np.int64).copy()

@@ -60,7 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from salctl.buffers import FIELDS, ReplayBuffer
+from salctl.buffers import FIELDS, ReplayBuffer, lazy_zeros
 from salctl.errors import SalctlError
 
 log = logging.getLogger(__name__)
@@ -335,8 +335,9 @@ class ChunkStore:
             raise ChunkError(f"replay manifest version {manifest.get('version')} is unknown")
         records = manifest["domains"].get(domain, [])
         _check_cover(domain, records, state)
-        # Zeros map pages lazily, as a fresh buffer's do: unfilled slots cost no memory.
-        storage = {f: np.zeros_like(getattr(buf, f)) for f in FIELDS}
+        # np.zeros maps pages lazily, as a fresh buffer's do: unfilled slots cost no memory.
+        # (np.zeros_like writes every page: an 800 MB array took the process to 790 MB.)
+        storage = {f: lazy_zeros(getattr(buf, f)) for f in FIELDS}
         for r in records:
             try:
                 read_chunk(self.dir / r["file"], r, domain, storage)

@@ -1,5 +1,7 @@
 """Replay buffer: ring wrap-around, per-task sampling, generator state in checkpoints."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -204,3 +206,54 @@ def test_a_damaged_or_mismatched_chunk_is_refused(tmp_path):
     later = {**state, "added": state["added"] + 1}
     with pytest.raises(ChunkError, match="ends at add 7 of task 0, its buffer at 8"):
         restored(tmp_path, later, manifest)
+
+
+_RESIDENT = r"""
+import sys
+from pathlib import Path
+
+import numpy as np
+from salctl.buffers import ReplayBuffer
+from salctl.checkpoints import ChunkStore
+
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+
+path, how = sys.argv[1], sys.argv[2]
+# 1 task, 1.6M slots of 62 floats: obs and next_obs are 400 MB each; 100 transitions in it.
+buf = ReplayBuffer(1, 62, 9, 1_600_000, seed=0)
+for i in range(100):
+    buf.add(np.full((1, 62), i, np.float32), np.zeros((1, 9), np.float32), np.zeros(1),
+            np.full((1, 62), i, np.float32), np.zeros(1))
+if how == "chunks":
+    store = ChunkStore(path)
+    store.write({"d": buf})
+    state, manifest = buf.state_dict(storage=False), store.manifest()
+else:
+    state = buf.state_dict()
+fresh = ReplayBuffer(1, 62, 9, 1_600_000, seed=1)
+before = rss()
+if how == "chunks":
+    storage = ChunkStore(path).restore("d", fresh, state, manifest)
+    fresh.load_state_dict(state, storage)
+else:
+    fresh.load_state_dict(state)
+assert fresh.sizes()[0] == 100 and fresh.obs[0, 99, 0] == 99
+print((rss() - before) / 2**20)
+"""
+
+
+@pytest.mark.parametrize("how", ["chunks", "inline"])
+def test_a_resume_maps_only_the_filled_part_of_the_buffer(tmp_path, how):
+    """Restoring a mostly empty 800 MB buffer costs megabytes of resident memory, as a fresh
+    buffer does, not its capacity (np.zeros_like would write every page)."""
+    import subprocess
+    import sys
+
+    if not Path("/proc/self/statm").exists():
+        pytest.skip("needs /proc to read resident memory")
+    out = subprocess.run([sys.executable, "-c", _RESIDENT, str(tmp_path), how],
+                         capture_output=True, text=True, check=True)
+    grew_mb = float(out.stdout.strip())
+    assert grew_mb < 50, f"a resume took {grew_mb:.0f} MB for 100 transitions"

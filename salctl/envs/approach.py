@@ -104,10 +104,19 @@ def required_rise(key: str, source_rise: float | None) -> float:
     return RISE_FLOOR
 
 
-def rise_table(versions: Sequence[str] = ("1", "2"), seeds: Sequence[int] = (0, 1, 2),
-               steps: int = 400) -> list[dict]:
-    """`approach_rise` of every kitchen task of `SOURCES` under each reward version, then of
+def rise_table(seeds: Sequence[int] = (0, 1, 2), steps: int = 400) -> list[dict]:
+    """`approach_rise` of every kitchen task of `SOURCES` under the current reward version, and
+    under each earlier one that rewarded it differently (`salctl.envs.fk.CHANGED_IN`), then of
     the Meta-World sources."""
-    rows = [approach_rise(k, seeds, steps, v) for k in SOURCES for v in versions]
+    from salctl.envs.fk import CHANGED_IN, REWARD_VERSION, REWARD_VERSIONS, TASKS
+
+    versions = list(REWARD_VERSIONS)
+    rows = []
+    for key in SOURCES:
+        family = TASKS[key.split("/", 1)[1]].reward
+        for i, v in enumerate(versions):
+            later = versions[i + 1:]
+            if v == REWARD_VERSION or any(family in CHANGED_IN.get(w, ()) for w in later):
+                rows.append(approach_rise(key, seeds, steps, v))
     sources = sorted({s for s in SOURCES.values() if s.startswith("mw/")})
     return rows + [approach_rise(k, seeds, steps) for k in sources]

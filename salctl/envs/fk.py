@@ -58,6 +58,8 @@ REWARD_VERSIONS: dict[str, str] = {
 (`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
 REWARD_VERSION = "2"
 """The version a new run trains on."""
+CHANGED_IN: dict[str, tuple[str, ...]] = {"2": ("push",)}
+"""Version -> the ported reward functions (`FKTask.reward`) it changed from the one before."""
 KITCHEN_THRESHOLD = 0.3
 """The kitchen's own completion rule (gymnasium-robotics' ``BONUS_THRESH``): the task's joint
 within 0.3 of its goal value in joint space (the kettle: its 7-d free joint within 0.3 of the
