@@ -321,3 +321,49 @@ def test_a_generator_state_of_another_kind_of_device_is_refused_in_one_line(tmp_
     other = learner(seed=3)
     other.load_state_dict(moved)
     assert torch.equal(other._update_gen.get_state(), agent._update_gen.get_state())
+
+
+def test_the_critic_target_is_the_soft_bellman_backup_computed_by_hand():
+    """y = r + gamma (1 - terminated) (min_j Q_targ_j(s', a') - alpha_task log pi(a'|s')),
+    loss = sum over both critics and the rows of (Q_j(s, a) - y)^2 / rows, checked row by row
+    in float64 with gamma 0.9, terminated 0 and 1, distinct temperatures per task and the
+    target critics moved away from the online ones."""
+    import math
+
+    from salctl.sac import _TENSORS
+
+    agent = learner(sac=dataclasses.replace(SAC, gamma=0.9))
+    with torch.no_grad():  # targets different from the online critics, as after updates
+        for p in agent.critic_targets.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    b = batch(MW, [2, 2, 2], seed=3)
+    b = dataclasses.replace(b, terminated=np.array([0, 1, 0, 1, 1, 0], np.float32))
+    groups = agent._groups({"mw": b})
+    gs = [{k: g[k] for k in _TENSORS} for g in groups]
+    eps = [torch.randn(6, MW.action_dim, generator=torch.Generator().manual_seed(1))]
+    alpha = torch.tensor([0.5, 0.25, 2.0, 1.5, 0.75, 1.0, 3.0, 0.1, 0.2, 0.3])[:NUM_IDS]
+    loss, _ = agent._critic_loss(("mw",), gs, eps, alpha)
+
+    g = gs[0]
+    total = 0.0
+    with torch.no_grad():
+        for i in range(6):
+            task = g["task"][i:i + 1]
+            (mean, log_std), = agent.actor([("mw", g["nobs"][i:i + 1], task)])
+            e = eps[0][i:i + 1].double()
+            mean, log_std = mean.double(), log_std.double()
+            u = mean + log_std.exp() * e
+            a2 = torch.tanh(u)
+            # log N(u; mean, std) - sum log(1 - tanh(u)^2): the tanh-Gaussian density.
+            logp = float((-0.5 * e.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum()
+                         - torch.log(1 - a2.pow(2) + 1e-12).sum())
+            q_next = agent.critic_targets["mw"](torch.cat([g["nx"][i:i + 1], a2.float()], 1), task)
+            soft = float(q_next.min()) - float(alpha[g["gidx"][i]]) * logp
+            y = float(g["rew"][i]) + 0.9 * (1 - float(g["term"][i])) * soft
+            q = agent.critics["mw"](torch.cat([g["x"][i:i + 1], g["act"][i:i + 1]], 1), task)
+            total += sum((float(qj) - y) ** 2 for qj in q.reshape(-1))
+    assert float(loss) == pytest.approx(total / 6, rel=1e-4)
+    # The terminated rows' targets are the reward alone: with gamma 0 only they keep their loss.
+    zero = learner(sac=dataclasses.replace(SAC, gamma=0.0))
+    zero.critics.load_state_dict(agent.critics.state_dict())
+    assert float(zero._critic_loss(("mw",), gs, eps, alpha)[0]) != pytest.approx(float(loss))
