@@ -115,8 +115,13 @@ class TrainConfig:
     eval_stop_at_success: bool = True
     """End an evaluation episode at its first success (Meta-World's protocol); its return is
     summed up to there."""
-    max_episode_steps: int = 500
-    """Episode length (truncation) in both domains."""
+    max_episode_steps: int = 0
+    """Episode length (truncation) of every domain's tasks; 0: each domain's own
+    (`salctl.envs.Domain.max_episode_steps`: Meta-World and the kitchen 500, Fetch 50).
+    ``episode_steps`` overrides it domain by domain."""
+    episode_steps: dict[str, int] = field(default_factory=dict)
+    """Domain -> its episode length in this run, over ``max_episode_steps`` and the domain's own
+    (``{fk: 280}``)."""
     ratio_ramp_steps: int = 2_000_000
     """Gradient steps over which a high-* ratio moves linearly from 90/10 to 50/50: by default
     the paper preset's whole run (2M gradient steps), at every scale, so that a shorter run

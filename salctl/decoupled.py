@@ -101,8 +101,7 @@ def check_layout(actor: torch.nn.Module, expected: list[tuple[str, tuple[int, ..
 
 
 def _worker(conn, recipe, names, weight_name: str, n_params: int, expected: list,
-            mine: list[tuple[int, int]], seed: int, max_episode_steps: int, weights_ready,
-            data_ready) -> None:
+            mine: list[tuple[int, int]], seed: int, weights_ready, data_ready) -> None:
     """Act and step this worker's tasks (``(domain index, task index)`` pairs) each epoch."""
     torch.set_num_threads(1)
     from salctl.evaluation import Unit, open_envs, seed_of
@@ -127,8 +126,7 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, expected: list
                 at += p.numel()
             actors.append(actor)
         offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
-        envs = open_envs(specs, [Unit(d, i, 0, 1) for d, i in sorted(mine)], seed,
-                         max_episode_steps)
+        envs = open_envs(specs, [Unit(d, i, 0, 1) for d, i in sorted(mine)], seed)
     except Exception as e:
         report_failure(conn, e)
         for env in envs.values():
@@ -198,8 +196,7 @@ class DecoupledCollector:
     """The run's tasks (``recipe.specs``) acted and stepped in ``workers`` processes; see the
     module docstring. Per epoch: `start`, then per step `publish` and `take`, then `finish`."""
 
-    def __init__(self, recipe, actor: torch.nn.Module, seed: int, max_episode_steps: int,
-                 workers: int):
+    def __init__(self, recipe, actor: torch.nn.Module, seed: int, workers: int):
         import multiprocessing as mp
 
         self.specs = list(recipe.specs)
@@ -220,7 +217,6 @@ class DecoupledCollector:
             names = [{k: b.name for k, b in bl.items()} for bl in self._blocks]
             self._pool = WorkerPool(_worker, [
                 (recipe, names, self._wblock.name, n_params, layout(actor), mine, seed,
-                 max_episode_steps,
                  self._wsem[w], self._dsem[w])
                 for w, mine in enumerate(shares)], "collector")
             self._pool.replies()

@@ -56,17 +56,20 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
     critics = sum(p.numel() for p in learner.critics.parameters())
 
     rng = np.random.default_rng(0)
-    step_s = act_s = 0.0
+    step_s = act_s = episode_s = 0.0
     for d in plan.domains:
-        env = TaskVectorEnv(d.name, d.tasks, cfg.seed, t.max_episode_steps, t.vector,
+        env = TaskVectorEnv(d.name, d.tasks, cfg.seed, d.max_episode_steps, t.vector,
                             d.reward_version)
         obs = env.reset(seed=cfg.seed)
         idx = np.arange(d.n_tasks)
         actions = rng.uniform(-1, 1, (d.n_tasks, d.action_dim)).astype(np.float32)
-        step_s += _timed(lambda e=env, a=actions: e.step(a), budget_s / len(plan.domains))
-        act_s += _timed(lambda n=d.name, o=obs, i=idx: learner.act(n, o, i, False),
-                        budget_s / (4 * len(plan.domains)))
+        one_step = _timed(lambda e=env, a=actions: e.step(a), budget_s / len(plan.domains))
+        one_act = _timed(lambda n=d.name, o=obs, i=idx: learner.act(n, o, i, False),
+                         budget_s / (4 * len(plan.domains)))
         env.close()
+        step_s, act_s = step_s + one_step, act_s + one_act
+        # An evaluation episode of every task of the domain: its own episode length.
+        episode_s += d.max_episode_steps * (one_step + one_act)
 
     from salctl.ratio import batch_counts
 
@@ -118,7 +121,7 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
         # processes outnumber the cores they share those too.
         busy = max(sim / min(workers, cores), upd, (sim + upd) / cores)
         train_s = (vector_steps - updating) * sim / min(workers, cores) + updating * busy
-    eval_s = t.epochs * t.eval_episodes * t.max_episode_steps * (step_s + act_s)
+    eval_s = t.epochs * t.eval_episodes * episode_s
     if t.evaluator == "parallel":
         import os
 

@@ -60,6 +60,7 @@ class EvalSchedule:
     epoch: int
     episodes: int
     max_episode_steps: int
+    """At most this many steps per episode; each domain's own length (its spec's) ends it too."""
     goals: str
     deterministic: bool
     stop_at_success: bool
@@ -199,7 +200,7 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
                 gen = torch.Generator().manual_seed(seed_of(
                     sched.seed, 5, sched.epoch, global_offsets[u.domain_index] + u.task_index, ep))
             live, solved, raised = True, False, set()
-            for k in range(sched.max_episode_steps):
+            for k in range(min(sched.max_episode_steps, spec.max_episode_steps)):
                 if k < keep:
                     kept.append(np.asarray(obs, np.float64).copy())
                 eps = None if gen is None else torch.randn((1, spec.action_dim), generator=gen)
@@ -226,9 +227,9 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
     return out
 
 
-def open_envs(specs: Sequence[DomainSpec], units: Sequence[Unit], seed: int,
-              max_episode_steps: int) -> dict:
-    """One environment per task the units name, built as the training envs are."""
+def open_envs(specs: Sequence[DomainSpec], units: Sequence[Unit], seed: int) -> dict:
+    """One environment per task the units name, built as the training envs are (each domain's
+    episode length and reward version from its spec)."""
     from salctl.envs import make_env
 
     envs = {}
@@ -237,7 +238,7 @@ def open_envs(specs: Sequence[DomainSpec], units: Sequence[Unit], seed: int,
         if key not in envs:
             spec = specs[u.domain_index]
             envs[key] = make_env(spec.name, spec.task_keys[u.task_index].split("/", 1)[1], seed,
-                                 max_episode_steps, spec.reward_version)
+                                 spec.max_episode_steps, spec.reward_version)
     return envs
 
 
@@ -251,8 +252,7 @@ class ActorRecipe:
     net: object
 
 
-def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int,
-            max_episode_steps: int, nice: int) -> None:
+def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int, nice: int) -> None:
     """Evaluate ``units`` on each request's weights until told to close."""
     import os
 
@@ -266,7 +266,7 @@ def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int,
         actor = Actor(recipe.specs, recipe.num_ids, recipe.arch, recipe.net,
                       torch.Generator().manual_seed(0))
         actor.eval()
-        envs = open_envs(recipe.specs, units, seed, max_episode_steps)
+        envs = open_envs(recipe.specs, units, seed)
         offsets = np.cumsum([0, *(s.n_tasks for s in recipe.specs)]).tolist()
     except Exception as e:
         report_failure(conn, e)
@@ -297,13 +297,13 @@ class ParallelEvaluator:
     """Evaluation in ``workers`` processes (see the module docstring); ``background`` lowers
     their scheduling priority (`BACKGROUND_NICE`), for evaluations that overlap training."""
 
-    def __init__(self, recipe: ActorRecipe, episodes: int, seed: int, max_episode_steps: int,
-                 workers: int, background: bool = False):
+    def __init__(self, recipe: ActorRecipe, episodes: int, seed: int, workers: int,
+                 background: bool = False):
         self.shares = deal_units(recipe.specs, episodes, workers)
         self.workers = len(self.shares)
         nice = BACKGROUND_NICE if background else 0
         self._pool = WorkerPool(
-            _worker, [(recipe, u, seed, max_episode_steps, nice) for u in self.shares], "evaluation")
+            _worker, [(recipe, u, seed, nice) for u in self.shares], "evaluation")
         self.pending: EvalSchedule | None = None
         """The schedule of the evaluation submitted and not yet collected."""
         self._pool.replies()

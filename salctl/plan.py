@@ -53,6 +53,8 @@ class DomainSpec:
     reward_version: str | None = None
     """The domain's reward version (`salctl.config.RunConfig.reward_versions`); None for a
     domain whose reward is not versioned."""
+    max_episode_steps: int = 500
+    """The episode length of the domain's tasks in the run (`episode_length`)."""
 
     def __post_init__(self) -> None:
         if len(self.task_keys) != len(self.task_ids):
@@ -156,14 +158,31 @@ def check_device(device: str) -> None:
             raise SalctlError(f"device {device!r} asked for, but no CUDA GPU is visible")
 
 
+def episode_length(train, domain: str) -> int:
+    """The episode length of ``domain``'s tasks under ``train`` (a `TrainConfig`): its
+    ``episode_steps`` entry, else ``max_episode_steps`` when positive, else the domain's own."""
+    if domain in train.episode_steps:
+        return int(train.episode_steps[domain])
+    return int(train.max_episode_steps) or DOMAINS[domain].max_episode_steps
+
+
 def _check_settings(cfg: RunConfig) -> None:
     t = cfg.train
     for name in (
-        "epochs", "steps_per_epoch", "updates_per_step", "eval_episodes", "max_episode_steps",
+        "epochs", "steps_per_epoch", "updates_per_step", "eval_episodes",
         "buffer_capacity", "latent_states",
     ):
         if getattr(t, name) < 1:
             raise SalctlError(f"train.{name} must be at least 1")
+    if t.max_episode_steps < 0:
+        raise SalctlError("train.max_episode_steps must be at least 1, or 0 for each domain's own")
+    for name, steps in t.episode_steps.items():
+        if name not in DOMAINS:
+            raise SalctlError(f"train.episode_steps: unknown domain {name!r}; valid domains: "
+                              f"{', '.join(DOMAINS)}")
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise SalctlError(f"train.episode_steps.{name} must be an integer of at least 1, "
+                              f"got {steps!r}")
     if t.warmup_steps < 0 or t.ratio_ramp < 0 or t.ratio_ramp_steps < 0:
         raise SalctlError(
             "train.warmup_steps, train.ratio_ramp and train.ratio_ramp_steps must not be negative"
@@ -284,6 +303,7 @@ def plan_run(
             task_keys=tuple(keys),
             task_ids=tuple(slot[alignment_ids[k]] for k in keys),
             reward_version=cfg.reward_versions.get(d),
+            max_episode_steps=episode_length(cfg.train, d),
         )
         for d in DOMAINS
         if (keys := [k for k in cfg.tasks if split_key(k)[0] == d])

@@ -66,7 +66,7 @@ PRESETS: dict[str, RunConfig] = {
         sac=SACConfig(batch_size=1280, actor_update="per-domain"),
         train=TrainConfig(
             epochs=40, steps_per_epoch=50_000, warmup_steps=1000, buffer_capacity=1_000_000,
-            eval_episodes=100, eval_goals="cycle", max_episode_steps=500, latent_states=256,
+            eval_episodes=100, eval_goals="cycle", latent_states=256,
             evaluator="parallel",
         ),
     ),
@@ -78,7 +78,7 @@ PRESETS: dict[str, RunConfig] = {
         sac=SACConfig(batch_size=640, actor_update="per-domain"),
         train=TrainConfig(
             epochs=200, steps_per_epoch=10_000, warmup_steps=1000, buffer_capacity=1_000_000,
-            eval_episodes=50, eval_goals="cycle", max_episode_steps=500, latent_states=256,
+            eval_episodes=50, eval_goals="cycle", latent_states=256,
             evaluator="parallel",
         ),
     ),

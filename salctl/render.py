@@ -608,8 +608,9 @@ def film_actor(
     evaluation's seeds are used, so filming changes nothing of a run that films."""
     from salctl.evaluation import EvalSchedule, evaluate_units, open_envs, task_units
 
-    length = steps or cfg.train.max_episode_steps
-    sched = EvalSchedule(seed=cfg.seed, epoch=epoch, episodes=episodes, max_episode_steps=length,
+    longest = max(s.max_episode_steps for s in specs)
+    sched = EvalSchedule(seed=cfg.seed, epoch=epoch, episodes=episodes,
+                         max_episode_steps=steps or longest,
                          goals=cfg.train.eval_goals, deterministic=True, stop_at_success=False,
                          keep_states=0)
     offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
@@ -618,8 +619,8 @@ def film_actor(
     tracks = []
     for key in keys:
         unit = units[key]
-        env = open_envs(specs, [unit], cfg.seed, cfg.train.max_episode_steps)[
-            (unit.domain_index, unit.task_index)]
+        env = open_envs(specs, [unit], cfg.seed)[(unit.domain_index, unit.task_index)]
+        length = min(steps or longest, specs[unit.domain_index].max_episode_steps)
         track = Track(key, size[0], size[1], episodes)
         try:
             rec = Recorder(env, key.split("/", 1)[0], track, every, length)

@@ -307,23 +307,55 @@ def procedure_hash(config: dict[str, Any]) -> str:
 
 def procedure_hashes(study: Study, scale: Scale) -> dict[str, str]:
     """procedure_hash -> procedure key, for every procedure of ``study`` at ``scale``."""
-    return {procedure_hash(plan_procedure(study, scale, p, [0])[0].config.to_dict()): p.key
+    return {procedure_hash(c): key for key, c in procedure_configs(study, scale).items()}
+
+
+def procedure_configs(study: Study, scale: Scale) -> dict[str, dict[str, Any]]:
+    """Procedure key -> the configuration its runs store (``RunConfig.to_dict``, seed 0)."""
+    return {p.key: plan_procedure(study, scale, p, [0])[0].config.to_dict()
             for p in study.procedures}
+
+
+def _as_stored(config: dict[str, Any], stored: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with only the fields ``stored`` has, section by section: the configuration
+    as a run stored before later fields existed would have written it."""
+    return {k: _as_stored(v, stored[k]) if isinstance(v, dict) and isinstance(stored[k], dict)
+            else v for k, v in config.items() if k in stored}
+
+
+def missing_fields(config: dict[str, Any], stored: dict[str, Any], prefix: str = "") -> list[str]:
+    """The fields of ``config`` that ``stored`` lacks, dotted (``train.ratio_ramp_steps``)."""
+    out = []
+    for k, v in config.items():
+        if k not in stored:
+            out.append(prefix + k)
+        elif isinstance(v, dict) and isinstance(stored[k], dict) and k in ("net", "sac", "train"):
+            out += missing_fields(v, stored[k], f"{prefix}{k}.")
+    return out
 
 
 def runs_by_scale(store, study: Study) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """Scale -> procedure key -> the runs of ``store`` that belong to it at that scale
     (`salctl.db.ResultsDB.get_run` dicts, in creation order), for every scale at which the
-    store holds at least one run of ``study``. Each run's configuration is read once."""
-    wanted = {scale: procedure_hashes(study, SCALES[scale]) for scale in SCALES}
+    store holds at least one run of ``study``. Each run's configuration is read once.
+
+    A run belongs to a procedure when its stored configuration is the procedure's on every field
+    it stores: a run stored before a field existed (``reward_versions``,
+    ``train.ratio_ramp_steps``) still belongs to the study it was run for, and trained as
+    `salctl.config.RunConfig.from_dict` reads it (`missing_fields` names what it lacks). Runs
+    that store a field with another value never match, and reports never put runs of different
+    stored configurations in one column."""
+    wanted = {scale: procedure_configs(study, SCALES[scale]) for scale in SCALES}
     out: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for summary in store.list_runs():
         run = store.get_run(summary["run_id"])
         h = procedure_hash(run["config"])
-        for scale, hashes in wanted.items():
-            if h in hashes:
-                procs = out.setdefault(scale, {p.key: [] for p in study.procedures})
-                procs[hashes[h]].append(run)
+        for scale, configs in wanted.items():
+            for key, config in configs.items():
+                if procedure_hash(_as_stored(config, run["config"])) == h:
+                    procs = out.setdefault(scale, {p.key: [] for p in study.procedures})
+                    procs[key].append(run)
+                    break
     return {s: out[s] for s in SCALES if s in out}
 
 

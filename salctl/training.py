@@ -171,7 +171,8 @@ class Trainer:
                 self._collector = ParallelCollector(
                     {s.name: s.tasks for s in self.specs},
                     {s.name: (s.obs_dim, s.action_dim) for s in self.specs},
-                    self.cfg.seed, t.max_episode_steps, t.workers or cores,
+                    self.cfg.seed, t.workers or cores,
+                    {s.name: s.max_episode_steps for s in self.specs},
                     {s.name: s.reward_version for s in self.specs},
                 )
             else:
@@ -179,7 +180,7 @@ class Trainer:
 
                 self._collector = DecoupledCollector(
                     ActorRecipe(tuple(self.specs), self.num_ids, self.cfg.arch, self.cfg.net),
-                    self.learner.actor, self.cfg.seed, t.max_episode_steps,
+                    self.learner.actor, self.cfg.seed,
                     self.collector_workers or t.workers or cores,
                 )
                 self.collector_workers = self._collector.workers
@@ -192,19 +193,19 @@ class Trainer:
             tasks = list(s.tasks)
             if self._collector is None:
                 self._envs[s.name] = TaskVectorEnv(
-                    s.name, tasks, self.cfg.seed, t.max_episode_steps, t.vector, s.reward_version
+                    s.name, tasks, self.cfg.seed, s.max_episode_steps, t.vector, s.reward_version
                 )
         # Same construction seed as the training envs (Meta-World: the same 50 goals per task);
         # every evaluation episode is reset with a seed of its own.
         if t.evaluator == "parallel":
             recipe = ActorRecipe(tuple(self.specs), self.num_ids, self.cfg.arch, self.cfg.net)
             self._evaluator = ParallelEvaluator(
-                recipe, t.eval_episodes, self.cfg.seed, t.max_episode_steps,
+                recipe, t.eval_episodes, self.cfg.seed,
                 t.eval_workers or os.cpu_count() or 1, background=t.eval_overlap,
             )
         else:
             self._eval_envs = open_envs(
-                self.specs, task_units(self.specs, 1), self.cfg.seed, t.max_episode_steps
+                self.specs, task_units(self.specs, 1), self.cfg.seed
             )
 
     def close(self) -> None:
@@ -555,9 +556,10 @@ class Trainer:
         capture = epoch == 1 or epoch == t.epochs
         return EvalSchedule(
             seed=self.cfg.seed, epoch=epoch, episodes=t.eval_episodes,
-            max_episode_steps=t.max_episode_steps, goals=t.eval_goals,
+            max_episode_steps=max(s.max_episode_steps for s in self.specs), goals=t.eval_goals,
             deterministic=t.eval_deterministic, stop_at_success=t.eval_stop_at_success,
-            keep_states=min(t.latent_states, t.max_episode_steps) if capture else 0,
+            keep_states=min(t.latent_states, *(s.max_episode_steps for s in self.specs))
+            if capture else 0,
         )
 
     def films(self, epoch: int) -> bool:

@@ -210,7 +210,7 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
         assert len(r["peak_success"]) == 1 and 0.0 <= r["peak_success"][0] <= 1.0
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()
-    assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| [\d.]+ \(\d/1\) \| 6\.4 \|", md)
+    assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| (-|[\d.]+ / [\d.]+k) \(\d/1\) \| 6\.4 \|", md)
     assert "success >= 90% (" in md and "where the paper's are at 90%" not in md
     # At another threshold every table's title says ours are not at the paper's 90%.
     res = cli("study", "report", "table1", "--db", db, "--out", str(tmp_path / "rep-half"),

@@ -620,3 +620,52 @@ def test_a_full_disk_during_a_checkpoint_keeps_the_last_one_and_the_run_resumes_
     rest = []
     again.run(on_epoch=rest.append)
     assert strip([records[0], *rest]) == strip(clean)
+
+
+@pytest.mark.parametrize("train, want", [
+    ({"max_episode_steps": 0}, 7),  # the domain's own
+    ({"max_episode_steps": 5}, 5),  # every domain's, set by the run
+    ({"max_episode_steps": 0, "episode_steps": {"toy": 4}}, 4),  # this domain's, set by the run
+    ({"max_episode_steps": 5, "episode_steps": {"toy": 4}}, 4),
+])
+def test_every_environment_takes_the_domains_episode_length(monkeypatch, tmp_path, train, want):
+    """Training and evaluation environments (inline and in workers) end their episodes at the
+    domain's own length unless the run overrides it (Fetch declares 50 steps and ran 500)."""
+    from salctl.envs.collector import ParallelCollector
+
+    monkeypatch.setitem(DOMAINS, "toy", dataclasses.replace(toy_domain.DOMAIN, max_episode_steps=7))
+    plan = plan_run(toy_config(**train), "cpu", ALIGN.ids)
+    assert [d.max_episode_steps for d in plan.domains] == [want]
+    trainer = Trainer(plan, tmp_path / "a")
+    try:
+        trainer._open_envs()
+        assert {e.limit for e in trainer._envs["toy"]._env.envs} == {want}
+        assert {e.limit for e in trainer._eval_envs.values()} == {want}
+    finally:
+        trainer.close()
+    # A worker collector (a process of its own, so a registered domain) takes the length too.
+    coll = ParallelCollector({"mw": ["reach-v3"]}, {"mw": (39, 4)}, 0, 1, {"mw": want})
+    try:
+        coll.reset({"mw": 0})
+        ends = []
+        for k in range(2 * want):
+            coll.step_async({"mw": np.zeros((1, 4), np.float32)})
+            if coll.step_wait()["mw"].truncated[0]:
+                ends.append(k + 1)
+        assert ends == [want, 2 * want]
+    finally:
+        coll.close()
+
+
+def test_the_paper_presets_leave_each_domain_its_own_episode_length():
+    from salctl.plan import episode_length
+    from salctl.presets import PRESETS
+
+    short = dataclasses.replace(toy_domain.DOMAIN, max_episode_steps=50)  # as Fetch declares
+    for name in ("paper", "paper-proto"):
+        t = PRESETS[name].train
+        assert t.max_episode_steps == 0 and not t.episode_steps
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setitem(DOMAINS, "toy", short)
+            assert episode_length(t, "toy") == 50
+        assert episode_length(t, "mw") == episode_length(t, "fk") == 500

@@ -66,6 +66,7 @@ class _Layout:
     action_dim: int
     blocks: dict[str, str]
     reward_version: str | None = None
+    max_episode_steps: int | None = None
 
 
 def _views(layout: _Layout, shms: dict[str, shared_memory.SharedMemory]) -> dict[str, np.ndarray]:
@@ -77,8 +78,7 @@ def _views(layout: _Layout, shms: dict[str, shared_memory.SharedMemory]) -> dict
     }
 
 
-def _worker(conn, layouts: list[_Layout], mine: list[tuple[int, int]], seed: int,
-            max_episode_steps: int) -> None:
+def _worker(conn, layouts: list[_Layout], mine: list[tuple[int, int]], seed: int) -> None:
     """Step this worker's tasks (``(domain index, task index)`` pairs) on command."""
     from salctl.envs import make_env
 
@@ -87,8 +87,8 @@ def _worker(conn, layouts: list[_Layout], mine: list[tuple[int, int]], seed: int
     shms = [{k: shared_memory.SharedMemory(name=v) for k, v in lay.blocks.items()}
             for lay in layouts]
     views = [_views(lay, s) for lay, s in zip(layouts, shms, strict=True)]
-    envs = {(d, i): make_env(layouts[d].domain, layouts[d].tasks[i], seed, max_episode_steps,
-                             layouts[d].reward_version)
+    envs = {(d, i): make_env(layouts[d].domain, layouts[d].tasks[i], seed,
+                             layouts[d].max_episode_steps, layouts[d].reward_version)
             for d, i in mine}
     def handle(cmd, arg) -> None:
         if cmd == "reset":
@@ -127,11 +127,12 @@ class ParallelCollector:
         domains: Mapping[str, Sequence[str]],
         dims: Mapping[str, tuple[int, int]],
         seed: int,
-        max_episode_steps: int,
         workers: int,
+        episode_steps: Mapping[str, int] | None = None,
         reward_versions: Mapping[str, str | None] | None = None,
     ):
-        """``reward_versions``: domain -> its reward version (`salctl.envs.make_env`)."""
+        """``episode_steps`` and ``reward_versions``: domain -> its episode length and reward
+        version (`salctl.envs.make_env`; missing: the domain's own)."""
         self.domains = list(domains)
         shares = deal_tasks(self.domains, [len(domains[d]) for d in self.domains], workers)
         self.workers = len(shares)
@@ -148,10 +149,11 @@ class ParallelCollector:
             self._shms.append(blocks)
             self._layouts.append(_Layout(name, tuple(domains[name]), obs_dim, action_dim,
                                          {k: b.name for k, b in blocks.items()},
-                                         (reward_versions or {}).get(name)))
+                                         (reward_versions or {}).get(name),
+                                         (episode_steps or {}).get(name)))
         self._views = [_views(lay, s) for lay, s in zip(self._layouts, self._shms, strict=True)]
         self._pool = WorkerPool(
-            _worker, [(self._layouts, mine, seed, max_episode_steps) for mine in shares],
+            _worker, [(self._layouts, mine, seed) for mine in shares],
             "collector")
         self._pending = False
         self._pool.replies()

@@ -207,7 +207,7 @@ def evidence(method: str, *, artifacts: Sequence[dict], run_dir: Path, config,
                 transfer=method == "transfer", episodes=episodes)
     order = [k for s in got["specs"] for k in s.task_keys]
     detail = {"source": got["checkpoint"], "episodes_per_task": episodes,
-              "episode_steps": config.train.max_episode_steps}
+              "episode_steps": {s.name: s.max_episode_steps for s in got["specs"]}}
     if method == "latent":
         m = latent_matrix(order, got["trunk"])
         detail["measure"] = "linear CKA of the shared trunk's outputs along each task's own episodes"

@@ -37,11 +37,13 @@ def load_actor(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int]):
 
 
 def rollouts(actor, specs: list[DomainSpec], d: int, ids: np.ndarray, episodes: int, seed: int,
-             steps: int, envs: dict, keep_trunk: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """Deterministic episodes of every task of domain ``d``, task k acting with local ID
-    ``ids[k]``: mean returns ``[n_tasks]`` and, with ``keep_trunk``, the trunk outputs
-    ``[n_tasks, episodes * steps, width]`` (rows: episode, then step)."""
+             envs: dict, keep_trunk: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Deterministic episodes of every task of domain ``d`` (of its episode length, ``steps``),
+    task k acting with local ID ``ids[k]``: mean returns ``[n_tasks]`` and, with
+    ``keep_trunk``, the trunk outputs ``[n_tasks, episodes * steps, width]`` (rows: episode,
+    then step)."""
     spec = specs[d]
+    steps = spec.max_episode_steps
     n = spec.n_tasks
     ret = np.zeros(n)
     trunk = []
@@ -68,8 +70,7 @@ def probe(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int], *, tr
     own episodes (``trunk``), and the ID-swap return matrix ``T[i, k]`` = mean return in task
     k's environment acting with task i's ID (``transfer``)."""
     actor, specs, name = load_actor(run_dir, cfg, alignment_ids)
-    steps = cfg.train.max_episode_steps
-    envs = open_envs(specs, task_units(specs, 1), cfg.seed, steps)
+    envs = open_envs(specs, task_units(specs, 1), cfg.seed)
     before = torch.get_num_threads()
     torch.set_num_threads(1)  # small passes: see salctl.evaluation
     try:
@@ -78,13 +79,13 @@ def probe(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int], *, tr
             n = spec.n_tasks
             own = np.arange(n)
             if trunk:
-                _, h = rollouts(actor, specs, d, own, episodes, cfg.seed, steps, envs, True)
+                _, h = rollouts(actor, specs, d, own, episodes, cfg.seed, envs, True)
                 out["trunk"][spec.name] = h
             if transfer:
                 t = np.zeros((n, n))
                 for shift in range(n):  # task k acts with ID (k + shift) mod n
                     ids = (own + shift) % n
-                    ret, _ = rollouts(actor, specs, d, ids, episodes, cfg.seed, steps, envs, False)
+                    ret, _ = rollouts(actor, specs, d, ids, episodes, cfg.seed, envs, False)
                     t[ids, own] = ret
                 out["transfer"][spec.name] = t
         return out

@@ -79,6 +79,9 @@ class StudyTable:
     """(task, header) -> the paper's millions."""
     peaks: dict[tuple[str, str], list[float]] = field(default_factory=dict)
     """(task, header) -> each seed's best evaluation success, in seed order."""
+    steps: dict[tuple[str, str], float | None] = field(default_factory=dict)
+    """(task, header) -> thousands of env steps of the task to the threshold, mean over the
+    seeds that reached it (None: none did)."""
 
     def reachable(self) -> tuple[float, tuple[str, str] | None]:
         """The highest threshold every trained cell reaches on at least one seed, and the cell
@@ -87,11 +90,13 @@ class StudyTable:
         best = [(max(v), key) for key, v in self.peaks.items() if v]
         return min(best) if best else (0.0, None)
 
-    def ranking(self, task: str, paper: bool) -> list[str]:
-        """Headers ordered by who learned ``task`` first; those that never did (0) are left out."""
+    def ranking(self, task: str, paper: bool, env_steps: bool = False) -> list[str]:
+        """Headers ordered by who learned ``task`` first (ours ``env_steps``: by env steps, not
+        samples); those that never did (0) are left out."""
         values = []
         for h in self.headers:
-            v = self.paper.get((task, h)) if paper else self.ours[task, h][0]
+            v = (self.paper.get((task, h)) if paper else self.steps.get((task, h)) if env_steps
+                 else self.ours[task, h][0])
             if v:
                 values.append((v, h))
         return [h for _, h in sorted(values)]
@@ -114,6 +119,7 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
     headers = list(dict.fromkeys(p.label for p in procs))
     paper_cols = [next(p.paper_column for p in procs if p.label == h) for h in headers]
     reach = first_reach(sel.frame, threshold)
+    took = first_reach(sel.frame, threshold, "task_env_steps")
     peak = sel.frame.groupby(["run_id", "task"])["success_rate"].max().to_dict()
     runs_of: dict[str, list] = {h: [] for h in headers}
     for col in sel.columns:
@@ -131,6 +137,8 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
                 got = [reach[r.run_id, task] for r in runs if (r.run_id, task) in reach]
                 value = (sum(got) / len(got) if got else 0.0) if runs else None
                 t.ours[task, h] = (value, len(runs), len(got))
+                steps = [took[r.run_id, task] for r in runs if (r.run_id, task) in took]
+                t.steps[task, h] = sum(steps) / len(steps) if steps else None
                 t.peaks[task, h] = [float(peak[r.run_id, task]) for r in sorted(runs, key=lambda r: r.seed)
                                     if (r.run_id, task) in peak]
                 if pc is not None and task in values:
@@ -141,8 +149,9 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
     paper_at = ("" if threshold == PAPER_THRESHOLD
                 else f", ours at {pct} where the paper's are at {PAPER_THRESHOLD * 100:g}%")
     what = (f"millions of the task's samples consumed by gradient updates up to its first "
-            f"evaluation with success >= {pct} (ours: mean over the seeds that reached it, n/N; "
-            f"0 where none did), the paper's value beside each{paper_at}")
+            f"evaluation with success >= {pct}, then thousands of its env steps (ours: means over "
+            f"the seeds that reached it, n/N; - where none did), the paper's value beside "
+            f"each{paper_at}")
     out = []
     every = [(f"{row.paper} ({pt.domain.upper()})", row.task)
              for pt in paper.values() for row in pt.rows if row.task in trained]
@@ -168,31 +177,46 @@ def render_md(tables: list[StudyTable]) -> str:
         head = ["paper task", "task"]
         for h, pc in zip(t.headers, t.paper_columns, strict=True):
             head += [h] + (["paper"] if pc else [])
-        head += ["first (ours)", "first (paper)", "as paper"]
+        head += ["first (ours)", "first (ours, env steps)", "first (paper)", "as paper"]
         lines = [f"### {t.name}: {t.title}", "", "| " + " | ".join(head) + " |",
-                 "|" + "|".join(["---", "---"] + ["---:"] * (len(head) - 5) + ["---"] * 3) + "|"]
+                 "|" + "|".join(["---", "---"] + ["---:"] * (len(head) - 6) + ["---"] * 4) + "|"]
         sums = {h: [0.0, 0.0] for h in t.headers}
+        reached_tasks = {h: 0 for h in t.headers}
+        trained_tasks = {h: 0 for h in t.headers}
         for paper_name, task in t.rows:
             row = [paper_name, f"`{task}`"]
             for h, pc in zip(t.headers, t.paper_columns, strict=True):
                 value, seeds, reached = t.ours[task, h]
-                row.append("-" if value is None else f"{_m(value)} ({reached}/{seeds})")
+                if value is None:
+                    row.append("-")
+                elif not reached:
+                    row.append(f"- ({reached}/{seeds})")
+                else:
+                    row.append(f"{_m(value)} / {t.steps[task, h]:.3g}k ({reached}/{seeds})")
                 sums[h][0] += value or 0.0
+                trained_tasks[h] += value is not None
+                reached_tasks[h] += bool(reached)
                 if pc:
                     row.append(_m(t.paper.get((task, h))))
                     sums[h][1] += t.paper.get((task, h), 0.0)
             ours, theirs = t.ranking(task, False), t.ranking(task, True)
-            row += [ours[0] if ours else "none", theirs[0] if theirs else "none",
-                    "yes" if t.agrees(task) else "no"]
+            by_steps = t.ranking(task, False, env_steps=True)
+            row += [ours[0] if ours else "none", by_steps[0] if by_steps else "none",
+                    theirs[0] if theirs else "none", "yes" if t.agrees(task) else "no"]
             lines.append("| " + " | ".join(row) + " |")
-        total = [f"total ({len(t.rows)} task{'s' * (len(t.rows) != 1)})", ""]
+        total = [f"total, the paper's sum ({len(t.rows)} task{'s' * (len(t.rows) != 1)})", ""]
+        reached_row = ["tasks reached", ""]
         for h, pc in zip(t.headers, t.paper_columns, strict=True):
             total.append(_m(sums[h][0]))
+            reached_row.append(f"{reached_tasks[h]}/{trained_tasks[h]}")
             if pc:
                 total.append(_m(sums[h][1]))
+                reached_row.append(str(sum(bool(t.paper.get((task, h))) for _, task in t.rows)))
         agree = sum(t.agrees(task) for _, task in t.rows)
-        total += ["", "", f"{agree}/{len(t.rows)}"]
+        total += ["", "", "", f"{agree}/{len(t.rows)}"]
+        reached_row += ["", "", "", ""]
         lines.append("| " + " | ".join(total) + " |")
+        lines.append("| " + " | ".join(reached_row) + " |")
         parts.append("\n".join(lines) + "\n\n" + render_peaks(t))
     return "\n".join(parts)
 
