@@ -152,8 +152,8 @@ def eval_projection(args) -> dict:
 
     paper = make_config(PRESETS["paper"])
     plan = plan_run(paper, "cpu")
-    specs = list(plan.domains)
     steps = args.proj_steps
+    specs = [dataclasses.replace(s, max_episode_steps=steps) for s in plan.domains]
     sched = EvalSchedule(seed=0, epoch=1, episodes=1, max_episode_steps=steps, goals="cycle",
                          deterministic=True, stop_at_success=False, keep_states=0)
     offsets = [sum(x.n_tasks for x in specs[:i]) for i in range(len(specs))]
@@ -163,7 +163,7 @@ def eval_projection(args) -> dict:
     per_step = {}
     for i, s in enumerate(specs):
         units = [u for u in task_units(specs, 1) if u.domain_index == i]
-        envs = open_envs(specs, units, 0, steps)
+        envs = open_envs(specs, units, 0)
         evaluate_units(actor, specs, units[:1], envs, dataclasses.replace(sched, max_episode_steps=5), offsets)
         t0 = time.perf_counter()
         evaluate_units(actor, specs, units, envs, sched, offsets)
@@ -174,7 +174,7 @@ def eval_projection(args) -> dict:
     # The same episodes (2 per task) inline and in this machine's workers.
     sched2 = dataclasses.replace(sched, episodes=2)
     units = task_units(specs, 2)
-    envs = open_envs(specs, units, 0, steps)
+    envs = open_envs(specs, units, 0)
     t0 = time.perf_counter()
     evaluate_units(actor, specs, units, envs, sched2, offsets)
     inline_s = time.perf_counter() - t0
@@ -182,7 +182,7 @@ def eval_projection(args) -> dict:
         env.close()
     workers = os.cpu_count() or 1
     ev = ParallelEvaluator(ActorRecipe(tuple(specs), plan.num_ids, paper.arch, paper.net), 2, 0,
-                           steps, workers)
+                           workers)
     try:
         t0 = time.perf_counter()
         ev.submit(actor.state_dict(), sched2)

@@ -4,6 +4,7 @@ determinism and exact resume are tested with the other collectors' in test_train
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import threading
@@ -28,12 +29,12 @@ def _setup(workers: int, tasks=TASKS):
     from salctl.decoupled import DecoupledCollector
 
     cfg = make_config(PRESETS["mini"], tasks=tasks)
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, max_episode_steps=7))
     plan = plan_run(cfg, "cpu")
     specs = tuple(plan.domains)
     actor = Actor(specs, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(1))
     recipe = ActorRecipe(specs, plan.num_ids, cfg.arch, cfg.net)
-    return specs, actor, DecoupledCollector(recipe, actor, seed=3, max_episode_steps=7,
-                                            workers=workers)
+    return specs, actor, DecoupledCollector(recipe, actor, seed=3, workers=workers)
 
 
 @pytest.mark.sim

@@ -116,7 +116,7 @@ def test_an_overlapping_evaluator_works_in_the_background():
     recipe = ActorRecipe(tuple(plan.domains), plan.num_ids, cfg.arch, cfg.net)
     mine = os.getpriority(os.PRIO_PROCESS, 0)
     for background, want in ((True, min(19, mine + BACKGROUND_NICE)), (False, mine)):
-        ev = ParallelEvaluator(recipe, 1, 0, 5, 2, background=background)
+        ev = ParallelEvaluator(recipe, 1, 0, 2, background=background)
         try:
             assert [os.getpriority(os.PRIO_PROCESS, p.pid) for p in ev._pool._procs] == [want] * 2
         finally:

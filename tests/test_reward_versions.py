@@ -53,7 +53,7 @@ def test_the_planned_run_builds_its_environments_on_its_version():
         plan = plan_run(cfg.with_defaults(), "cpu")
         by_name = {d.name: d for d in plan.domains}
         assert by_name["fk"].reward_version == version and by_name["mw"].reward_version is None
-        envs = open_envs(plan.domains, task_units(plan.domains, 1), 0, 5)
+        envs = open_envs(plan.domains, task_units(plan.domains, 1), 0)
         try:
             got = {k: getattr(e.unwrapped, "reward_version", None) for k, e in envs.items()}
         finally:

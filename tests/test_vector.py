@@ -65,7 +65,8 @@ def test_parallel_collector_steps_as_the_vector_envs_do():
     tasks = {"mw": ["reach-v3", "push-v3", "door-open-v3"], "fk": ["microwave", "kettle"]}
     dims = {d: (DOMAINS[d].obs_dim, DOMAINS[d].action_dim) for d in tasks}
     seeds = {"mw": 11, "fk": 12}
-    collector = ParallelCollector(tasks, dims, seed=3, max_episode_steps=7, workers=2)
+    collector = ParallelCollector(tasks, dims, seed=3, workers=2,
+                                  episode_steps={d: 7 for d in tasks})
     vec = {d: TaskVectorEnv(d, tasks[d], 3, 7) for d in tasks}
     try:
         a = collector.reset(seeds)
