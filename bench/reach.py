@@ -1,7 +1,7 @@
 """Does a learner's arm reach its object? A kitchen run's policy, measured along its episodes.
 
     .venv/bin/python bench/reach.py RUN_ID --db docs/studies/kitchen/results.db [--episodes 5]
-                                    [--json]
+                                    [--score-as VERSION] [--json]
 
 Where a kitchen task is not learned, this says how far the learner got: it loads the run's
 newest checkpoint, acts deterministically as evaluation does, and for each
@@ -25,7 +25,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def measure(run_id: str, db: str, episodes: int = 5) -> list[dict]:
+def measure(run_id: str, db: str, episodes: int = 5, score_as: str | None = None) -> list[dict]:
+    """The rows the module docstring describes; with ``score_as`` the same episodes (the reward
+    does not change what happens) scored by that kitchen reward version."""
     import torch
 
     from salctl.config import RunConfig
@@ -40,6 +42,11 @@ def measure(run_id: str, db: str, episodes: int = 5) -> list[dict]:
     if not run_dir.is_absolute():
         run_dir = Path(db).resolve().parent / run_dir
     actor, specs, name = load_actor(run_dir, cfg, row["alignment_ids"])
+    if score_as is not None:
+        import dataclasses
+
+        specs = [dataclasses.replace(s, reward_version=score_as) if s.name == "fk" else s
+                 for s in specs]
     envs = open_envs(specs, task_units(specs, 1), cfg.seed)
     out = []
     torch.set_num_threads(1)
@@ -92,9 +99,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("run_id")
     ap.add_argument("--db", default="results.db")
     ap.add_argument("--episodes", type=int, default=5)
+    ap.add_argument("--score-as", metavar="VERSION",
+                    help="score the same episodes by this kitchen reward version")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    rows = measure(args.run_id, args.db, args.episodes)
+    rows = measure(args.run_id, args.db, args.episodes, args.score_as)
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

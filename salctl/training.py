@@ -47,6 +47,7 @@ from salctl.checkpoints import (
     fsync_dir,
     write_digest,
 )
+from salctl.config import RunConfig
 from salctl.envs.vector import TaskVectorEnv
 from salctl.errors import SalctlError
 from salctl.evaluation import (
@@ -258,7 +259,10 @@ class Trainer:
         """Restore a `state_dict`, the buffers rebuilt from the chunk files it lists (a format 1
         state carries its buffers' storage itself). Raises `salctl.checkpoints.ChunkError`, with
         nothing changed, when a chunk is missing, cut short or altered."""
-        if state.get("config") != self.cfg.to_dict():
+        # Read as a stored run's config is (fields added since take the values it trained with),
+        # so a run checkpointed before a field existed resumes under a newer salctl.
+        stored = state.get("config")
+        if not isinstance(stored, dict) or RunConfig.from_dict(stored).to_dict() != self.cfg.to_dict():
             raise SalctlError("checkpoint was written by a run with another configuration")
         store = self._replay_store()
         chunked = int(state.get("format", 1)) >= 2

@@ -20,6 +20,7 @@ from salctl.buffers import FIELDS
 from salctl.checkpoints import CHUNK_DIR, disk_rows_bound, read_manifest
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
 from salctl.envs.registry import DOMAINS
+from salctl.errors import SalctlError
 from salctl.plan import plan_run
 from salctl.training import Trainer, TrainingDiverged, checkpoints
 
@@ -669,3 +670,20 @@ def test_the_paper_presets_leave_each_domain_its_own_episode_length():
             mp.setitem(DOMAINS, "toy", short)
             assert episode_length(t, "toy") == 50
         assert episode_length(t, "mw") == episode_length(t, "fk") == 500
+
+
+def test_a_checkpoint_written_before_a_config_field_existed_loads(tmp_path):
+    """Its stored config lacks the field; read as the database reads it, it is the run's."""
+    old = toy_config().to_dict()
+    del old["reward_versions"], old["train"]["ratio_ramp_steps"], old["train"]["episode_steps"]
+    cfg = RunConfig.from_dict(old)  # what `salctl runs resume` trains: the legacy values
+    trainer, _, _ = run(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=1)),
+                        tmp_path, "a")
+    state = trainer.state_dict()
+    state["config"] = {**old, "train": {**old["train"], "epochs": 1}}
+    again = Trainer(plan_run(RunConfig.from_dict(state["config"]), "cpu", ALIGN.ids), tmp_path / "a")
+    again.load_state_dict(state)
+    assert again.epoch == 1
+    other = Trainer(plan_run(toy_config(epochs=1), "cpu", ALIGN.ids), tmp_path / "a")
+    with pytest.raises(SalctlError, match="another configuration"):
+        other.load_state_dict(state)  # today's defaults are another configuration
