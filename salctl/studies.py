@@ -103,9 +103,14 @@ about 117k steps), the microwave (76.8M), the bottom-right burner (6.4M) and the
 door (the paper's "Top Left Hinge Cabinet", 125.9M; docs/domains.md)."""
 
 
-def _kitchen(task: str) -> Procedure:
-    return Procedure(task, "Single domain", "single", "unique", domains=("fk",),
-                     paper_column="single", tasks=(f"fk/{task}",))
+def _kitchen(task: str, reward: str | None = None) -> Procedure:
+    """The single-domain learner on one kitchen task, on the current reward or ``reward``."""
+    if reward is None:
+        return Procedure(task, "Single domain", "single", "unique", domains=("fk",),
+                         paper_column="single", tasks=(f"fk/{task}",))
+    return Procedure(f"{task}-v{reward}", f"Single domain, reward {reward}", "single", "unique",
+                     domains=("fk",), tasks=(f"fk/{task}",),
+                     config={"reward_versions": {"fk": reward}})
 
 
 _SINGLES = (
@@ -171,9 +176,9 @@ STUDIES: dict[str, Study] = {
             "gradient step, up to 150k env steps: which kitchen tasks learn, and how fast",
             (
                 *(_kitchen(t) for t in KITCHEN_TASKS),
-                Procedure("slide-cabinet-v1", "Single domain, reward 1", "single", "unique",
-                          domains=("fk",), tasks=("fk/slide-cabinet",),
-                          config={"reward_versions": {"fk": "1"}}),
+                _kitchen("slide-cabinet", "1"),
+                _kitchen("slide-cabinet", "2"),
+                _kitchen("light-switch", "2"),
             ),
             3, "ours: one seed of each task first, then 3 seeds of those that learn", "learning",
             scale_config={"cpu": {
