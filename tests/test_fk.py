@@ -529,12 +529,13 @@ def test_caging_base_version_2_takes_the_pad_margins_from_the_reset_pads(high_de
                   high_density=high_density)
         at_reset = dict(c, init_lpad=c["lpad"], init_rpad=c["rpad"])
         mw, ours, a4, a9 = _pair(at_reset)
-        assert ours.reward_version == "2"
+        ours.reward_version = "2"
         want = SawyerXYZEnv._gripper_caging_reward(mw, a4, c["obj"], object_reach_radius=0.01,
                                                    **kw)
         have = ours._caging_base(None, _U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9, **kw)
         assert have == pytest.approx(want, abs=1e-12, rel=0), c
         mw, ours, a4, a9 = _pair(c)
+        ours.reward_version = "2"
         v2 = ours._caging_base(None, _U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9, **kw)
         ours.reward_version = "1"
         v1 = ours._caging_base(None, _U, c["lpad"], c["rpad"], c["tcp"], c["obj"], a9, **kw)
@@ -690,3 +691,32 @@ def test_gymnasium_check_env(task):
             "ignore", message=r".*A Box observation space (minimum|maximum) value is -?infinity"
         )
         check_env(env)
+
+
+@pytest.mark.parametrize("task", ["slide-cabinet", "light-switch", "kettle"])
+def test_version_3_caging_does_not_turn_with_the_hand(task):
+    """Versions 1 and 2 measure the caging terms along the fingers' current axis, so turning the
+    hand alone changes the reward; version 3 measures along the axis at reset."""
+    import math
+
+    rewards = {}
+    for version in ("2", "3"):
+        env = make_task_env(task, seed=0, max_episode_steps=EPISODE, reward_version=version)
+        fk = env.unwrapped
+        env.reset(seed=0)
+        base = fk._gripper  # the class's method, bound: the hand as it is
+
+        def turned(d, angle, base=base):
+            tcp, lpad, rpad, u = base(d)
+            w = np.cross(u, [0.0, 0.0, 1.0])
+            w /= np.linalg.norm(w)
+            return tcp, lpad, rpad, math.cos(angle) * u + math.sin(angle) * w
+
+        got = []
+        for angle in (0.0, 0.6, 1.2):
+            fk._gripper = lambda d, a=angle: turned(d, a)
+            got.append(fk.evaluate_state(np.zeros(9))[1]["grasp_reward"])
+        rewards[version] = got
+        env.close()
+    assert max(rewards["2"]) - min(rewards["2"]) > 1e-3
+    assert rewards["3"] == pytest.approx([rewards["3"][0]] * 3, abs=1e-12)

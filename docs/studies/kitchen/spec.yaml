@@ -51,3 +51,37 @@ grids:
   alignment: unique
   ratio: 50-50
   tasks: fk/slide-cabinet
+- config:
+    preset: cpu
+    sac:
+      batch_size: 128
+    train:
+      epochs: 30
+      steps_per_epoch: 5000
+      eval_episodes: 10
+      max_episode_steps: 500
+      buffer_capacity: 150000
+      latent_states: 64
+    reward_versions:
+      fk: '2'
+  arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/slide-cabinet
+- config:
+    preset: cpu
+    sac:
+      batch_size: 128
+    train:
+      epochs: 30
+      steps_per_epoch: 5000
+      eval_episodes: 10
+      max_episode_steps: 500
+      buffer_capacity: 150000
+      latent_states: 64
+    reward_versions:
+      fk: '2'
+  arch: single
+  alignment: unique
+  ratio: 50-50
+  tasks: fk/light-switch
