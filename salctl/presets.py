@@ -19,7 +19,7 @@ from typing import Any
 import yaml
 
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
-from salctl.envs.registry import all_task_keys
+from salctl.envs.registry import paper_task_keys
 from salctl.errors import SalctlError
 
 PRESETS: dict[str, RunConfig] = {
@@ -196,11 +196,12 @@ def config_from_mapping(data: Any, source: str) -> RunConfig:
 
 
 def make_config(base: RunConfig, **overrides) -> RunConfig:
-    """``base`` with CLI overrides (None means keep); tasks default to the preset's or all."""
+    """``base`` with CLI overrides (None means keep); tasks default to the preset's, else the
+    paper's twenty (a plugin domain's tasks only when asked for)."""
     changes = {k: v for k, v in overrides.items() if v is not None and k != "epochs"}
     cfg = dataclasses.replace(base, **changes)
     if overrides.get("epochs") is not None:
         cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, epochs=overrides["epochs"]))
     if not cfg.tasks:
-        cfg = dataclasses.replace(cfg, tasks=all_task_keys())
+        cfg = dataclasses.replace(cfg, tasks=paper_task_keys())
     return cfg.with_defaults()

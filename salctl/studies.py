@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from salctl.envs.registry import PAPER_DOMAINS  # every study trains the paper's domains
 from salctl.errors import SalctlError
 
 __all__ = [
@@ -36,8 +37,6 @@ __all__ = [
     "spec",
 ]
 
-PAPER_DOMAINS = ("mw", "fk")
-"""The paper's two domains: every study trains their tasks."""
 
 
 @dataclass(frozen=True)

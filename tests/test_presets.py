@@ -65,3 +65,21 @@ def test_paper_preset_batch_is_1280_per_domain_with_per_domain_updates():
     sac = PRESETS["paper"].sac
     assert sac.batch_size == 1280 and sac.actor_update == "per-domain"
     assert PRESETS["paper-proto"].sac.batch_size == 640  # the prototype's
+
+
+def test_a_plugin_domain_does_not_change_the_papers_runs(monkeypatch):
+    """With a third domain installed, the presets and a run given no tasks still train the
+    paper's twenty tasks; the plugin's tasks train when asked for."""
+    import toy_domain
+
+    from salctl.envs.registry import DOMAINS, all_task_keys, paper_task_keys
+    from salctl.presets import PRESETS, make_config
+
+    monkeypatch.setitem(DOMAINS, "toy", toy_domain.DOMAIN)
+    assert len(all_task_keys()) == 23
+    assert len(paper_task_keys()) == 20 and {k.split("/")[0] for k in paper_task_keys()} == {"mw", "fk"}
+    for name in ("paper", "paper-proto", "mini"):
+        cfg = make_config(PRESETS[name])
+        assert cfg.tasks == (PRESETS[name].tasks or paper_task_keys())
+    asked = make_config(PRESETS["mini"], tasks=("toy/left", "mw/reach-v3"))
+    assert asked.tasks == ("toy/left", "mw/reach-v3")

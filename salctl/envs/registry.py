@@ -272,6 +272,16 @@ def _load_plugins() -> None:
 
 
 
+PAPER_DOMAINS = ("mw", "fk")
+"""The paper's two domains, built in: the presets, every study and a run given no tasks train
+their twenty tasks, whatever plugin domains are installed."""
+
+
+def paper_task_keys() -> tuple[str, ...]:
+    """The paper's twenty tasks (Meta-World MT10, then the kitchen's ten), in registry order."""
+    return tuple(k for d in PAPER_DOMAINS for k in DOMAINS[d].task_keys())
+
+
 def all_task_keys() -> tuple[str, ...]:
     """Every registered task key, in registry order."""
     return tuple(k for d in DOMAINS.values() for k in d.task_keys())
