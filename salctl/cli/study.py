@@ -44,14 +44,17 @@ def _resolve(name: str, scale: str, seeds: int | None):
 
 @app.command("list")
 def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies as JSON.")) -> None:
-    """Every study with its source in the paper, its procedures, seeds and scales."""
+    """Every study with its source in the paper (or "ours"), its procedures (the keys that
+    ``study run --procedure`` takes, first), seeds and scales."""
     from salctl.studies import SCALES, STUDIES
 
     rows = [
         {"study": s.name, "source": s.source, "summary": s.summary, "seeds": s.seeds,
          "seeds_source": s.seeds_source, "report": s.report,
          "procedures": [{"key": p.key, "label": p.label, "arch": p.arch, "alignment": p.alignment,
-                         "ratio": p.ratio, "domains": list(p.domains)} for p in s.procedures]}
+                         "ratio": p.ratio, "domains": list(p.domains),
+                         "tasks": list(p.tasks) if p.tasks else None,
+                         "config": p.config or {}} for p in s.procedures]}
         for s in STUDIES.values()
     ]
     if json_out:
@@ -62,11 +65,13 @@ def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies
     for s in STUDIES.values():
         out.print(f"[bold]{s.name:<7}[/] {s.source}: {s.summary}", soft_wrap=True)
         out.print(f"        seeds {s.seeds} ({s.seeds_source}); report: {s.report}", soft_wrap=True)
+        keys = max(len(p.key) for p in s.procedures)
         width = max(len(p.label) for p in s.procedures)
         for p in s.procedures:
-            only = "" if p.domains == ("mw", "fk") else f"  ({'+'.join(p.domains)} tasks only)"
-            out.print(f"        {p.label:<{width}}  {p.arch} / {p.alignment} / {p.ratio}{only}",
-                      soft_wrap=True, highlight=False)
+            only = ("" if p.domains == ("mw", "fk") and not p.tasks
+                    else f"  ({', '.join(p.tasks) if p.tasks else '+'.join(p.domains) + ' tasks'} only)")
+            out.print(f"        {p.key:<{keys}}  {p.label:<{width}}  {p.arch} / {p.alignment} / "
+                      f"{p.ratio}{only}", soft_wrap=True, highlight=False)
     for k, v in SCALES.items():
         tasks = "all twenty tasks" if v.tasks is None else ", ".join(v.tasks)
         out.print(f"[bold]--scale {k}[/]: {v.summary}; {tasks}", soft_wrap=True)
