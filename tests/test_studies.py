@@ -211,13 +211,13 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()
     assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| (-|[\d.]+ / [\d.]+k) \(\d/1\) \| 6\.4 \|", md)
-    assert "success >= 90% (" in md and "where the paper's are at 90%" not in md
+    assert "success >= 90%, then thousands of its env steps (" in md and "where the paper's are at 90%" not in md
     # At another threshold every table's title says ours are not at the paper's 90%.
     res = cli("study", "report", "table1", "--db", db, "--out", str(tmp_path / "rep-half"),
               "--threshold", "0.5")
     assert res.code == 0, res.err
     titles = [line for line in res.out.splitlines() if line.startswith("### table")]
-    assert len(titles) == 3 and all("success >= 50% (" in t and "ours at 50% where the paper's are "
+    assert len(titles) == 3 and all("success >= 50%, then thousands of its env steps (" in t and "ours at 50% where the paper's are "
                                     "at 90%" in t for t in titles)
     # Success and return curves of every procedure, and the findings (one seed: no interval).
     for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all", "tasks"):
