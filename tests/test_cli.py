@@ -163,3 +163,12 @@ def test_bad_config_values_fail_before_any_row(cli, tmp_path, train, message):
     assert res.code == 2 and message in res.err
     with ResultsDB(db) as store:
         assert store.list_runs() == []
+
+
+def test_help_texts_say_the_paper_batch_and_the_tensorboard_extra(cli):
+    """Rich reads [tensorboard] as markup unless escaped; the paper preset's batch is 1280."""
+    import re
+
+    out = re.sub(r"[\s│]+", " ", cli("train", "--help").out)
+    assert "pip install 'salctl[tensorboard]'" in out
+    assert "paper preset 1280" in out and "paper preset 640" not in out

@@ -35,7 +35,7 @@ DEVICE_OPTION = device_option()
 
 TENSORBOARD_OPTION = typer.Option(
     None, "--tensorboard", metavar="DIR",
-    help="Also log every run to TensorBoard under DIR, one TensorBoard run per salctl run named by its procedure label, seed and id (needs pip install 'salctl[tensorboard]'). The database stays the record.",
+    help="Also log every run to TensorBoard under DIR, one TensorBoard run per salctl run named by its procedure label, seed and id (needs pip install 'salctl\\[tensorboard]'). The database stays the record.",
 )
 
 OVERSIZE_OPTION = typer.Option(

@@ -37,7 +37,7 @@ def train(
 ) -> None:
     """Train one SAL (or baseline) agent and write every epoch to the results database.
 
-    A config's sac.batch_size counts transitions per domain per gradient step, split equally over the domain's tasks (paper preset 640); a ratio splits the total between domains, and by default each domain takes its own optimizer step on its own batch (sac.actor_update: per-domain). --arch single defaults to one-hot task IDs (--alignment unique). docs/protocol.md lists the paper preset value by value.
+    A config's sac.batch_size counts transitions per domain per gradient step, split equally over the domain's tasks (paper preset 1280: 128 per task with ten tasks; the prototype 640); a ratio splits the total between domains, and by default each domain takes its own optimizer step on its own batch (sac.actor_update: per-domain). --arch single defaults to one-hot task IDs (--alignment unique). docs/protocol.md lists the paper preset value by value.
     """
     from salctl.cli._progress import TrainProgress
     from salctl.db import ResultsDB
