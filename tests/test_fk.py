@@ -693,7 +693,7 @@ def test_gymnasium_check_env(task):
         check_env(env)
 
 
-@pytest.mark.parametrize("task", ["slide-cabinet", "light-switch", "kettle"])
+@pytest.mark.parametrize("task", ["slide-cabinet", "light-switch"])
 def test_version_3_caging_does_not_turn_with_the_hand(task):
     """Versions 1 and 2 measure the caging terms along the fingers' current axis, so turning the
     hand alone changes the reward; version 3 measures along the axis at reset."""

@@ -53,15 +53,15 @@ REWARD_VERSIONS: dict[str, str] = {
     "2": "push (slide cabinet): each pad term's margin from the pads at reset, so the caging "
          "term rises along the approach as Meta-World's push does (docs/domains.md, \"Reward "
          "versions\")",
-    "3": "push, sweep and pick-place (slide cabinet, light switch, kettle): the grasp axis of "
-         "the caging terms fixed at its reset direction, as Meta-World's world y is, so turning "
-         "the hand no longer pays for an approach it does not make",
+    "3": "push and sweep (slide cabinet, light switch): the grasp axis of the caging terms "
+         "fixed at its reset direction, as Meta-World's world y is, so turning the hand no longer "
+         "pays for an approach it does not make",
 }
 """The kitchen's reward versions, oldest first; a run records the one it trained on
 (`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
 REWARD_VERSION = "2"
 """The version a new run trains on."""
-CHANGED_IN: dict[str, tuple[str, ...]] = {"2": ("push",), "3": ("push", "sweep", "pick-place")}
+CHANGED_IN: dict[str, tuple[str, ...]] = {"2": ("push",), "3": ("push", "sweep")}
 """Version -> the ported reward functions (`FKTask.reward`) it changed from the one before."""
 KITCHEN_THRESHOLD = 0.3
 """The kitchen's own completion rule (gymnasium-robotics' ``BONUS_THRESH``): the task's joint
@@ -669,10 +669,12 @@ class FrankaKitchenTask(gym.Env):
         else:  # "passed" and "progress": at least this far, or beyond
             success = progress >= self.success_progress
         g = self._gripper(d)
-        if self.reward_version not in ("1", "2"):
+        if self.reward_version not in ("1", "2") and t.reward in CHANGED_IN["3"]:
             # Meta-World's grasp axis is world y, fixed; the Franka's turns with the hand, and a
             # learner paid by projections on it turned its hand instead of reaching (measured:
-            # 0.32 per step from 35 cm away; docs/domains.md, "Reward versions").
+            # 0.32 per step from 35 cm away; docs/domains.md, "Reward versions"). Not the kettle:
+            # its solver turns the hand to the handle, and a fixed axis flattened its approach
+            # (rise 0.08 on seeds 1 and 2, against pick-place's 0.15).
             g = (*g[:3], self._init_u)
         reward, grasp, in_place = self._reward_fn(d, g, point, to_goal, action)
         if success:
