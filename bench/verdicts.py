@@ -18,14 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from salctl.reports.exact import compare_seeds  # noqa: E402
-
-
-def percentile_rule(t: np.ndarray, c: np.ndarray, rng, reps: int = 2000) -> bool:
-    bt = t[rng.integers(0, t.size, (reps, t.size))].mean(1)
-    bc = c[rng.integers(0, c.size, (reps, c.size))].mean(1)
-    low, high = np.percentile(bt - bc, [2.5, 97.5])
-    return bool(low > 0 or high < 0)
+from salctl.reports.exact import compare_seeds, percentile_rule  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

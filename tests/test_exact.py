@@ -15,6 +15,7 @@ from salctl.reports.exact import (
     bootstrap_interval,
     compare_seeds,
     no_verdict,
+    percentile_rule,
     permutation_p,
     smallest_p,
 )
@@ -43,15 +44,6 @@ def test_the_permutation_p_counts_every_split():
     assert compare_seeds([1, 2, 3, 4, 4.5], [5, 6, 7, 8, 9]).side == -1
 
 
-def _percentile_rule(t, c, rng, reps=2000) -> bool:
-    """The rule the reports used before: "differs" when a Monte Carlo percentile bootstrap
-    interval excludes 0."""
-    bt = t[rng.integers(0, t.size, (reps, t.size))].mean(1)
-    bc = c[rng.integers(0, c.size, (reps, c.size))].mean(1)
-    low, high = np.percentile(bt - bc, [2.5, 97.5])
-    return low > 0 or high < 0
-
-
 @pytest.mark.parametrize("seeds", [3, 5])
 def test_with_no_true_effect_the_verdict_says_differs_at_most_five_percent_of_the_time(seeds):
     rng = np.random.default_rng(7)
@@ -61,7 +53,7 @@ def test_with_no_true_effect_the_verdict_says_differs_at_most_five_percent_of_th
         # Both procedures' seeds from one skewed distribution, as success areas are.
         t, c = rng.beta(2, 5, seeds), rng.beta(2, 5, seeds)
         ours += compare_seeds(t, c).side != 0
-        old += _percentile_rule(t, c, rng)
+        old += percentile_rule(t, c, rng)
     rate = ours / trials
     # The exact test's rate is at most ALPHA in expectation; 600 trials: sd about 0.009.
     assert rate <= ALPHA + 3 * math.sqrt(ALPHA * (1 - ALPHA) / trials)

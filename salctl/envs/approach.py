@@ -41,10 +41,10 @@ _CLOSE: dict[str, Callable[[np.ndarray], None]] = {
 
 
 def trace(key: str, steps: int, seed: int, close_fingers: int = 0,
-          reward_version: str | None = None) -> dict:
+          reward_version: str | None = None, random_too: bool = True) -> dict:
     """The rewards of the scripted solve of ``key`` (the gripper commanded closed for its first
-    ``close_fingers`` steps) and of as many uniform random actions, under the domain's
-    ``reward_version`` (None: the current one)."""
+    ``close_fingers`` steps) and, with ``random_too``, of as many uniform random actions, under
+    the domain's ``reward_version`` (None: the current one)."""
     from salctl.envs import make_env, scripted_policy
 
     domain, task = key.split("/", 1)
@@ -64,12 +64,14 @@ def trace(key: str, steps: int, seed: int, close_fingers: int = 0,
             if first is None and float(info["success"]) > 0:
                 first = t + 1
     env.close()
-    rnd = make_env(domain, task, seed=seed, max_episode_steps=steps, **kw)
-    rnd.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    random = [float(rnd.step(rng.uniform(-1, 1, rnd.action_space.shape).astype(np.float32))[1])
-              for _ in range(steps)]
-    rnd.close()
+    random = [np.nan]
+    if random_too:
+        rnd = make_env(domain, task, seed=seed, max_episode_steps=steps, **kw)
+        rnd.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        random = [float(rnd.step(rng.uniform(-1, 1, rnd.action_space.shape).astype(np.float32))[1])
+                  for _ in range(steps)]
+        rnd.close()
     moved = next((i for i, r in enumerate(rewards) if r > rewards[0] + 0.5), None)
     return {"task": key, "rewards": rewards, "first_success": first,
             "first_step_half_a_point_above_reset": moved,
@@ -85,7 +87,8 @@ def approach_rise(key: str, seeds: Sequence[int] = (0, 1, 2), steps: int = 400,
     out: dict = {"task": key, "reward_version": reward_version, "rise": [], "approach": [],
                  "random_mean": []}
     for seed in seeds:
-        runs = [trace(key, steps, seed, close, reward_version) for close in (0, steps)]
+        runs = [trace(key, steps, seed, close, reward_version, random_too=close == 0)
+                for close in (0, steps)]
         best = max(runs, key=lambda r: r["rise_before_that"] or 0.0)
         moved = best["first_step_half_a_point_above_reset"]
         out["rise"].append(best["rise_before_that"] or 0.0)

@@ -108,6 +108,17 @@ def smallest_p(n: int, m: int) -> float:
     return min(1.0, (2 if n == m else 1) / math.comb(n + m, n))
 
 
+def percentile_rule(t, c, rng: np.random.Generator, reps: int = 2000) -> bool:
+    """The rule the reports used before this module: "differs" when a Monte Carlo 95%
+    percentile bootstrap interval of mean(t) - mean(c) excludes 0. Kept to measure how often it
+    is wrong (tests/test_exact.py, bench/verdicts.py); no report decides by it."""
+    t, c = np.asarray(t, float), np.asarray(c, float)
+    bt = t[rng.integers(0, t.size, (reps, t.size))].mean(1)
+    bc = c[rng.integers(0, c.size, (reps, c.size))].mean(1)
+    low, high = np.percentile(bt - bc, [2.5, 97.5])
+    return bool(low > 0 or high < 0)
+
+
 @dataclass(frozen=True)
 class Test:
     """One comparison of treated against baseline seeds."""
