@@ -83,3 +83,14 @@ def test_reports_never_put_two_reward_versions_in_one_column(cli, tmp_path):
     assert len(cells) == 3
     assert sorted(c["seeds"] for c in cells) == [1, 1, 2]
     assert any("reward_versions.fk=1" in c["procedure"] for c in cells)
+
+
+def test_the_registry_and_the_kitchen_module_name_the_same_versions():
+    """The registry lists the versions without importing the kitchen (it stays light); the two
+    lists must not drift apart."""
+    from salctl.envs import fk
+    from salctl.envs.registry import DOMAINS
+
+    assert DOMAINS["fk"].reward_versions == tuple(fk.REWARD_VERSIONS)
+    assert DOMAINS["fk"].reward_versions[-1] == fk.REWARD_VERSION
+    assert set(fk.CHANGED_IN) <= set(fk.REWARD_VERSIONS)
