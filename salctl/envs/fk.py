@@ -59,7 +59,7 @@ REWARD_VERSIONS: dict[str, str] = {
 }
 """The kitchen's reward versions, oldest first; a run records the one it trained on
 (`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
-REWARD_VERSION = "2"
+REWARD_VERSION = "3"
 """The version a new run trains on."""
 CHANGED_IN: dict[str, tuple[str, ...]] = {"2": ("push",), "3": ("push", "sweep")}
 """Version -> the ported reward functions (`FKTask.reward`) it changed from the one before."""
