@@ -178,6 +178,8 @@ STUDIES: dict[str, Study] = {
                 _kitchen("slide-cabinet", "1"),
                 _kitchen("slide-cabinet", "2"),
                 _kitchen("light-switch", "2"),
+                _kitchen("slide-cabinet", "3"),
+                _kitchen("light-switch", "3"),
             ),
             3, "ours: one seed of each task first, then 3 seeds of those that learn", "learning",
             scale_config={"cpu": {

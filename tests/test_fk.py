@@ -720,3 +720,37 @@ def test_version_3_caging_does_not_turn_with_the_hand(task):
         env.close()
     assert max(rewards["2"]) - min(rewards["2"]) > 1e-3
     assert rewards["3"] == pytest.approx([rewards["3"][0]] * 3, abs=1e-12)
+
+
+@pytest.mark.parametrize("task", ["slide-cabinet", "light-switch"])
+def test_version_4_grasp_term_pays_the_hands_distance_to_its_object(task):
+    """Version 4 averages version 3's grasp term with reach-v3's term, tolerance(|tcp - object|,
+    (0, 0.05), margin = that distance at the model's reset state): about 0.1 at reset (0.1 at the
+    margin's edge, 5 cm beyond it), 1 within 5 cm, rising between."""
+    from salctl.envs.fk import _tol
+
+    envs = {v: make_task_env(task, seed=0, max_episode_steps=EPISODE, reward_version=v)
+            for v in ("3", "4")}
+    got = {v: [] for v in envs}
+    reach = []
+    for v, env in envs.items():
+        fk = env.unwrapped
+        env.reset(seed=0)
+        base = fk._gripper
+        obj = fk.data.site_xpos[fk._reach].copy()
+        tcp0 = base(fk.data)[0].copy()
+        margin = fk._reach_margin0
+        assert margin == pytest.approx(float(np.linalg.norm(obj - tcp0)), abs=0.01)
+        for f in (0.0, 0.3, 0.6, 0.95):
+            shift = f * (obj - tcp0)
+            fk._gripper = lambda d, s=shift, b=base: tuple(x + s for x in b(d)[:3]) + (b(d)[3],)
+            reward, info = fk.evaluate_state(np.zeros(9))
+            assert reward < 10.0 and not info["success"]
+            got[v].append(info["grasp_reward"])
+            if v == "4":
+                reach.append(_tol(np.linalg.norm(obj - (tcp0 + shift)), 0.0, 0.05, margin))
+        env.close()
+    assert 0.1 < reach[0] < 0.12 and reach[-1] == pytest.approx(1.0)
+    assert reach == sorted(reach) and len(set(reach)) == len(reach)
+    assert got["4"] == pytest.approx([(g + r) / 2 for g, r in zip(got["3"], reach, strict=True)],
+                                      abs=1e-12)

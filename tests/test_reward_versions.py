@@ -10,6 +10,7 @@ import pytest
 
 from salctl.config import RunConfig
 from salctl.db import ResultsDB
+from salctl.envs.fk import REWARD_VERSION, REWARD_VERSIONS
 from salctl.errors import SalctlError
 from salctl.presets import PRESETS, config_from_mapping
 from tests.test_reports import _add_run
@@ -17,8 +18,8 @@ from tests.test_reports import _add_run
 
 def test_a_new_run_records_the_current_versions_and_an_old_one_reads_as_version_1():
     cfg = PRESETS["mini"]
-    assert cfg.reward_versions == {"fk": "3"}
-    assert cfg.to_dict()["reward_versions"] == {"fk": "3"}
+    assert cfg.reward_versions == {"fk": REWARD_VERSION}
+    assert cfg.to_dict()["reward_versions"] == {"fk": REWARD_VERSION}
     stored_before = cfg.to_dict()
     del stored_before["reward_versions"]  # a run stored before versions existed
     old = RunConfig.from_dict(stored_before)
@@ -32,7 +33,8 @@ def test_a_config_file_chooses_a_version_and_a_wrong_one_is_one_line():
     assert cfg.reward_versions == {"fk": "1"}
     assert cfg.config_hash() != PRESETS["cpu"].config_hash()
     for value, message in [
-        ({"fk": "7"}, "k.yaml: unknown fk reward version '7'; valid versions: 1, 2, 3"),
+        ({"fk": "7"}, "k.yaml: unknown fk reward version '7'; valid versions: "
+                      + ", ".join(REWARD_VERSIONS)),
         ({"mw": "1"}, "k.yaml: unknown mw reward version '1'; valid versions: none"),
         ({"zz": "1"}, "k.yaml: reward_versions: unknown domain 'zz'"),
         ("2", "k.yaml: reward_versions must be a mapping of domain to version"),
@@ -47,7 +49,7 @@ def test_the_planned_run_builds_its_environments_on_its_version():
     from salctl.evaluation import open_envs, task_units
     from salctl.plan import plan_run
 
-    for version in ("1", "2", "3"):
+    for version in REWARD_VERSIONS:
         cfg = config_from_mapping({"reward_versions": {"fk": version},
                                    "tasks": ["mw/reach-v3", "fk/slide-cabinet"]}, "test")
         plan = plan_run(cfg.with_defaults(), "cpu")
@@ -61,7 +63,7 @@ def test_the_planned_run_builds_its_environments_on_its_version():
                 e.close()
         assert sorted(got.values(), key=str) == [version, None]
     env = make_env("fk", "slide-cabinet")
-    assert env.unwrapped.reward_version == "3"
+    assert env.unwrapped.reward_version == REWARD_VERSION
     env.close()
 
 

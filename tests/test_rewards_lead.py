@@ -38,15 +38,17 @@ def test_reward_version_1_of_the_slide_cabinet_is_flat_on_the_approach():
     push = _rise("mw/push-v3")["rise"][0]
     old = _rise("fk/slide-cabinet", "1")
     assert old["rise"][0] < 0.25 * push
-    for fixed in ("2", "3"):
+    for fixed in ("2", "3", "4"):
         assert _rise("fk/slide-cabinet", fixed)["rise"][0] >= required_rise("fk/slide-cabinet", push)
 
 
 def test_an_unknown_reward_version_is_one_line_naming_the_valid_ones():
     from salctl.envs import make_env
+    from salctl.envs.fk import REWARD_VERSIONS
     from salctl.errors import SalctlError
 
-    with pytest.raises(SalctlError, match=r"unknown fk reward version '9'; valid versions: 1, 2, 3$"):
+    valid = ", ".join(REWARD_VERSIONS)
+    with pytest.raises(SalctlError, match=rf"unknown fk reward version '9'; valid versions: {valid}$"):
         make_env("fk", "slide-cabinet", reward_version="9")
     with pytest.raises(SalctlError, match="unknown mw reward version '2'; valid versions: none"):
         make_env("mw", "reach-v3", reward_version="2")

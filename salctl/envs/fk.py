@@ -56,12 +56,17 @@ REWARD_VERSIONS: dict[str, str] = {
     "3": "push and sweep (slide cabinet, light switch): the grasp axis of the caging terms "
          "fixed at its reset direction, as Meta-World's world y is, so turning the hand no longer "
          "pays for an approach it does not make",
+    "4": "push and sweep (slide cabinet, light switch): the grasp term averaged with "
+         "Meta-World's reach-v3 term (the hand's distance to the object, margin from reset), "
+         "since caging terms alone left a learner 44-47 cm from its object after 30k steps",
 }
 """The kitchen's reward versions, oldest first; a run records the one it trained on
 (`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
-REWARD_VERSION = "3"
+REWARD_VERSION = "4"
 """The version a new run trains on."""
-CHANGED_IN: dict[str, tuple[str, ...]] = {"2": ("push",), "3": ("push", "sweep")}
+CHANGED_IN: dict[str, tuple[str, ...]] = {
+    "2": ("push",), "3": ("push", "sweep"), "4": ("push", "sweep"),
+}
 """Version -> the ported reward functions (`FKTask.reward`) it changed from the one before."""
 KITCHEN_THRESHOLD = 0.3
 """The kitchen's own completion rule (gymnasium-robotics' ``BONUS_THRESH``): the task's joint
@@ -304,6 +309,7 @@ class FrankaKitchenTask(gym.Env):
         _load()
         self.task = task
         self.reward_version = str(reward_version)
+        self._version = int(self.reward_version)
         self.definition = TASKS[task]
         self.max_episode_steps = int(max_episode_steps)
         self._kitchen = _KitchenEnv(tasks_to_complete=[], terminate_on_tasks_completed=False)
@@ -403,6 +409,8 @@ class FrankaKitchenTask(gym.Env):
         self._init_to_goal = _norm(self._init_point - self.goal_pos)
         # Meta-World's x-z caging margin: tcp to object across the grasp axis, at reset.
         self._xz_margin0 = self._across(self._init_reach - self._init_tcp, self._init_u)
+        # reach-v3's margin: the hand's distance to its object at reset (version 4's lead).
+        self._reach_margin0 = _norm(self._init_reach - self._init_tcp)
         if not self._free:
             # door-open: Meta-World's "opened" term is 1 from 2*pi/3 - 0.5 rad (its target
             # angle less its bound) on; its angles are scaled so that this point is our
@@ -506,7 +514,7 @@ class FrankaKitchenTask(gym.Env):
         cag = []
         for pad, pad0 in ((lpad, self._init_lpad), (rpad, self._init_rpad)):
             sp = float(pad @ u)
-            ref = sp if self.reward_version == "1" else float(pad0 @ u)
+            ref = sp if self._version == 1 else float(pad0 @ u)
             margin = abs(abs(ref - soi) - pad_success_thresh)
             cag.append(_tol(abs(sp - so), obj_radius, pad_success_thresh, margin))
         caging_y = _hp(cag[0], cag[1])
@@ -585,6 +593,22 @@ class FrankaKitchenTask(gym.Env):
         reward = 2.0 * _hp(ready, grab) + 8.0 * opened
         return reward, grab, opened
 
+    def _led(self, grasped, tcp, obj) -> float:
+        """Version 4's grasp term for push and sweep: ``grasped`` averaged with reach-v3's term.
+
+        Meta-World's push and sweep lead the hand by their caging terms alone, which serves a
+        Sawyer that starts a few cm from its object; the Franka starts 40-50 cm from the slide
+        cabinet's handle and the light switch, and learners paid by caging alone stayed that far
+        (docs/domains.md, "Reward versions"). Reach-v3's term, ``tolerance(|tcp - target|,
+        bounds=(0, 0.05), margin=|tcp0 - target|, sigmoid="long_tail")`` with the margin from
+        reset, pays the hand's distance directly; averaging keeps the term in [0, 1], so the
+        reward's bound and its success value do not change.
+        """
+        if self._version < 4:
+            return grasped
+        reach = _tol(_norm(tcp - obj), 0.0, 0.05, self._reach_margin0)
+        return (grasped + reach) / 2.0
+
     def _reward_sweep(self, d, g, point, to_goal, action):
         """sweep-v3 on the light switch site: cage it with the fingers, move it to its goal.
 
@@ -594,7 +618,7 @@ class FrankaKitchenTask(gym.Env):
         tcp, lpad, rpad, u = g
         obj = d.site_xpos[self._reach]
         in_place = _tol(to_goal, 0.0, self._radius, self._init_to_goal)
-        grasped = self._sweep_grasp(u, lpad, rpad, tcp, obj)
+        grasped = self._led(self._sweep_grasp(u, lpad, rpad, tcp, obj), tcp, obj)
         reward = 2 * grasped + 6 * _hp(grasped, in_place)
         return reward, grasped, in_place
 
@@ -629,6 +653,7 @@ class FrankaKitchenTask(gym.Env):
         grasped = self._caging_base(d, u, lpad, rpad, tcp, obj, action, obj_radius=0.015,
                                     pad_success_thresh=0.05, xz_thresh=0.005,
                                     high_density=True)
+        grasped = self._led(grasped, tcp, obj)
         reward = 2 * grasped
         if _norm(obj - tcp) < 0.02 and self._tcp_opened(d) > 0:
             reward += 1.0 + reward + 5.0 * in_place
@@ -669,7 +694,7 @@ class FrankaKitchenTask(gym.Env):
         else:  # "passed" and "progress": at least this far, or beyond
             success = progress >= self.success_progress
         g = self._gripper(d)
-        if self.reward_version not in ("1", "2") and t.reward in CHANGED_IN["3"]:
+        if self._version >= 3 and t.reward in CHANGED_IN["3"]:
             # Meta-World's grasp axis is world y, fixed; the Franka's turns with the hand, and a
             # learner paid by projections on it turned its hand instead of reaching (measured:
             # 0.32 per step from 35 cm away; docs/domains.md, "Reward versions"). Not the kettle:
