@@ -603,8 +603,8 @@ def test_the_task_grid_draws_each_task_alone_with_a_color_per_procedure(cli, tmp
     assert sorted(columns) == sorted([REACH, MICRO]) and len(fig.axes) == 4  # success, return
     reach = next(ax for (row, title), ax in grid.items() if title == REACH)
     micro = next(ax for (row, title), ax in grid.items() if title == MICRO)
-    assert [ln.get_label() for ln in reach.lines] == ["Single domain", "High FK"]
-    assert [ln.get_label() for ln in micro.lines] == ["Single domain"]  # High FK never trained it
+    assert [ln.get_label() for ln in reach.lines] == ["Single domain, n = 2 seeds", "High FK, n = 2 seeds"]
+    assert [ln.get_label() for ln in micro.lines] == ["Single domain, n = 2 seeds"]  # High FK never trained it
     # Single domain's line keeps its color from column to column; each line is its own task's
     # mean over seeds, not a mean over the figure's tasks.
     assert matplotlib.colors.same_color(reach.lines[0].get_color(), micro.lines[0].get_color())
@@ -651,3 +651,126 @@ def test_the_task_grid_legend_fits_a_narrow_figure(tmp_path):
     assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0  # nothing cut off
     lowest = min(ax.get_tightbbox().y0 for ax in fig.axes)
     assert box.y1 <= lowest + 1  # below the panels, not over them
+
+
+# -- what a reader of the figures can trust ---------------------------------------------------
+
+
+def _figures(sel, band="range"):
+    """Every figure `report curves --per-task` draws, success and return: (name, Figure)."""
+    from salctl.reports.curves import curve_figures, task_grid
+
+    return [*curve_figures(sel, band), *curve_figures(sel, band, "mean_return"),
+            ("tasks", task_grid(sel, band))]
+
+
+def _close(figs):
+    import matplotlib.pyplot as plt
+
+    for _, fig in figs:
+        plt.close(fig)
+
+
+@pytest.mark.parametrize("band", ["range", "ci"])
+def test_legends_and_captions_stand_outside_the_data(tmp_path, band):
+    from salctl.reports.tables import select
+
+    path = str(tmp_path / "out.db")
+    with ResultsDB(path) as store:  # every run with a setting other than the preset's
+        for seed in range(2):
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {REACH: [1, 5, 9], PUSH: [0, 0, 0]},
+                     config=_ramp(0.5))
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {MICRO: [9, 9, 9]}, config=_ramp(0.5))
+            _add_run(store, "sal", "manual", "50-50", seed, 1.0,
+                     {REACH: [9, 9, 9], PUSH: [0, 0, 0], MICRO: [0, 0, 0]}, config=_ramp(0.5))
+    figs = _figures(select(path), band)
+    assert [n for n, _ in figs] == ["curves_mw", "curves_fk", "curves_all", "returns_mw", "returns_fk",
+                                    "returns_all", "tasks"]
+    for name, fig in figs:
+        fig.canvas.draw()
+        assert all(ax.get_legend() is None for ax in fig.axes), name  # no legend in an axes
+        (legend,) = fig.legends
+        (caption,) = [t for t in fig.texts if "shaded:" in t.get_text()]
+        words = caption.get_text().replace("\n", " ")
+        assert "All: train.ratio_ramp=0.5." in words, name  # the settings note is the caption's
+        assert ("min-max over seeds" if band == "range" else "95% stratified-bootstrap CI") in words
+        page = fig.bbox
+        for box in (legend.get_window_extent(), caption.get_window_extent()):
+            assert page.x0 <= box.x0 and box.x1 <= page.x1 and page.y0 <= box.y0 and box.y1 <= page.y1
+            for ax in fig.axes:
+                assert not box.overlaps(ax.get_window_extent()), (name, ax.get_title())
+        assert not legend.get_window_extent().overlaps(caption.get_window_extent())
+        if fig.get_suptitle():  # a title above the panels, whole on the page
+            box = fig._suptitle.get_window_extent()
+            assert page.x0 <= box.x0 and box.x1 <= page.x1 and box.y1 <= page.y1
+        assert legend.get_frame_on()
+        assert not any("ratio_ramp" in t.get_text() for ax in fig.axes for t in ax.texts)
+    _close(figs)
+
+
+def test_every_legend_entry_says_how_many_seeds_it_averages(tmp_path):
+    from salctl.reports.tables import select
+
+    path = str(tmp_path / "seeds.db")
+    with ResultsDB(path) as store:
+        # Single domain: two seeds on reach, the second one epoch behind; one on the microwave.
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {REACH: [1, 2, 3]})
+        _add_run(store, "single", "manual", "50-50", 1, 1.0, {REACH: [1, 2]}, epochs=2)
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {MICRO: [0, 0, 0]})
+        for seed in range(3):  # SAL: three seeds on every task
+            _add_run(store, "sal", "manual", "50-50", seed, 0.5, {REACH: [0, 5, 9], MICRO: [0, 0, 1]})
+    figs = dict(_figures(select(path)))
+    entries = {name: [t.get_text() for t in fig.legends[0].get_texts()] for name, fig in figs.items()}
+    assert all("n = " in e for es in entries.values() for e in es)
+    assert entries["curves_mw"] == ["Single domain, n = 1–2 seeds", "FK&MW(50/50), n = 3 seeds"]
+    assert entries["curves_fk"] == ["Single domain, n = 1 seed", "FK&MW(50/50), n = 3 seeds"]
+    assert entries["tasks"] == ["Single domain, n = 1–2 seeds", "FK&MW(50/50), n = 3 seeds"]
+
+    def caption(name):
+        (text,) = [t.get_text() for t in figs[name].texts if "shaded:" in t.get_text()]
+        return text.replace("\n", " ")
+
+    assert "Where n is a range, not every point averages as many seeds" in caption("curves_mw")
+    assert "Where n is a range" not in caption("curves_fk")
+    # The task grid says which task has how many.
+    assert ("Seeds differ per task: Single domain: n = 1–2 seeds on mw/reach-v3, n = 1 seed on "
+            "fk/microwave.") in caption("tasks")
+    assert "FK&MW(50/50): n" not in caption("tasks")
+    # Each panel's line says its own count: 2 seeds at the first two evaluations, 1 at the third.
+    reach = next(ax for ax in figs["tasks"].axes if ax.get_title() == REACH)
+    assert [ln.get_label() for ln in reach.lines] == ["Single domain, n = 1–2 seeds", "FK&MW(50/50), n = 3 seeds"]
+    _close(figs.items())
+
+
+def test_coinciding_lines_all_stay_visible(tmp_path):
+    from salctl.reports.tables import select
+
+    path = str(tmp_path / "zero.db")
+    with ResultsDB(path) as store:  # five procedures, every one at zero success everywhere
+        for arch in ("single", "sal", "pad-heads", "pad-max", "trans-max"):
+            for seed in range(2):
+                if arch == "single":
+                    _add_run(store, arch, "manual", "50-50", seed, 1.0, {REACH: [0, 0, 0]})
+                    _add_run(store, arch, "manual", "50-50", seed, 1.0, {MICRO: [0, 0, 0]})
+                else:
+                    _add_run(store, arch, "unique", "50-50", seed, 1.0, {REACH: [0, 0, 0], MICRO: [0, 0, 0]})
+    figs = _figures(select(path))
+    styles: dict[str, tuple] = {}
+    for name, fig in figs:
+        for ax in fig.axes:
+            lines = ax.lines
+            assert len(lines) == 5, (name, ax.get_title())
+            assert all(list(ln.get_ydata()) == [0.0, 0.0, 0.0] for ln in lines)  # nothing offset
+            pairs = [(ln.get_linestyle(), ln.get_marker()) for ln in lines]
+            assert len(set(pairs)) == len(pairs), (name, pairs)
+            assert all(m not in (None, "None", "", " ") for _, m in pairs)
+            assert all(ln.get_markerfacecolor() == "none" for ln in lines)  # hollow: marks under show
+            widths = [ln.get_linewidth() for ln in lines]  # in drawing order: later ones thinner
+            assert widths == sorted(widths, reverse=True) and widths[0] > widths[-1]
+            for ln in lines:  # one procedure, one look, in every panel of every figure
+                key = ln.get_label().split(", n = ")[0]
+                look = (ln.get_linestyle(), ln.get_marker(), ln.get_color())
+                assert styles.setdefault(key, look) == look
+        handles = fig.legends[0].legend_handles
+        assert len({(h.get_linestyle(), h.get_marker()) for h in handles}) == 5
+    _close(figs)

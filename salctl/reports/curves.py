@@ -8,6 +8,12 @@ share a scale. A seed's curve is its mean success over the figure's tasks at eac
 the line is the mean over seeds, the band either the min-max over seeds (``range``, as the
 paper) or the 95% stratified-bootstrap interval of the mean over (run, task) scores (``ci``).
 `plot_task_grid` draws every task on its own, success above return, in one figure.
+
+Every figure is read without the data hiding: each procedure keeps one colour, dash pattern
+and hollow marker (at each evaluation) in every panel and figure, lines drawn later are
+thinner, so lines that coincide (at zero success, say) all show; no value is moved. The
+legend, whose entries say how many seeds each line averages ("n = 3 seeds"), and the caption
+(what the band shows, the settings every procedure shares) stand below the axes, never on them.
 """
 
 from __future__ import annotations
@@ -22,14 +28,26 @@ from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
 from salctl.reports.tables import Column, Selection
 
-__all__ = ["BANDS", "METRICS", "Curve", "curves", "plot_curves", "plot_task_grid", "task_grid"]
+__all__ = ["BANDS", "METRICS", "Curve", "curve_figures", "curves", "plot_curves", "plot_task_grid",
+           "task_grid"]
 
 BANDS = ("range", "ci")
 METRICS = {"success_rate": ("curves", "mean success rate"), "mean_return": ("returns", "mean return")}
 """Plotted column of the task rows -> (file name prefix, y axis label): success curves, and the
 return curves that show learning before any success."""
 FIG_SIZE_IN = (3.3, 2.4)
-"""One column of a two-column paper."""
+"""One column of a two-column paper: its width, and the height of a one-panel figure's axes
+with their title and labels (the legend and the caption come below)."""
+DOMAIN_PANEL_IN = 1.9
+"""Height of each domain's panel in the figure of returns per domain."""
+CAPTION_PT = 6.5
+PAD_IN = 0.06
+LINESTYLES = ("-", "--", "-.", ":")
+MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+"""A procedure's dash pattern and marker: (i % 4, i % 7) gives 28 distinct pairs."""
+MAX_MARKERS = 12
+"""Marks per line at most: a longer curve marks every k-th evaluation, each line from another
+start, so that marks of coinciding lines fall apart."""
 FONT_PT = 8
 LEGEND_WIDTH = 40
 """Characters per legend line: a label longer than this wraps."""
@@ -51,6 +69,8 @@ class Curve:
     mean: np.ndarray
     low: np.ndarray
     high: np.ndarray
+    seeds: np.ndarray
+    """Per epoch, the number of seeds the mean is over."""
 
 
 def _curve(sel: Selection, col: Column, tasks: list[str], band: str,
@@ -79,6 +99,7 @@ def _curve(sel: Selection, col: Column, tasks: list[str], band: str,
     epochs = np.array(sorted(f["epoch"].unique()))
     mu = by_epoch["success"].mean().reindex(epochs).to_numpy()
     steps = by_epoch["steps"].mean().reindex(epochs).to_numpy()
+    seeds = by_epoch["success"].count().reindex(epochs).to_numpy()
     if band == "range":
         low = by_epoch["success"].min().reindex(epochs).to_numpy()
         high = by_epoch["success"].max().reindex(epochs).to_numpy()
@@ -88,7 +109,7 @@ def _curve(sel: Selection, col: Column, tasks: list[str], band: str,
             per_task = [g[metric].to_numpy() for _, g in at.groupby("task")]
             ci = stratified_bootstrap(per_task, mean, reps=CI_REPS, seed=i)
             low[i], high[i] = ci.low, ci.high
-    return Curve(col.label, epochs, steps, mu, low, high)
+    return Curve(col.label, epochs, steps, mu, low, high, seeds)
 
 
 def curves(sel: Selection, tasks: list[str], band: str = "range",
@@ -128,43 +149,155 @@ def legend_labels(labels: list[str]) -> tuple[list[str], str]:
     return [textwrap.fill(n, LEGEND_WIDTH) for n in names], shared
 
 
-def _draw(ax, lines: list[Curve], names: list[str], colors: list[str], metric: str) -> None:
-    """The lines of one panel, each with its band, on the axes ``ax``."""
+def seeds_text(counts) -> str:
+    """"n = 3 seeds" for a line whose every point averages 3 seeds, "n = 2–3 seeds" where
+    points average different numbers of seeds."""
+    lo, hi = int(min(counts)), int(max(counts))
+    if lo == hi:
+        return f"n = {hi} seed{'s' if hi != 1 else ''}"
+    return f"n = {lo}–{hi} seeds"
+
+
+def _entry(name: str, n: str) -> str:
+    """A legend entry: the (wrapped) name, then its seed count, on the name's last line where
+    it fits in `LEGEND_WIDTH` characters, else on a line of its own (never broken)."""
+    lines = name.split("\n")
+    if len(lines[-1]) + len(n) + 2 <= LEGEND_WIDTH:
+        lines[-1] = f"{lines[-1]}, {n}"
+    else:
+        lines.append(n)
+    return "\n".join(lines)
+
+
+def _styles(sel: Selection) -> dict[str, dict]:
+    """Column label -> its line style in every panel and figure: colour, dash pattern and hollow
+    marker by column index (`LINESTYLES`, `MARKERS`), each later column thinner (drawn on top),
+    so that a line coinciding with an earlier one leaves it showing at both edges and between
+    its dashes."""
+    out = {}
+    for i, col in enumerate(sel.columns):
+        k = min(i, 3)
+        out[col.label] = {"color": f"C{i % 10}", "ls": LINESTYLES[i % len(LINESTYLES)],
+                          "marker": MARKERS[i % len(MARKERS)], "lw": 1.8 - 0.3 * k,
+                          "ms": 4.5 - 0.5 * k, "mfc": "none", "mew": 0.8}
+    return out
+
+
+def _draw(ax, lines: list[Curve], styles: dict[str, dict], names: dict[str, str], metric: str) -> None:
+    """The lines of one panel, each with its band, on the axes ``ax``; each line's label is its
+    name and the seeds it averages in this panel."""
     import matplotlib.ticker
 
-    for c, name, color in zip(lines, names, colors, strict=True):
-        ax.plot(c.env_steps, c.mean, color=color, lw=1.2, marker="o" if len(c.epochs) < 3 else None,
-                ms=3, label=name)
-        ax.fill_between(c.env_steps, c.low, c.high, color=color, alpha=0.2, lw=0)
+    order = list(styles)
+    for c in lines:
+        style = styles[c.label]
+        # Every evaluation marked, or every k-th one, from a start of the line's own.
+        step = -(-len(c.epochs) // MAX_MARKERS)
+        ax.plot(c.env_steps, c.mean, markevery=(order.index(c.label) % step, step),
+                label=f"{names[c.label]}, {seeds_text(c.seeds)}", **style)
+        ax.fill_between(c.env_steps, c.low, c.high, color=style["color"], alpha=0.2, lw=0)
     if metric == "success_rate":
-        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylim(-0.05, 1.05)  # a marker at 0 or 1 is drawn whole
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(_steps_label))
     ax.grid(alpha=0.3, lw=0.5)
 
 
-def _legend_title(band: str, shared: str, wrap: bool = True) -> str:
-    """What the band shows and the settings every line shares, on lines of `LEGEND_WIDTH`
-    (``wrap``) or on one line."""
-    shade = "min-max over seeds" if band == "range" else "95% bootstrap CI"
-    if not shared:
-        return f"shaded: {shade}"
-    return f"shaded: {shade}\nall: {textwrap.fill(shared, LEGEND_WIDTH)}" if wrap else f"shaded: {shade}; all: {shared}"
+def _caption(band: str, shared: str, varies: bool, notes: list[str] = ()) -> list[str]:
+    """The caption's paragraphs: what the lines and the band show, where seed counts differ,
+    and the settings every procedure shares."""
+    shade = ("min-max over seeds" if band == "range"
+             else "95% stratified-bootstrap CI of the mean over (run, task) scores")
+    first = (f"Lines: mean over the n seeds of the legend, marked at evaluations; shaded: {shade}. "
+             "Lines that coincide are drawn thinner on top; no value is offset.")
+    if varies:
+        first += (" Where n is a range, not every point averages as many seeds (a seed counts "
+                  "at an evaluation it finished in every task of the panel).")
+    out = [first, *notes]
+    if shared:
+        out.append(f"All: {shared}.")
+    return out
 
 
-def _figure(lines: list[Curve], title: str, band: str, metric: str = "success_rate"):
+def _below(fig, handles: list, labels: list[str], caption: list[str], top_in: float) -> None:
+    """The legend (framed, in as many columns as the figure's width takes) and the caption
+    below the axes, never on them: the figure grows by their height while its axes, titles and
+    labels keep ``top_in`` inches."""
+    renderer = fig.canvas.get_renderer()
+    width_in, dpi = fig.get_figwidth(), fig.dpi
+    room = (width_in - 2 * PAD_IN) * dpi
+    legend = None
+    for ncol in range(len(labels), 0, -1):
+        if legend is not None:
+            legend.remove()
+        legend = fig.legend(handles, labels, loc="lower center", ncol=ncol, frameon=True,
+                            fancybox=False, edgecolor="0.6", framealpha=1.0, handlelength=3.2)
+        if legend.get_window_extent(renderer).width <= room:
+            break
+    text = fig.text(0.5, 0.0, "", ha="center", va="bottom", fontsize=CAPTION_PT,
+                    multialignment="left")
+    chars = int(width_in * 72 / (0.5 * CAPTION_PT))
+    while True:
+        text.set_text("\n".join(textwrap.fill(p, chars) for p in caption))
+        if text.get_window_extent(renderer).width <= room or chars <= 20:
+            break
+        chars -= 3
+    legend_in = legend.get_window_extent(renderer).height / dpi
+    caption_in = text.get_window_extent(renderer).height / dpi
+    below = 3 * PAD_IN + legend_in + caption_in
+    height = top_in + below
+    fig.set_size_inches(width_in, height)
+    text.set_y(PAD_IN / height)
+    legend.set_bbox_to_anchor((0.5, (2 * PAD_IN + caption_in) / height), transform=fig.transFigure)
+    fig.tight_layout(rect=(0, below / height, 1, 1))
+
+
+def _legend(sel: Selection, styles: dict[str, dict], names: dict[str, str],
+            counts: dict[str, list[int]]) -> tuple[list, list[str]]:
+    """Handles and entries of the procedures drawn (``counts``: label -> the seed counts of
+    its points), in column order, each entry with its seeds."""
+    from matplotlib.lines import Line2D
+
+    drawn = [c.label for c in sel.columns if c.label in counts]
+    handles = [Line2D([], [], **styles[lb]) for lb in drawn]
+    return handles, [_entry(names[lb], seeds_text(counts[lb])) for lb in drawn]
+
+
+def _names(sel: Selection) -> tuple[dict[str, str], str]:
+    """Column label -> its legend name (`legend_labels`), and the settings all share."""
+    labels = [c.label for c in sel.columns]
+    names, shared = legend_labels(labels)
+    return dict(zip(labels, names, strict=True)), shared
+
+
+def _panels(sel: Selection, panels: list[tuple[str, list[str]]], band: str, metric: str,
+            title: str | None = None):
+    """A column-width figure of one axes per (title, tasks) of ``panels``, stacked over a
+    shared x axis, each the procedures' mean over its tasks."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=FIG_SIZE_IN)
-    names, shared = legend_labels([c.label for c in lines])
-    _draw(ax, lines, names, [f"C{i % 10}" for i in range(len(lines))], metric)
-    ax.set_xlabel("env steps per task")
-    ax.set_ylabel(METRICS[metric][1])
-    ax.set_title(title)
-    ax.legend(title=_legend_title(band, shared), loc="best", frameon=False)
-    fig.tight_layout()
+    styles = _styles(sel)
+    names, shared = _names(sel)
+    top = FIG_SIZE_IN[1] if len(panels) == 1 else DOMAIN_PANEL_IN * len(panels) + 0.3
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(len(panels), 1, squeeze=False, sharex=True,
+                                 figsize=(FIG_SIZE_IN[0], top))
+        counts: dict[str, list[int]] = {}
+        for ax, (panel, tasks) in zip(axes[:, 0], panels, strict=True):
+            lines = curves(sel, tasks, band, metric)
+            _draw(ax, lines, styles, names, metric)
+            for c in lines:
+                counts.setdefault(c.label, []).extend(int(n) for n in c.seeds)
+            ax.set_title(panel)
+            ax.set_ylabel(METRICS[metric][1])
+        axes[-1, 0].set_xlabel("env steps per task")
+        if title:
+            fig.suptitle(textwrap.fill(title, LEGEND_WIDTH + 10), fontsize=FONT_PT)
+        handles, entries = _legend(sel, styles, names, counts)
+        varies = any(min(v) != max(v) for v in counts.values())
+        _below(fig, handles, entries, _caption(band, shared, varies), top)
     return fig
 
 
@@ -174,44 +307,48 @@ PANEL_IN = (2.2, 1.8)
 
 def task_grid(sel: Selection, band: str = "range"):
     """The per-task figure: one column per task of the runs, the success curve above the return
-    curve, one line per procedure that trained the task; a procedure keeps its color in every
-    panel, so that a claim about one task reads off its own column."""
+    curve, one line per procedure that trained the task; a procedure keeps its colour, dashes
+    and marker in every panel, so that a claim about one task reads off its own column. Where a
+    procedure's seeds differ from task to task, the caption gives each task's."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
 
     tasks = list(sel.tasks)
     if not tasks:
         raise SalctlError("no task rows among the selected runs: nothing to draw")
-    labels = [c.label for c in sel.columns]
-    names, shared = legend_labels(labels)
-    color = {label: f"C{i % 10}" for i, label in enumerate(labels)}
-    name = dict(zip(labels, names, strict=True))
-    # The legend below the panels, one column per panel's width (a label of `LEGEND_WIDTH`
-    # characters at 7 pt takes about one), as many rows as that needs.
-    ncol = max(1, min(len(labels), len(tasks)))
-    legend_in = 0.3 + 0.15 * -(-len(labels) // ncol)
-    height = PANEL_IN[1] * len(METRICS) + legend_in
+    styles = _styles(sel)
+    names, shared = _names(sel)
+    top = PANEL_IN[1] * len(METRICS)
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(len(METRICS), len(tasks), squeeze=False, sharex="col",
-                                 figsize=(PANEL_IN[0] * len(tasks), height))
+                                 figsize=(PANEL_IN[0] * len(tasks), top))
+        counts: dict[str, list[int]] = {}
+        per_task: dict[str, dict[str, list[int]]] = {}
         for j, task in enumerate(tasks):
             for i, metric in enumerate(METRICS):
                 lines = curves(sel, [task], band, metric)
                 ax = axes[i][j]
-                _draw(ax, lines, [name[c.label] for c in lines], [color[c.label] for c in lines], metric)
+                _draw(ax, lines, styles, names, metric)
                 if i == 0:
+                    for c in lines:
+                        counts.setdefault(c.label, []).extend(int(n) for n in c.seeds)
+                        per_task.setdefault(c.label, {})[task] = [int(n) for n in c.seeds]
                     ax.set_title(task)
                 if i == len(METRICS) - 1:
                     ax.set_xlabel("env steps per task")
                 if j == 0:
                     ax.set_ylabel(METRICS[metric][1])
-        handles = [Line2D([], [], color=color[lb], lw=1.2) for lb in labels]
-        title = _legend_title(band, shared, wrap=len(tasks) < 3)
-        fig.legend(handles, names, title=title, loc="lower center", ncol=ncol, frameon=False)
-        fig.tight_layout(rect=(0, (legend_in + 0.15 * title.count("\n")) / height, 1, 1))
+        notes = [f"{names[lb].replace(chr(10), ' ')}: "
+                 + ", ".join(f"{seeds_text(n)} on {t}" for t, n in by_task.items()) + "."
+                 for lb, by_task in per_task.items()
+                 if len({seeds_text(n) for n in by_task.values()}) > 1]
+        if notes:
+            notes = ["Seeds differ per task: " + " ".join(notes)]
+        handles, entries = _legend(sel, styles, names, counts)
+        varies = any(min(v) != max(v) for v in counts.values())
+        _below(fig, handles, entries, _caption(band, shared, varies, notes), top)
     return fig
 
 
@@ -220,8 +357,9 @@ def _save(fig, stem: Path, dpi: int) -> list[Path]:
     import matplotlib.pyplot as plt
 
     paths = [stem.with_name(f"{stem.name}.{suffix}") for suffix in ("png", "pdf")]
-    for path in paths:
-        fig.savefig(path, dpi=dpi)
+    with plt.rc_context(STYLE):  # pdf.fonttype is read when saving
+        for path in paths:
+            fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return paths
 
@@ -232,28 +370,35 @@ def plot_task_grid(sel: Selection, out: Path, band: str = "range") -> list[Path]
     return _save(task_grid(sel, band), out / "tasks", dpi=200)
 
 
+def curve_figures(sel: Selection, band: str = "range", metric: str = "success_rate") -> list[tuple[str, object]]:
+    """(file stem, Figure) of each figure `plot_curves` writes: one per domain the runs
+    trained (``curves_mw``, ...), then ``curves_all`` over every task when they span several
+    domains (``returns_...`` for ``metric="mean_return"``)."""
+    if metric not in METRICS:
+        raise SalctlError(f"unknown metric {metric!r}; valid metrics: {', '.join(METRICS)}")
+    prefix = METRICS[metric][0]
+
+    def count(tasks: list[str]) -> str:
+        return f"{len(tasks)} task{'s' if len(tasks) != 1 else ''}"
+
+    domains = [(d.name, d.label, sel.domain_tasks(d.name)) for d in DOMAINS.values()
+               if sel.domain_tasks(d.name)]
+    out = [(f"{prefix}_{name}", _panels(sel, [(f"{label} ({count(tasks)})", tasks)], band, metric))
+           for name, label, tasks in domains]
+    if len(domains) > 1:
+        both = " + ".join(label for _, label, _ in domains)
+        fig = _panels(sel, [(f"{both} ({count(list(sel.tasks))})", list(sel.tasks))], band, metric)
+        out.append((f"{prefix}_all", fig))
+    return out
+
+
 def plot_curves(sel: Selection, out: Path, band: str = "range",
                 metric: str = "success_rate") -> list[Path]:
-    """Write ``curves_<domain>.png`` and ``.pdf`` under ``out`` for each domain the runs
-    trained (``curves_mw``, ``curves_fk``, ...) and ``curves_all`` when they span several;
-    returns the paths written. ``metric="mean_return"`` draws the return curves instead, as
-    ``returns_<domain>``.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Write `curve_figures` as ``<stem>.png`` and ``.pdf`` under ``out`` (``curves_mw``,
+    ``curves_fk``, ``curves_all``; ``returns_...`` for ``metric="mean_return"``); returns the
+    paths written."""
     out.mkdir(parents=True, exist_ok=True)
-    figures = [(d.name, sel.domain_tasks(d.name), d.label) for d in DOMAINS.values()
-               if sel.domain_tasks(d.name)]
-    if len(figures) > 1:
-        figures.append(("all", list(sel.tasks), " + ".join(title for _, _, title in figures)))
     paths: list[Path] = []
-    with plt.rc_context(STYLE):
-        for name, tasks, title in figures:
-            lines = curves(sel, tasks, band, metric)
-            count = f"{len(tasks)} task{'s' if len(tasks) != 1 else ''}"
-            fig = _figure(lines, f"{title} ({count})", band, metric)
-            paths += _save(fig, out / f"{METRICS[metric][0]}_{name}", dpi=300)
+    for stem, fig in curve_figures(sel, band, metric):
+        paths += _save(fig, out / stem, dpi=300)
     return paths
