@@ -38,11 +38,13 @@ SD, SAL, HFK = "Single domain", "FK&MW(50/50)", "High FK"
 
 
 def _add_run(
-    store: ResultsDB, arch, alignment, ratio, seed, per_epoch, curves, epochs=3, config=None
+    store: ResultsDB, arch, alignment, ratio, seed, per_epoch, curves, epochs=3, config=None,
+    returns=None,
 ) -> str:
     """A run with its epochs; ``config`` (a `RunConfig`, or a dict of its fields) supplies the
     stored config's other fields, which is otherwise only arch, alignment, ratio, seed, tasks
-    and preset ``mini``."""
+    and preset ``mini``; ``returns`` ({task: mean return at epochs 1, 2, ...}) the mean returns,
+    otherwise 0."""
     tasks = list(curves)
     cfg = {"arch": arch, "alignment": alignment, "ratio": ratio, "seed": seed, "tasks": tasks,
            "preset": "mini"}  # fmt: skip
@@ -60,7 +62,8 @@ def _add_run(
                 epoch=e, env_steps=100 * e * len(tasks), gradient_steps=10 * e, wall_time_s=1.0,
                 shares={"mw": 0.5, "fk": 0.5},
                 tasks=tuple(
-                    TaskEpoch(t, curves[t][e - 1], 10, 0.0, 100 * e, round(per_epoch * e * 1e6))
+                    TaskEpoch(t, curves[t][e - 1], 10, (returns or {}).get(t, [0.0] * e)[e - 1],
+                              100 * e, round(per_epoch * e * 1e6))
                     for t in tasks
                 ),
             ),
@@ -740,6 +743,35 @@ def test_every_legend_entry_says_how_many_seeds_it_averages(tmp_path):
     reach = next(ax for ax in figs["tasks"].axes if ax.get_title() == REACH)
     assert [ln.get_label() for ln in reach.lines] == ["Single domain, n = 1–2 seeds", "FK&MW(50/50), n = 3 seeds"]
     _close(figs.items())
+
+
+def test_returns_are_drawn_per_domain_never_averaged_across_domains(tmp_path):
+    from salctl.reports.curves import curve_figures, curves
+    from salctl.reports.tables import select
+
+    path = str(tmp_path / "ret.db")
+    with ResultsDB(path) as store:  # Meta-World returns in the thousands, the kitchen's in tens
+        for seed in range(2):
+            _add_run(store, "sal", "manual", "50-50", seed, 0.5, {REACH: [0, 1, 2], MICRO: [0, 0, 0]},
+                     returns={REACH: [1000.0, 2000.0 + seed, 3000.0], MICRO: [10.0, 20.0, 30.0 + seed]})
+            _add_run(store, "single", "manual", "50-50", seed, 1.0, {MICRO: [0, 0, 0]},
+                     returns={MICRO: [5.0, 6.0, 7.0]})
+    sel = select(path)
+    figs = dict(curve_figures(sel, metric="mean_return"))
+    both = figs["returns_all"]
+    assert [ax.get_title() for ax in both.axes] == ["Meta-World (1 task)", "Franka Kitchen (1 task)"]
+    assert {ax.get_ylabel() for ax in both.axes} == {"mean return"}
+    for ax, tasks in zip(both.axes, ([REACH], [MICRO]), strict=True):
+        want = {c.label: list(c.mean) for c in curves(sel, tasks, metric="mean_return")}
+        got = {ln.get_label().split(", n = ")[0]: list(ln.get_ydata()) for ln in ax.lines}
+        assert got == want  # each line is one domain's mean, never a mean over both
+    (mw, fk) = both.axes
+    assert max(max(ln.get_ydata()) for ln in fk.lines) <= 31 < 1000 <= min(min(ln.get_ydata()) for ln in mw.lines)
+    assert [ln.get_label() for ln in mw.lines] == ["FK&MW(50/50), n = 2 seeds"]  # single never trained mw
+    # Success rates share one scale: their all-task figure stays one panel.
+    success = dict(curve_figures(sel))
+    assert len(success["curves_all"].axes) == 1
+    _close([*figs.items(), *success.items()])
 
 
 def test_coinciding_lines_all_stay_visible(tmp_path):

@@ -7,7 +7,9 @@ and seeds of the procedure at each epoch), so procedures trained on different nu
 share a scale. A seed's curve is its mean success over the figure's tasks at each evaluation;
 the line is the mean over seeds, the band either the min-max over seeds (``range``, as the
 paper) or the 95% stratified-bootstrap interval of the mean over (run, task) scores (``ci``).
-`plot_task_grid` draws every task on its own, success above return, in one figure.
+Returns are not averaged across domains, whose scales differ: the all-domain return figure
+has one panel per domain. `plot_task_grid` draws every task on its own, success above return,
+in one figure.
 
 Every figure is read without the data hiding: each procedure keeps one colour, dash pattern
 and hollow marker (at each evaluation) in every panel and figure, lines drawn later are
@@ -373,7 +375,9 @@ def plot_task_grid(sel: Selection, out: Path, band: str = "range") -> list[Path]
 def curve_figures(sel: Selection, band: str = "range", metric: str = "success_rate") -> list[tuple[str, object]]:
     """(file stem, Figure) of each figure `plot_curves` writes: one per domain the runs
     trained (``curves_mw``, ...), then ``curves_all`` over every task when they span several
-    domains (``returns_...`` for ``metric="mean_return"``)."""
+    domains. For returns (``metric="mean_return"``, ``returns_<domain>``) ``returns_all`` has
+    one panel per domain instead: returns of different domains are on different scales, and a
+    mean over them would be ruled by the domain of the largest."""
     if metric not in METRICS:
         raise SalctlError(f"unknown metric {metric!r}; valid metrics: {', '.join(METRICS)}")
     prefix = METRICS[metric][0]
@@ -386,8 +390,12 @@ def curve_figures(sel: Selection, band: str = "range", metric: str = "success_ra
     out = [(f"{prefix}_{name}", _panels(sel, [(f"{label} ({count(tasks)})", tasks)], band, metric))
            for name, label, tasks in domains]
     if len(domains) > 1:
-        both = " + ".join(label for _, label, _ in domains)
-        fig = _panels(sel, [(f"{both} ({count(list(sel.tasks))})", list(sel.tasks))], band, metric)
+        if metric == "success_rate":
+            both = " + ".join(label for _, label, _ in domains)
+            fig = _panels(sel, [(f"{both} ({count(list(sel.tasks))})", list(sel.tasks))], band, metric)
+        else:
+            fig = _panels(sel, [(f"{label} ({count(tasks)})", tasks) for _, label, tasks in domains],
+                          band, metric, title=f"{METRICS[metric][1].capitalize()} per domain (scales differ: not averaged)")
         out.append((f"{prefix}_all", fig))
     return out
 
