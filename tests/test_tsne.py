@@ -50,3 +50,50 @@ def test_tsne_of_a_run_without_latents_says_how_to_get_them(cli, tmp_path):
     assert res.code == 2
     assert f"run {run_id} has no stored latents" in res.err and "salctl train" in res.err
     assert res.err.count("\n") == 1
+
+
+def test_tsne_colours_by_shared_id_and_shapes_by_domain():
+    """Figure 7 asks whether tasks of one shared ID share latents: one colour per ID across
+    domains, one marker per domain, the legends beside the panels with the states per task."""
+    import matplotlib.colors
+    import matplotlib.pyplot as plt
+    from matplotlib.markers import MarkerStyle
+
+    from salctl.reports.tsne import TsneParams, figure
+
+    ids = {"mw/reach-v3": 0, "mw/drawer-close-v3": 5, "fk/microwave": 3, "fk/slide-cabinet": 5}
+    rng = np.random.default_rng(0)
+    tasks = np.repeat(list(ids), 12)
+    data = {e: {"translation": rng.normal(size=(48, 6)), "trunk": rng.normal(size=(48, 6)),
+                "task": tasks, "domain": np.array([t.split("/")[0] for t in tasks])} for e in (1, 8)}
+    run = {"run_id": "r0", "arch": "sal", "alignment": "manual", "ratio": "50-50", "seed": 0,
+           "tasks": list(ids), "alignment_ids": ids}
+    fig = figure(run, data, TsneParams(perplexity=5, max_iter=250))
+    fig.canvas.draw()
+    panels = [ax for ax in fig.axes if ax.collections]
+    assert len(panels) == 4
+    for ax in panels:
+        points = {c.get_label(): c for c in ax.collections}
+        assert sorted(points) == sorted(ids)
+        colour = {t: tuple(c.get_facecolor()[0][:3]) for t, c in points.items()}
+        # The two tasks of ID 5, one per domain, share a colour; tasks of other IDs do not.
+        assert matplotlib.colors.same_color(colour["mw/drawer-close-v3"], colour["fk/slide-cabinet"])
+        assert len({colour[t] for t in ("mw/reach-v3", "fk/microwave", "fk/slide-cabinet")}) == 3
+        for t, c in points.items():  # circles Meta-World, triangles the kitchen
+            m = MarkerStyle("o" if t.startswith("mw/") else "^")
+            want = m.get_path().transformed(m.get_transform()).vertices
+            assert np.allclose(c.get_paths()[0].vertices, want), t
+            assert len(c.get_offsets()) == 12
+    assert len(fig.legends) == 2 and not any(ax.get_legend() for ax in fig.axes)
+    texts = [t.get_text() for lg in fig.legends for t in [lg.get_title(), *lg.get_texts()]]
+    assert "ID 5: mw/drawer-close-v3\n  fk/slide-cabinet" in texts
+    assert "colour: shared task ID\nn = 12 states per task" in texts
+    assert {"Meta-World", "Franka Kitchen"} <= set(texts)
+    title = fig.get_suptitle()
+    assert "epochs 1 and 8" in title and "perplexity 5" in title
+    boxes = [lg.get_window_extent() for lg in fig.legends] + [fig._suptitle.get_window_extent()]
+    for i, box in enumerate(boxes):
+        assert all(not box.overlaps(ax.get_window_extent()) for ax in fig.axes)
+        assert all(not box.overlaps(other) for other in boxes[i + 1:])
+        assert fig.bbox.x0 <= box.x0 and box.x1 <= fig.bbox.x1
+    plt.close(fig)

@@ -3,8 +3,11 @@
 Training stores, at its first and last epoch, the translation-layer outputs (the shared trunk's
 input) and the shared-trunk outputs of evaluation states of every task (``latents-EEEE.npz``,
 recorded in the database as ``latents`` artifacts). `draw` embeds each of the four sets with
-t-SNE and draws them as a 2 x 2 figure: points coloured by task and shaped by domain; tasks that
-share an alignment ID share a hue and stand together in the legend.
+t-SNE and draws them as a 2 x 2 figure. What the figure asks is whether tasks that share a task
+ID (the alignment's shared ID) share latents: points are coloured by shared ID, so the tasks of
+one ID in different domains have one colour, and shaped by domain (the registry's marker:
+circles Meta-World, triangles the kitchen). The legends, beside the panels, give each ID's tasks
+and how many states per task every panel embeds.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -56,70 +60,104 @@ def embed(x: np.ndarray, params: TsneParams) -> np.ndarray:
     ).fit_transform(np.asarray(x, np.float64))
 
 
-def task_styles(tasks: list[str], ids: dict[str, int]) -> dict[str, tuple]:
-    """Task -> RGBA colour: one hue per alignment ID, shades within it for its tasks."""
+def id_colours(ids: list[int]) -> dict[int, tuple]:
+    """Shared task ID -> RGBA colour, one per ID (-1, a task without an ID: grey)."""
     import matplotlib
 
-    groups = sorted({ids.get(t, -1) for t in tasks})
+    groups = sorted({g for g in ids if g != -1})
     cmap = matplotlib.colormaps["tab20" if len(groups) > 10 else "tab10"]
-    out = {}
-    for gi, g in enumerate(groups):
-        members = [t for t in tasks if ids.get(t, -1) == g]
-        base = np.array(cmap(gi % cmap.N))
-        for j, t in enumerate(members):
-            shade = 1.0 - 0.45 * j / max(len(members) - 1, 1) if len(members) > 1 else 1.0
-            out[t] = (*(base[:3] * shade), 1.0)
+    out = {g: tuple(float(v) for v in cmap(i % cmap.N)) for i, g in enumerate(groups)}
+    out[-1] = (0.5, 0.5, 0.5, 1.0)
     return out
 
 
-def draw(db, run_id: str, out_dir: Path, params: TsneParams) -> list[Path]:
-    """Write ``tsne-RUN_ID.png``, ``.pdf`` and ``.json`` (the parameters) into ``out_dir``."""
+def _states(counts: dict[str, set[int]]) -> str:
+    """How many states each panel embeds per task: "n = 64 states per task" where every task
+    has as many in every panel, else each task's."""
+    every = set().union(*counts.values()) if counts else set()
+    if len(every) == 1:
+        return f"n = {every.pop()} states per task"
+    return "n per task: " + ", ".join(
+        f"{t} {'/'.join(str(n) for n in sorted(v))}" for t, v in counts.items())
+
+
+def figure(run: dict, data: dict[int, Any], params: TsneParams):
+    """The 2 x 2 figure of the run ``run`` (`ResultsDB.get_run`) from ``data``: epoch -> its
+    latents (``translation``, ``trunk``, ``task``, ``domain``), the first and the last epoch."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
-    run = db.get_run(run_id)
-    snaps = latent_snapshots(db, run_id)
-    (first_epoch, first), (last_epoch, last) = snaps[0], snaps[-1]
-    data = {first_epoch: np.load(first), last_epoch: np.load(last)}
-    ids = run["alignment_ids"]
+    from salctl.envs.registry import DOMAINS
+
+    (first_epoch, last_epoch) = min(data), max(data)
+    ids = {str(t): int(g) for t, g in run["alignment_ids"].items()}
     tasks = [str(t) for t in run["tasks"]]
-    colours = task_styles(tasks, ids)
+    colours = id_colours([ids.get(t, -1) for t in tasks])
 
-    fig, axes = plt.subplots(2, 2, figsize=(7.0, 6.4), constrained_layout=True)
+    fig, axes = plt.subplots(2, 2, figsize=(7.0, 6.4), layout="constrained")
     panels = [
         ("translation", first_epoch, "(a) translation layers"),
         ("translation", last_epoch, "(b) translation layers"),
         ("trunk", first_epoch, "(c) SAL policy (shared trunk)"),
         ("trunk", last_epoch, "(d) SAL policy (shared trunk)"),
     ]
+    counts: dict[str, set[int]] = {}
+    domains: dict[str, str] = {}
     for ax, (kind, epoch, title) in zip(axes.flat, panels, strict=True):
         z = data[epoch]
         xy = embed(z[kind], params)
-        labels, domains = z["task"].astype(str), z["domain"].astype(str)
+        labels, doms = np.asarray(z["task"]).astype(str), np.asarray(z["domain"]).astype(str)
         for t in tasks:
             m = labels == t
             if m.any():
-                dom = domains[m][0]
-                ax.scatter(xy[m, 0], xy[m, 1], s=9, color=colours[t], marker=_marker(dom),
-                           linewidths=0, label=t)
+                dom = domains.setdefault(t, str(doms[m][0]))
+                counts.setdefault(t, set()).add(int(m.sum()))
+                ax.scatter(xy[m, 0], xy[m, 1], s=9, color=colours[ids.get(t, -1)],
+                           marker=_marker(dom), linewidths=0, alpha=0.8, label=t)
         ax.set_title(f"{title}, epoch {epoch}", fontsize=8)
         ax.set_xticks([])
         ax.set_yticks([])
-    # Legend ordered by alignment ID, so aligned tasks stand side by side.
-    handles, names = axes.flat[0].get_legend_handles_labels()
-    order = sorted(range(len(names)), key=lambda i: (ids.get(names[i], -1), names[i]))
+    # Colour: one entry per shared ID with its tasks; marker: one per domain.
+    by_id: dict[int, list[str]] = {}
+    for t in tasks:
+        if t in domains:
+            by_id.setdefault(ids.get(t, -1), []).append(t)
+    order = sorted(by_id, key=lambda g: (g == -1, g))
     fig.legend(
-        [handles[i] for i in order],
-        [f"{ids.get(names[i], '?')}: {names[i]}" for i in order],
-        loc="outside right center", fontsize=6, title="ID: task", title_fontsize=7, markerscale=1.5,
+        [Line2D([], [], ls="", marker="s", ms=6, color=colours[g]) for g in order],
+        [("no ID: " if g == -1 else f"ID {g}: ") + "\n  ".join(by_id[g]) for g in order],
+        loc="outside right upper", fontsize=6, title=f"colour: shared task ID\n{_states(counts)}",
+        title_fontsize=7, frameon=True,
+    )
+    present = list(dict.fromkeys(domains[t] for t in tasks if t in domains))
+    fig.legend(
+        [Line2D([], [], ls="", marker=_marker(d), ms=5, color="0.35") for d in present],
+        [DOMAINS[d].label if d in DOMAINS else d for d in present],
+        loc="outside right lower", fontsize=6, title="marker: domain", title_fontsize=7,
+        frameon=True,
     )
     fig.suptitle(
-        f"t-SNE of run {run_id} ({run['arch']}, {run['alignment']}, {run['ratio']}, seed {run['seed']}); "
-        f"perplexity {params.perplexity:g}, seed {params.seed}, {params.max_iter} iterations, init {params.init}",
-        fontsize=7,
+        f"t-SNE of run {run['run_id']} ({run['arch']}, {run['alignment']}, {run['ratio']}, "
+        f"seed {run['seed']}), epochs {first_epoch} and {last_epoch}\n"
+        f"perplexity {params.perplexity:g}, seed {params.seed}, {params.max_iter} iterations, "
+        f"init {params.init}",
+        fontsize=7, x=0.01, ha="left", multialignment="left",  # clear of the legends at right
     )
+    return fig
+
+
+def draw(db, run_id: str, out_dir: Path, params: TsneParams) -> list[Path]:
+    """Write ``tsne-RUN_ID.png``, ``.pdf`` and ``.json`` (the parameters) into ``out_dir``."""
+    import matplotlib.pyplot as plt
+
+    run = db.get_run(run_id)
+    snaps = latent_snapshots(db, run_id)
+    (first_epoch, first), (last_epoch, last) = snaps[0], snaps[-1]
+    fig = figure({**run, "run_id": run_id}, {first_epoch: np.load(first), last_epoch: np.load(last)},
+                 params)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"tsne-{run_id}.png", out_dir / f"tsne-{run_id}.pdf"]
