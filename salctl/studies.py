@@ -180,6 +180,13 @@ STUDIES: dict[str, Study] = {
                 _kitchen("light-switch", "2"),
                 _kitchen("slide-cabinet", "3"),
                 _kitchen("light-switch", "3"),
+                # Exploration control: SAC's target entropy 0 instead of -9 (-1 per action
+                # dimension); the version-4 learners reached -9 by 25k steps, acting at the
+                # action bounds with their shoulder at its joint limit (README in
+                # docs/studies/kitchen).
+                Procedure("slide-cabinet-entropy-0", "Single domain, target entropy 0", "single",
+                          "unique", domains=("fk",), tasks=("fk/slide-cabinet",),
+                          config={"sac": {"target_entropy_scale": 0.0}}),
             ),
             3, "ours: one seed of each task first, then 3 seeds of those that learn", "learning",
             scale_config={"cpu": {
