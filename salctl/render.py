@@ -703,7 +703,7 @@ def _open_db(db_url: str):
 
     if "://" not in db_url and not Path(db_url).expanduser().exists():
         raise SalctlError(f"no results database {db_url}; pass --db with the run's database")
-    return ResultsDB(db_url)
+    return ResultsDB(db_url, read_only=True)
 
 
 def render_run(

@@ -82,7 +82,7 @@ def infer(
     from salctl.infer import infer_from_run
     from salctl.infer.output import plot_matrix
 
-    with ResultsDB(db) as store:
+    with ResultsDB(db, read_only=True) as store:
         res = infer_from_run(store, run, method, threshold, window=window)
     name = out.name.rsplit(".", 1)[0]
     text = res.yaml(name)

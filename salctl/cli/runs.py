@@ -103,7 +103,7 @@ def list_runs(
     if status is not None and status not in set(RunStatus):
         raise SalctlError(f"unknown status {status!r}; valid: {', '.join(RunStatus)}")
     after = parse_since(since) if since is not None else None
-    with ResultsDB(db) as store:
+    with ResultsDB(db, read_only=True) as store:
         rows = store.list_runs(status=status)
         if after is not None:
             rows = [r for r in rows if _created(r["created_at"]) >= after]
@@ -160,7 +160,7 @@ def show(
     latents, affinity sums, an inferred alignment."""
     from salctl.db import ResultsDB
 
-    with ResultsDB(db) as store:
+    with ResultsDB(db, read_only=True) as store:
         run = store.get_run(run_id)
         epochs = store.run_epochs(run_id)
         files = store.artifacts(run_id)

@@ -194,7 +194,7 @@ def _open_study(name: str, scale: str | None, db: str):
         get_scale(scale)
     if "://" not in db and not Path(db).expanduser().exists():
         raise SalctlError(f"no database {db}; run the study with salctl study run {name}")
-    with ResultsDB(db) as store:
+    with ResultsDB(db, read_only=True) as store:
         found = runs_by_scale(store, study)
         present = list(found)
         if scale is None:
@@ -287,7 +287,7 @@ def report(
 
         run_id = sorted((r for k in runs for r in runs[k] if r["epochs_done"] > 0),
                         key=lambda r: (r["seed"], r["run_id"]))[0]["run_id"]
-        with ResultsDB(db) as store:
+        with ResultsDB(db, read_only=True) as store:
             paths = draw(store, run_id, out, TsneParams(perplexity=perplexity))
         _paths(paths, json_out)
         return

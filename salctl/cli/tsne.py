@@ -23,7 +23,7 @@ def tsne(
     from salctl.db import ResultsDB
     from salctl.reports.tsne import TsneParams, draw
 
-    with ResultsDB(db) as store:
+    with ResultsDB(db, read_only=True) as store:
         paths = draw(store, run, out, TsneParams(perplexity=perplexity, seed=seed, max_iter=max_iter))
     if json_out:
         print_json([str(p) for p in paths])

@@ -4,11 +4,21 @@ writers, the schema check on open, and driver errors turned into one-line messag
 SQLite (a plain path, the default) runs in WAL mode with a busy timeout, and every write
 transaction takes the write lock when it begins, so many local workers share one file; any
 other SQLAlchemy URL (PostgreSQL for a cluster) works through the same portable statements.
+
+Opened ``read_only`` (what the reports, ``runs list/show``, ``study status/report``, ``tsne``,
+``render`` and ``alignment infer`` do), a database is never changed: an SQLite file is opened
+through a read-only URI connection, its journal mode left as it is (a WAL file whose ``-wal``
+is gone is opened ``immutable``, since a read-only connection would otherwise create ``-wal``
+and ``-shm`` beside it), the schema is checked but never created, a missing file is an error
+and nothing is created; a PostgreSQL database reads in read-only transactions. (A cleanly
+closed WAL file has no writer; one that starts while an ``immutable`` read is under way is not
+seen by it, and could only disturb it by checkpointing into the file mid-read.)
 """
 
 from __future__ import annotations
 
 import os
+import urllib.parse
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -56,25 +66,45 @@ def one_line(exc: BaseException) -> str:
 
 class Connection:
     """The engine of one results database, opened (and created when new or empty) from a path
-    or URL; the queries and writes (`salctl.db.queries`, `salctl.db.store`) build on it."""
+    or URL; the queries and writes (`salctl.db.queries`, `salctl.db.store`) build on it.
 
-    def __init__(self, url: str) -> None:
+    With ``read_only`` nothing is ever written or created (see the module docstring): a missing
+    SQLite file or an empty database is a one-line `SalctlError`, and writes fail.
+    """
+
+    def __init__(self, url: str, *, read_only: bool = False) -> None:
         self._given = str(url)
+        self._read_only = bool(read_only)
         self._sqlite_file: Path | None = None
-        self._engine = self._make_engine(self._given)
+        self._db_dir: Path | None = None
+        self._root = self._make_engine(self._given)
+        self._engine = self._root
+        if self._read_only and self._root.dialect.name == "postgresql":
+            self._engine = self._root.execution_options(postgresql_readonly=True)
         # Transactions begun on the writer take SQLite's write lock at once (see _WRITE).
         self._writer = self._engine.execution_options(**{_WRITE: True})
         try:
             with self._guard():
-                self._open()
+                self._open_read() if self._read_only else self._open()
         except BaseException:
-            self._engine.dispose()
+            self._root.dispose()
             raise
 
     @property
     def url(self) -> str:
         """The database as given (a path), or its URL with any password hidden."""
         return self._display
+
+    @property
+    def read_only(self) -> bool:
+        """Whether this connection only reads (see the class docstring)."""
+        return self._read_only
+
+    @property
+    def db_dir(self) -> Path | None:
+        """The absolute directory of the SQLite file, which relative run directories and
+        artifact paths are relative to (`salctl.db.paths`); None for a database URL."""
+        return self._db_dir
 
     def _make_engine(self, given: str) -> sa.Engine:
         if "://" in given:
@@ -94,6 +124,9 @@ class Connection:
         if url.database and url.database != ":memory:" and not url.database.startswith("file:"):
             self._sqlite_file = Path(url.database)
             self._check_sqlite_file(self._sqlite_file)
+            self._db_dir = self._sqlite_file.resolve().parent
+            if self._read_only:
+                url = _read_only_url(self._sqlite_file)
         engine = sa.create_engine(
             url, connect_args={"timeout": busy_timeout_s(), "check_same_thread": False}
         )
@@ -104,6 +137,10 @@ class Connection:
     def _check_sqlite_file(self, path: Path) -> None:
         if path.is_dir():
             raise SalctlError(f"{self._display}: is a directory, not a database file")
+        if self._read_only and not path.is_file():
+            raise SalctlError(f"no results database at {self._display}")
+        if self._read_only and path.stat().st_size == 0:
+            raise SalctlError(f"{self._display}: an empty file, not a results database yet")
         if path.is_file() and path.stat().st_size > 0:
             with path.open("rb") as f:
                 head = f.read(len(_SQLITE_MAGIC))
@@ -135,6 +172,11 @@ class Connection:
         if not self._validate():
             raise SalctlError(f"{self._display}: results database is empty after creation")
 
+    def _open_read(self) -> None:
+        # Checked, never created: an empty database (no tables) has nothing to read.
+        if not self._validate():
+            raise SalctlError(f"{self._display}: an empty database, no results in it yet")
+
     def _validate(self) -> bool:
         """True for a complete database of this schema version, False for an empty one."""
         with self._engine.connect() as conn:
@@ -165,7 +207,7 @@ class Connection:
 
     def close(self) -> None:
         """Release the connections."""
-        self._engine.dispose()
+        self._root.dispose()
 
     def __enter__(self) -> Self:
         return self
@@ -187,6 +229,22 @@ class Connection:
         found = conn.execute(sa.select(_runs.c.run_id).where(_runs.c.run_id == run_id)).first()
         if found is None:
             raise self._unknown(run_id)
+
+
+def _read_only_url(path: Path) -> sa.URL:
+    """A read-only URI connection to the SQLite file ``path``. A WAL-mode file (its header says
+    so) without its ``-wal`` has nothing beyond the file itself: it is opened ``immutable``, as a
+    read-only connection to it would create ``-wal`` and ``-shm``. With a ``-wal`` present (a
+    writer has it open, or one stopped uncleanly) the ``-wal`` holds committed transactions and
+    is read through ``-shm`` (created if missing, as SQLite needs it)."""
+    path = path.resolve()
+    with path.open("rb") as f:
+        header = f.read(20)
+    wal = len(header) == 20 and header[18] == 2 and header[19] == 2
+    query = {"mode": "ro", "uri": "true"}
+    if wal and not Path(f"{path}-wal").exists():
+        query["immutable"] = "1"
+    return sa.URL.create("sqlite", database="file:" + urllib.parse.quote(str(path)), query=query)
 
 
 def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:

@@ -45,7 +45,9 @@ class ResultsDB(RunQueries):
     URL (``sqlite:///results.db``, ``postgresql+psycopg://user@host/db``). A database stamped with
     another schema version, one that holds other tables, or a file that is not a database is
     refused with a `SalctlError` and left untouched. Usable as a context manager. One per
-    process: workers started by a sweep each open their own.
+    process: workers started by a sweep each open their own. ``read_only=True`` (every command
+    that only reads) changes nothing and creates nothing: a missing file or an empty database
+    is an error, and the writes below fail (`salctl.db.connection`).
 
     The writes are below; the reads come from `RunQueries`, opening from `Connection`.
     """

@@ -67,7 +67,7 @@ def learning_rows(sel, threshold: float = 0.9) -> list[LearningRow]:
     frame = sel.frame
     paper = _paper_single()
     rows = []
-    with ResultsDB(sel.db) as store:
+    with ResultsDB(sel.db, read_only=True) as store:
         stats = {r.run_id: store.run_epochs(r.run_id) for c in sel.columns for r in c.runs}
     for col in sel.columns:
         for task in col.tasks:

@@ -255,7 +255,7 @@ def select(
         raise SalctlError(empty)  # never create a stray empty database just to report on it
     run_ids = _split(runs) if isinstance(runs, str) else (list(runs) if runs is not None else None)
     filters = {"arch": _split(arch), "alignment": _split(alignment), "ratio": _split(ratio)}
-    with ResultsDB(db) as store:
+    with ResultsDB(db, read_only=True) as store:
         every = store.list_runs()
         if not every:
             raise SalctlError(empty)
