@@ -44,7 +44,9 @@ def create_run(
     used), or a config, planned here on ``device``. Nothing is written unless it plans and,
     without ``allow_oversize``, its full replay buffers fit in this machine's memory. With
     ``if_absent``, the id of a run of the same configuration is returned when there is one
-    (`ResultsDB.create_run`)."""
+    (`ResultsDB.create_run`). The run's directory is ``runs_dir/RUN_ID``, which the database
+    stores relative to its own folder when it lies below it (`salctl.db.paths`), so a study
+    travels with its runs; `ResultsDB.get_run` gives it back resolved for this machine."""
     if isinstance(run, RunPlan):
         plan = run  # checked where it was planned, its device included (`salctl.sweep.plan`)
     else:

@@ -155,7 +155,8 @@ def test_round_trip(tmp_path):
         assert run["tasks"] == list(TASKS)
         assert run["alignment_ids"] == {"mw/reach-v3": 0, "mw/push-v3": 1, "fk/kettle": 2}
         assert run["versions"] == {"salctl": "0.1.0", "torch": "2.13.0"}
-        assert (run["run_dir"], run["device"], run["epochs_planned"]) == ("runs/7", "cpu", 3)
+        assert (run["stored_run_dir"], run["device"], run["epochs_planned"]) == ("runs/7", "cpu", 3)
+        assert run["run_dir"] == str(db_path.parent.resolve() / "runs" / "7")  # beside the file
         created = datetime.fromisoformat(run["created_at"])
         assert created.utcoffset() == timedelta(0)
         assert abs(datetime.now(UTC) - created) < timedelta(minutes=1)
@@ -200,10 +201,11 @@ def test_round_trip(tmp_path):
         assert list(e2["tasks"]) == list(TASKS)  # run order, not alphabetical
 
         arts = db.artifacts(run_id)
-        assert [(a["epoch"], a["kind"], a["path"], a["meta"]) for a in arts] == [
+        assert [(a["epoch"], a["kind"], a["stored_path"], a["meta"]) for a in arts] == [
             (None, "latents", "runs/7/latents.npz", {}),
             (2, "checkpoint", "runs/7/ckpt/2.pt", {"bytes": 11}),
         ]
+        assert arts[0]["path"] == str(db_path.parent.resolve() / "runs/7/latents.npz")
         assert [a["kind"] for a in db.artifacts(run_id, kind="checkpoint")] == ["checkpoint"]
 
         [summary] = db.list_runs()

@@ -5,8 +5,10 @@ line's help stay fast; everything else imports `ResultsDB` from here. Where each
 
 - `salctl.db.schema`: the tables (SQLAlchemy models of ``results.schema.sql``), the schema
   version and the refusal of a database of another one, how timestamps and NaN are stored.
-- `salctl.db.connection`: opening a path or URL, SQLite's settings for many local writers,
-  driver errors as one-line messages.
+- `salctl.db.connection`: opening a path or URL (read-only for the commands that only read),
+  SQLite's settings for many local writers, driver errors as one-line messages.
+- `salctl.db.paths`: run directories and artifact paths as stored (relative to the SQLite
+  file's folder when below it) and as found on this machine.
 - `salctl.db.claims`: the claim rule, which runs a worker may take.
 - `salctl.db.store`: `ResultsDB` and the writes of a run's life (create, claim, heartbeat,
   epochs, artifacts, finish, resume clean-up), and `new_run_id`.

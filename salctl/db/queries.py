@@ -2,19 +2,23 @@
 epochs and artifacts, the claimable runs, and the long-form frame the reports aggregate.
 
 Every query reads only; the writes are in `salctl.db.store`. JSON columns come back decoded and
-NaN (stored as NULL) comes back as NaN.
+NaN (stored as NULL) comes back as NaN. Run directories and artifact paths come back resolved
+for this machine (`salctl.db.paths`: relative ones against the database file's directory, moved
+ones found beside it), each with the value as stored beside it.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Any
 
 import sqlalchemy as sa
 
 from salctl.db.claims import claimable
 from salctl.db.connection import Connection
+from salctl.db.paths import resolve_path, resolve_run_dir
 from salctl.db.schema import artifacts as _artifacts
 from salctl.db.schema import epoch_stats as _stats
 from salctl.db.schema import epochs as _epochs
@@ -77,7 +81,9 @@ class RunQueries(Connection):
     def get_run(self, run_id: str) -> dict[str, Any]:
         """Every column of the run, JSON columns decoded (``config``, ``alignment_ids``,
         ``tasks``, ``versions``), plus ``epochs_done``, ``last_epoch`` and ``mean_success``
-        (mean success rate over tasks at the last epoch, None before the first)."""
+        (mean success rate over tasks at the last epoch, None before the first). ``run_dir`` is
+        the run directory on this machine (`resolve_run_dir`), ``stored_run_dir`` the column
+        as stored."""
         stmt = self._summary_select().where(_runs.c.run_id == run_id)
         with self._guard(), self._engine.connect() as conn:
             row = conn.execute(stmt).mappings().first()
@@ -89,7 +95,15 @@ class RunQueries(Connection):
                 out[_JSON_COLUMNS[key]] = json.loads(value)
             else:
                 out[key] = value
+        out["stored_run_dir"] = out["run_dir"]
+        out["run_dir"] = str(self.resolve_run_dir(out["run_dir"], run_id))
         return out
+
+    def resolve_run_dir(self, stored: str, run_id: str | None = None) -> Path:
+        """A run row's stored ``run_dir`` as a directory on this machine: relative to the
+        database file's directory, or found beside it when it moved (`salctl.db.paths`).
+        `get_run` already returns ``run_dir`` resolved."""
+        return resolve_run_dir(self.db_dir, stored, run_id)
 
     def list_runs(
         self,
@@ -276,7 +290,9 @@ class RunQueries(Connection):
 
     def artifacts(self, run_id: str, kind: str | None = None) -> list[dict[str, Any]]:
         """The run's artifacts (optionally of one kind) as ``{"run_id", "epoch", "kind", "path",
-        "meta", "created_at"}``, run-level ones first, then by epoch and time."""
+        "stored_path", "meta", "created_at"}``, run-level ones first, then by epoch and time;
+        ``path`` is the file on this machine (`salctl.db.paths.resolve_path`), ``stored_path``
+        the column as stored."""
         stmt = sa.select(_artifacts).where(_artifacts.c.run_id == run_id)
         if kind is not None:
             stmt = stmt.where(_artifacts.c.kind == kind)
@@ -287,14 +303,19 @@ class RunQueries(Connection):
             _artifacts.c.path,
         )
         with self._guard(), self._engine.connect() as conn:
-            self._require_run(conn, run_id)
+            run_dir = conn.execute(
+                sa.select(_runs.c.run_dir).where(_runs.c.run_id == run_id)
+            ).scalar()
+            if run_dir is None:
+                raise self._unknown(run_id)
             rows = conn.execute(stmt).mappings().all()
         return [
             {
                 "run_id": r["run_id"],
                 "epoch": r["epoch"],
                 "kind": r["kind"],
-                "path": r["path"],
+                "path": str(resolve_path(self.db_dir, run_dir, r["path"], run_id)),
+                "stored_path": r["path"],
                 "meta": json.loads(r["meta_json"]),
                 "created_at": r["created_at"],
             }

@@ -19,6 +19,7 @@ import sqlalchemy as sa
 from salctl.config import config_dict_hash
 from salctl.db.claims import claimable
 from salctl.db.connection import one_line
+from salctl.db.paths import stored_path
 from salctl.db.queries import RunQueries
 from salctl.db.schema import artifacts as _artifacts
 from salctl.db.schema import epoch_stats as _stats
@@ -75,7 +76,8 @@ class ResultsDB(RunQueries):
         preset are copied into their own columns, and the config is stored as sorted-key JSON with
         its hash (`salctl.config.config_dict_hash`, which ``RunConfig.config_hash()`` is).
         ``alignment_ids`` maps each task key to its task ID, ``versions`` each package to its
-        version.
+        version. ``run_dir`` is stored relative to the SQLite file's directory when it lies
+        below it, else as given (`salctl.db.paths.stored_path`); `get_run` resolves it.
         """
         if hasattr(config, "to_dict"):
             config = config.to_dict()
@@ -105,7 +107,7 @@ class ResultsDB(RunQueries):
             "tasks_json": json.dumps([str(t) for t in config["tasks"]]),
             "preset": str(config["preset"]),
             "epochs_planned": int(epochs_planned),
-            "run_dir": str(run_dir),
+            "run_dir": stored_path(self.db_dir, run_dir),
             "device": str(device),
             "versions_json": json.dumps(
                 {str(k): str(v) for k, v in versions.items()}, sort_keys=True
@@ -277,11 +279,12 @@ class ResultsDB(RunQueries):
         meta: Mapping[str, Any] | None = None,
     ) -> None:
         """Record a file the run wrote (``kind`` e.g. checkpoint, latents); ``epoch`` None for a
-        run-level file. Adding the same (run, kind, path) again replaces its epoch and meta."""
+        run-level file. Adding the same (run, kind, path) again replaces its epoch and meta. The
+        path is stored as a run directory is (`salctl.db.paths.stored_path`)."""
         row = {
             "run_id": run_id,
             "kind": str(kind),
-            "path": str(path),
+            "path": stored_path(self.db_dir, path),
             "epoch": None if epoch is None else int(epoch),
             "meta_json": json.dumps(dict(meta or {}), sort_keys=True),
             "created_at": now_timestamp(),
