@@ -667,12 +667,21 @@ def film_epoch(actor, specs: Sequence, cfg, epoch: int, run_dir: Path) -> list[t
 # ---- a run ------------------------------------------------------------------------------------
 
 
-def _checkpoint(run_id: str, run_dir: Path, epoch: str | int) -> tuple[Path, int]:
-    """The checkpoint of ``epoch`` (``latest``: the newest) in ``run_dir``, intact."""
+def _checkpoint(run_id: str, run_dir: Path, epoch: str | int,
+                status: str | None = None) -> tuple[Path, int]:
+    """The checkpoint of ``epoch`` (``latest``: the newest) in ``run_dir``, intact. A run of
+    ``status`` completed without checkpoints there has them elsewhere (resuming would not
+    bring them back), a run of any other status can be resumed to write them."""
     from salctl.checkpoints import check_digest, checkpoints, digest_path
+    from salctl.status import RunStatus
 
     kept = checkpoints(run_dir)
     have = {int(p.stem.rsplit("-", 1)[1]): p for p in kept}
+    if not have and status == RunStatus.COMPLETED:
+        raise SalctlError(
+            f"run {run_id} is completed but its checkpoints are not in {run_dir} (copied or "
+            "committed without them?): render it where its run directory is"
+        )
     if not have:
         raise SalctlError(
             f"run {run_id} has no checkpoint in {run_dir} (one is written after each epoch): "
@@ -736,7 +745,7 @@ def render_run(
             f"run {run_id} did not train {', '.join(missing)}; its tasks: "
             f"{', '.join(plan.task_keys)} (pass --tasks with some of them)"
         )
-    path, n = _checkpoint(run_id, Path(row["run_dir"]), epoch)
+    path, n = _checkpoint(run_id, Path(row["run_dir"]), epoch, row["status"])
     headless_gl()
 
     specs = list(plan.domains)

@@ -140,3 +140,12 @@ def test_postgres_stores_absolute_run_dirs(fresh_postgres, tmp_path):
                                   device="cpu", versions={}, epochs_planned=1)
         run = store.get_run(run_id)
         assert run["stored_run_dir"] == run["run_dir"] == str(tmp_path / "r")
+
+
+def test_render_of_a_completed_run_without_its_checkpoints_does_not_advise_resuming(cli, tmp_path):
+    db, ids = make_study(tmp_path / "s")
+    res = cli("render", ids["single-mw"], "--db", str(db), "--out", str(tmp_path / "x.gif"))
+    assert res.code == 2 and res.err.count("\n") == 1
+    home = (tmp_path / "s" / "runs" / ids["single-mw"]).resolve()
+    assert f"run {ids['single-mw']} is completed but its checkpoints are not in {home}" in res.err
+    assert "resume" not in res.err
