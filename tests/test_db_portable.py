@@ -9,10 +9,13 @@ import shutil
 import sqlite3
 from pathlib import Path
 
+import pytest
 from mini_study import make_study
 
 from salctl.db import ResultsDB
 from salctl.db.paths import resolve_path, resolve_run_dir, stored_path
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _stored(db: Path, sql: str) -> list[tuple]:
@@ -149,3 +152,15 @@ def test_render_of_a_completed_run_without_its_checkpoints_does_not_advise_resum
     home = (tmp_path / "s" / "runs" / ids["single-mw"]).resolve()
     assert f"run {ids['single-mw']} is completed but its checkpoints are not in {home}" in res.err
     assert "resume" not in res.err
+
+
+def test_the_committed_table1_study_finds_its_t_sne_latents_from_a_copy(tmp_path):
+    study = REPO / "docs" / "studies" / "table1-cpu"
+    if not (study / "5106a69a69c4").is_dir():
+        pytest.skip("the committed table1-cpu study is not in this checkout")
+    shutil.copy(study / "results.db", tmp_path / "results.db")
+    shutil.copytree(study / "5106a69a69c4", tmp_path / "5106a69a69c4")
+    with ResultsDB(str(tmp_path / "results.db"), read_only=True) as store:
+        got = [Path(a["path"]) for a in store.artifacts("5106a69a69c4", "latents")]
+    assert got == [tmp_path.resolve() / "5106a69a69c4" / f"latents-000{e}.npz" for e in (1, 8)]
+    assert all(p.is_file() for p in got)
