@@ -18,6 +18,11 @@ TensorBoard log) and nothing of what it computes. Observers are stored with the 
 out of its hash (`results_config`), so a run filmed and the same run unfilmed are one
 configuration, and adding an observer field leaves every stored hash as it was."""
 
+MAX_SEED = 2**32 - 1
+"""The largest seed salctl takes (a run's, t-SNE's, a random alignment's): 0 .. 2**32 - 1 is
+what every generator a seed reaches accepts, numpy's `RandomState` (scikit-learn's
+``random_state``) the narrowest; a negative seed fails in numpy's `SeedSequence`."""
+
 
 def _observer(default: Any) -> Any:
     return field(default=default, metadata={OBSERVER: True})
@@ -204,7 +209,7 @@ class RunConfig:
     tasks: tuple[str, ...] = ()
     """Task keys of the run, in registry order."""
     seed: int = 0
-    """Seed of environments, networks, buffers and exploration."""
+    """Seed of environments, networks, buffers and exploration, 0 .. `MAX_SEED`."""
     preset: str = "mini"
     """Name of the preset the values started from."""
     reward_versions: dict[str, str] = field(default_factory=lambda: _current_reward_versions())

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from salctl.archs import ACTOR_UPDATES, ARCHS, COMPILE_SETTINGS
-from salctl.config import RunConfig
+from salctl.config import MAX_SEED, RunConfig
 from salctl.envs.registry import DOMAINS, VECTOR_MODES, split_key
 from salctl.errors import SalctlError
 from salctl.names import AFFINITY_SPACES, COLLECTORS, EVAL_GOALS, EVALUATORS, INFER_METHODS
@@ -167,6 +167,8 @@ def episode_length(train, domain: str) -> int:
 
 
 def _check_settings(cfg: RunConfig) -> None:
+    if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or not 0 <= cfg.seed <= MAX_SEED:
+        raise SalctlError(f"seed must be an integer from 0 to {MAX_SEED} (2**32 - 1), got {cfg.seed!r}")
     t = cfg.train
     for name in (
         "epochs", "steps_per_epoch", "updates_per_step", "eval_episodes",

@@ -172,3 +172,46 @@ def test_help_texts_say_the_paper_batch_and_the_tensorboard_extra(cli):
     out = re.sub(r"[\s│]+", " ", cli("train", "--help").out)
     assert "pip install 'salctl[tensorboard]'" in out
     assert "paper preset 1280" in out and "paper preset 640" not in out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", "--seed", "-1"], "Invalid value for '--seed'"),
+        (["train", "--seed", str(2**32)], "less than or equal to 4294967295"),
+        (["train", "--epochs", "0"], "Invalid value for '--epochs'"),
+        (["train", "--video-every", "-1"], "Invalid value for '--video-every'"),
+        (["train", "--no-such-option"], "No such option: --no-such-option"),
+        (["study", "run", "table1", "--scale", "mini", "--seed", "-1"], "Invalid value for '--seed'"),
+        (["study", "run", "table1", "--scale", "mini", "--seeds", "0"], "Invalid value for '--seeds'"),
+        (["study", "run", "table1", "--scale", "mini", "--workers", "0"], "Invalid value for '--workers'"),
+        (["alignment", "random", "--seed", "-1"], "Invalid value for '--seed'"),
+        (["tsne", "--run", "abc", "--seed", "-1"], "Invalid value for '--seed'"),
+        (["render", "--scripted", "mw/reach-v3", "--out", "x.gif", "--seed", "-1"], "Invalid value for '--seed'"),
+        (["report", "tables", "--threshold", "1.5"], "Invalid value for '--threshold'"),
+        (["runs", "list", "--limit", "0"], "Invalid value for '--limit'"),
+    ],
+)
+def test_bad_numbers_are_one_line_exit_2_and_write_nothing(cli, tmp_path, args, message):
+    db = tmp_path / "r.db"
+    where = [] if args[0] == "alignment" else ["--db", str(db)]  # alignment random has no database
+    res = cli(*args, *where, *(["--device", "cpu"] if args[0] == "train" else []))
+    assert res.code == 2, res.err
+    assert message in res.err and res.err.count("\n") == 1 and res.err.startswith("salctl: error: ")
+    assert not db.exists()
+
+
+@pytest.mark.parametrize("seed", ["-1", "4294967296", "1.5"])
+def test_a_config_or_spec_seed_out_of_range_fails_before_any_row(cli, tmp_path, seed):
+    db = str(tmp_path / "r.db")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"preset: mini\nseed: {seed}\n")
+    res = cli("train", "--config", str(cfg), "--tasks", "mw/reach-v3", "--db", db, "--device", "cpu")
+    assert res.code == 2 and "seed must be an integer from 0 to 4294967295" in res.err
+    assert res.err.count("\n") == 1
+    spec = tmp_path / "s.yaml"
+    spec.write_text(f"config: mini\ntasks: mw/reach-v3\nseed: [0, {seed}]\n")
+    res = cli("sweep", str(spec), "--db", db, "--device", "cpu")
+    assert res.code == 2 and "seed" in res.err and res.err.count("\n") == 1
+    with ResultsDB(db) as store:
+        assert store.list_runs() == []

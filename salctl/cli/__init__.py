@@ -34,9 +34,11 @@ app.command("worker")(sweep.worker)
 
 
 def main() -> None:
-    """Console entry point: user errors become one line on stderr and exit status 2."""
+    """Console entry point: every error is one line on stderr. A user error (a `SalctlError`,
+    or an option or argument the command line refuses) exits with status 2, Ctrl-C with 130
+    (`salctl train` and `salctl runs resume` first say what was kept and how to resume)."""
     try:
-        app()
+        code = app(standalone_mode=False)
     except SalctlError as e:
         print(f"salctl: error: {e}", file=sys.stderr)
         sys.exit(2)
@@ -44,3 +46,23 @@ def main() -> None:
         # A run being trained is already marked failed ("interrupted") and resumable.
         print("salctl: interrupted", file=sys.stderr)
         sys.exit(130)
+    except Exception as e:
+        # Typer's usage errors (click's, vendored by some Typer versions: matched by shape).
+        kind = type(e).__name__
+        if kind == "NoArgsIsHelpError":  # `salctl runs`: Typer has printed its help
+            sys.exit(2)
+        if kind == "Abort":  # end of input at a prompt
+            print("salctl: aborted", file=sys.stderr)
+            sys.exit(1)
+        if not (hasattr(e, "format_message") and isinstance(getattr(e, "exit_code", None), int)):
+            raise
+        print(f"salctl: error: {_usage_error(e)}", file=sys.stderr)
+        sys.exit(e.exit_code)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _usage_error(e: Exception) -> str:
+    """A usage error as one line: its message, then where the command's help is."""
+    message = " ".join(e.format_message().split())  # type: ignore[attr-defined]
+    ctx = getattr(e, "ctx", None)
+    return message if ctx is None else f"{message} (see {ctx.command_path} --help)"

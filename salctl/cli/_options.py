@@ -10,6 +10,8 @@ from typing import Any
 
 import typer
 
+from salctl.config import MAX_SEED
+
 DB_OPTION = typer.Option(
     "results.db", "--db", envvar="SALCTL_DB",
     help="Results database: a SQLite path or any SQLAlchemy URL (also $SALCTL_DB).",
@@ -32,6 +34,12 @@ def runs_dir_option(help: str = "Where run directories go. (default: runs/ besid
 
 
 DEVICE_OPTION = device_option()
+
+
+def seed_option(default: Any, help: str) -> Any:
+    """`--seed`, refused outside 0 .. `salctl.config.MAX_SEED` before anything runs or is
+    written (a negative seed would fail deep in numpy, after the run's row was created)."""
+    return typer.Option(default, "--seed", min=0, max=MAX_SEED, help=help)
 
 TENSORBOARD_OPTION = typer.Option(
     None, "--tensorboard", metavar="DIR",

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION
+from salctl.cli._options import DB_OPTION, seed_option
 from salctl.cli._out import console, print_json
 
 app = typer.Typer(help="Task-ID alignments (paper sections 4.3-4.4).", no_args_is_help=True)
@@ -43,7 +43,7 @@ def show(
 
 @app.command("random")
 def random(
-    seed: int = typer.Option(..., "--seed", help="Seed of the permutation."),
+    seed: int = seed_option(..., "Seed of the permutation."),
     out: Path | None = typer.Option(None, "--out", help="Write the YAML here instead of stdout."),
 ) -> None:
     """Make a seeded random one-to-one pairing of the first two domains' tasks, Meta-World's and the kitchen's (paper 4.3, appendix G)."""

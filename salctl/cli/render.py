@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION
+from salctl.cli._options import DB_OPTION, seed_option
 from salctl.cli._out import console, print_json
 from salctl.errors import SalctlError
 
@@ -23,7 +23,7 @@ def render(
     size: str = typer.Option("320x240", "--size", help="Width x height of one tile in pixels."),
     fps: float = typer.Option(25.0, "--fps", min=1.0, help="Frames per second of the video."),
     cols: int | None = typer.Option(None, "--cols", min=1, help="Columns of the grid (default: the squarest)."),
-    seed: int = typer.Option(0, "--seed", help="--scripted: reset seed of the first episode (episode e: seed + e)."),
+    seed: int = seed_option(0, "--scripted: reset seed of the first episode (episode e: seed + e)."),
     db: str = DB_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print what was written as JSON."),
 ) -> None:

@@ -23,7 +23,7 @@ def tables(
     db: str = DB_OPTION,
     fmt: str = typer.Option("md", "--format", help="md (printed), csv, latex or json (long form, one object per cell)."),
     out: Path | None = typer.Option(None, "--out", help="Write one file per table (table1, table4, table5, success) into this directory instead of printing."),
-    threshold: float = typer.Option(0.9, "--threshold", help="Success rate a task must reach (paper: 0.9)."),
+    threshold: float = typer.Option(0.9, "--threshold", min=0.0, max=1.0, help="Success rate a task must reach (paper: 0.9)."),
     runs: str | None = RUNS_OPTION,
     arch: str | None = ARCH_OPTION,
     alignment: str | None = ALIGNMENT_OPTION,
@@ -87,7 +87,7 @@ def curves(
 def compare(
     db: str = DB_OPTION,
     baseline: str = typer.Option("single", "--baseline", help="The architecture every other procedure is compared with."),
-    threshold: float | None = typer.Option(None, "--threshold", help="Also compare the samples to this success rate (the tables' measure; paper: 0.9), over the seeds that reached it."),
+    threshold: float | None = typer.Option(None, "--threshold", min=0.0, max=1.0, help="Also compare the samples to this success rate (the tables' measure; paper: 0.9), over the seeds that reached it."),
     runs: str | None = RUNS_OPTION,
     arch: str | None = ARCH_OPTION,
     alignment: str | None = ALIGNMENT_OPTION,

@@ -21,6 +21,7 @@ from salctl.cli._options import (
     WORKERS_OPTION,
     device_option,
     runs_dir_option,
+    seed_option,
 )
 from salctl.cli._out import console, print_json
 
@@ -30,7 +31,7 @@ app = typer.Typer(
 )
 
 SCALE_OPTION = typer.Option("cpu", "--scale", help="mini (seconds, tests), cpu (a 2-core machine) or paper (the paper preset, all twenty tasks).")
-SEEDS_OPTION = typer.Option(None, "--seeds", help="Seeds per procedure, 0..N-1. (default: the study's, as the paper says)")
+SEEDS_OPTION = typer.Option(None, "--seeds", min=1, help="Seeds per procedure, 0..N-1. (default: the study's, as the paper says)")
 NAME_ARG = typer.Argument(..., help="Study name: fig2, fig3, fig6, table1 or fig7 (salctl study list).")
 
 
@@ -150,7 +151,7 @@ def run(
     retry_failed: bool = RETRY_FAILED_OPTION,
     allow_oversize: bool = OVERSIZE_OPTION,
     procedure: str | None = typer.Option(None, "--procedure", help="Only this procedure (its key, see `salctl study list`): with --seed, one cell of the study."),
-    seed: int | None = typer.Option(None, "--seed", min=0, help="Only this seed, instead of 0..N-1 (--seeds)."),
+    seed: int | None = seed_option(None, "Only this seed, instead of 0..N-1 (--seeds)."),
     tensorboard: Path | None = TENSORBOARD_OPTION,
     json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
@@ -254,7 +255,7 @@ def report(
     scale: str | None = typer.Option(None, "--scale", help="The scale to report. (default: the one the database holds; asked for when it holds several)"),
     db: str = DB_OPTION,
     out: Path = typer.Option(Path("figures"), "--out", help="Directory for the tables, curves or t-SNE."),
-    threshold: float = typer.Option(0.9, "--threshold", help="Success rate a task must reach (paper: 0.9)."),
+    threshold: float = typer.Option(0.9, "--threshold", min=0.0, max=1.0, help="Success rate a task must reach (paper: 0.9)."),
     perplexity: float = typer.Option(30.0, "--perplexity", min=1.0, help="fig7: t-SNE perplexity (below the number of stored states)."),
     json_out: bool = typer.Option(False, "--json", help="Print the report's rows (tables) or written paths as JSON."),
 ) -> None:

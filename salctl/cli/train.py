@@ -13,6 +13,7 @@ from salctl.cli._options import (
     OVERSIZE_OPTION,
     TENSORBOARD_OPTION,
     runs_dir_option,
+    seed_option,
 )
 from salctl.cli._out import print_json
 
@@ -24,7 +25,7 @@ def train(
     config: str = typer.Option("mini", "--config", help="Preset (mini, cpu, paper, paper-proto) or a YAML file of overrides."),
     tasks: str | None = typer.Option(None, "--tasks", help="Comma-separated task keys, e.g. mw/reach-v3,fk/microwave. (default: the preset's, else all twenty)"),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Number of epochs. (default: the config's)"),
-    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random in the run. (default: 0)"),
+    seed: int | None = seed_option(None, "Seed of everything random in the run, 0 to 2**32 - 1. (default: 0)"),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
     resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION
+from salctl.cli._options import DB_OPTION, seed_option
 from salctl.cli._out import console, print_json
 
 
@@ -15,7 +15,7 @@ def tsne(
     db: str = DB_OPTION,
     out: Path = typer.Option(Path("figures"), "--out", help="Directory for tsne-RUN_ID.png/.pdf/.json."),
     perplexity: float = typer.Option(30.0, "--perplexity", min=1.0, help="t-SNE perplexity (must be below the number of stored states)."),
-    seed: int = typer.Option(0, "--seed", help="t-SNE random state."),
+    seed: int = seed_option(0, "t-SNE random state."),
     max_iter: int = typer.Option(1000, "--max-iter", min=250, help="t-SNE iterations."),
     json_out: bool = typer.Option(False, "--json", help="Print the written paths as a JSON list."),
 ) -> None:
