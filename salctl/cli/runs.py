@@ -149,6 +149,49 @@ def list_runs(
     out.print(table)
 
 
+def _mean(epoch: dict, tasks: list[str], field: str) -> float | None:
+    values = [epoch["tasks"][t][field] for t in tasks if t in epoch["tasks"]]
+    return sum(values) / len(values) if values else None
+
+
+def _fmt_return(x: float | None) -> str:
+    return "-" if x is None or x != x else f"{x:,.1f}"
+
+
+def shown_epochs(n: int, room: int) -> list[int]:
+    """Which of ``n`` epochs (indices) a table with ``room`` epoch columns shows: all when they
+    fit, else ``room`` spread evenly from the first to the last (the last always)."""
+    if n <= room:
+        return list(range(n))
+    if room <= 1:
+        return [n - 1]
+    return sorted({round(i * (n - 1) / (room - 1)) for i in range(room)})
+
+
+def _task_table(tasks: list[str], epochs: list[dict], width: int):
+    """One row per task: its whole key, its success rate at the epochs that fit ``width``
+    (evenly spread, the last always), and its mean return at the last epoch."""
+    from rich.table import Table
+
+    last = epochs[-1]
+    returns = [_fmt_return(last["tasks"].get(t, {}).get("mean_return")) for t in tasks]
+    # A rich table draws "| cell |": two spaces of padding and one rule per column, one more rule.
+    fixed = max(len("task"), *map(len, tasks)) + 3 + max(len("return"), *map(len, returns)) + 3 + 1
+    per = max(len(f"e{epochs[-1]['epoch']}"), len("0.00")) + 3
+    picked = shown_epochs(len(epochs), max((width - fixed) // per, 1))
+    what = ("every epoch" if len(picked) == len(epochs)
+            else f"{len(picked)} of {len(epochs)} epochs (--json: all)")
+    table = Table(title=f"success rate per task at {what}; return at epoch {last['epoch']}")
+    table.add_column("task", no_wrap=True)
+    for i in picked:
+        table.add_column(f"e{epochs[i]['epoch']}", justify="right", no_wrap=True)
+    table.add_column("return", justify="right", no_wrap=True)
+    for t, ret in zip(tasks, returns, strict=True):
+        cells = [epochs[i]["tasks"].get(t) for i in picked]
+        table.add_row(t, *("-" if c is None else f"{c['success_rate']:.2f}" for c in cells), ret)
+    return table
+
+
 @app.command("show")
 def show(
     run_id: str = typer.Argument(..., help="Run id (see `salctl runs list`)."),
@@ -180,21 +223,22 @@ def show(
     out = console()
     out.print(
         f"[bold]{run['run_id']}[/] {run['status']}  arch={run['arch']} alignment={run['alignment']} "
-        f"ratio={run['ratio']} seed={run['seed']} preset={run['preset']}"
+        f"ratio={run['ratio']} seed={run['seed']} preset={run['preset']}", highlight=False
     )
     if run["error"]:
-        out.print(f"[red]error:[/] {run['error']}")
-    tasks = run["tasks"]
-    table = Table()
-    for col in ("epoch", "env steps", "grad steps", "mean", *[t.split("/", 1)[1][:12] for t in tasks]):
-        table.add_column(col, justify="right")
-    for e in epochs:
-        rates = [e["tasks"][t]["success_rate"] for t in tasks]
-        table.add_row(
-            str(e["epoch"]), f"{e['env_steps']:,}", f"{e['gradient_steps']:,}",
-            _fmt(sum(rates) / len(rates)), *[f"{r:.2f}" for r in rates],
-        )
-    out.print(table)
+        out.print(f"[red]error:[/] {run['error']}", highlight=False)
+    tasks = list(run["tasks"])
+    if not epochs:
+        out.print(f"no epoch finished yet (0/{run['epochs_planned']})", highlight=False)
+    else:
+        table = Table(title="epochs (means over tasks)")
+        for col in ("epoch", "env steps", "grad steps", "success", "return"):
+            table.add_column(col, justify="right", no_wrap=True)
+        for e in epochs:
+            table.add_row(str(e["epoch"]), f"{e['env_steps']:,}", f"{e['gradient_steps']:,}",
+                          _fmt(_mean(e, tasks, "success_rate")), _fmt_return(_mean(e, tasks, "mean_return")))
+        out.print(table)
+        out.print(_task_table(tasks, epochs, out.width))
     if files:
         from pathlib import Path
 
