@@ -724,7 +724,10 @@ def render_run(
 
     out = check_output(out)
     _check_common(episodes, steps, every)
+    from salctl.runids import resolve_run_id
+
     with _open_db(db_url) as store:
+        run_id = resolve_run_id(store, run_id, db_url)
         row = store.get_run(run_id)
     cfg = RunConfig.from_dict(row["config"])
     plan = plan_run(cfg, "cpu", alignment_ids=row["alignment_ids"])

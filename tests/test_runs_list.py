@@ -20,7 +20,7 @@ RUNS = [
     (("sal", "manual", "50-50", PAIR, 0), "FK&MW(50/50) (MTA)"),
     (("sal", "manual", "high-fk", PAIR, 1), "High FK (MTA)"),
     (("pad-max", "manual", "50-50", PAIR, 0), "pad-max / MTA / 50-50"),
-    (("single", "unique", "50-50", ("mw/reach-v3",), 0), "Single domain"),
+    (("single", "unique", "50-50", ("mw/reach-v3",), 0), "Single domain (mw)"),
     (("sal", "random-0", "high-mw", PAIR, 2), "High MW (random-0)"),
 ]
 

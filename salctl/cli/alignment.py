@@ -66,7 +66,7 @@ def random(
 
 @app.command("infer")
 def infer(
-    run: str = typer.Option(..., "--run", help="A run trained with unique IDs (see `salctl runs list`); its first epochs are enough."),
+    run: str = typer.Option(..., "--run", help="A run trained with unique IDs, its id or a prefix only it starts with (see `salctl runs list`); its first epochs are enough."),
     db: str = DB_OPTION,
     method: str = typer.Option("transfer", "--method", help="transfer: within each domain, the return of task k acting with task i's ID, matched across domains by graph matching (paper 5.3); latent: CKA of the shared trunk's outputs along each task's episodes; affinity: TAG's lookahead affinity, measured during training (train.affinity_every > 0; train.affinity_space: action, within each domain and graph-matched, or parameters)."),
     window: str = typer.Option("epoch", "--window", help="affinity: average the TAG measurements of the run's newest epoch (epoch), when the critics know their tasks best, or of the whole run (run)."),
@@ -81,8 +81,10 @@ def infer(
     from salctl.db import ResultsDB
     from salctl.infer import infer_from_run
     from salctl.infer.output import plot_matrix
+    from salctl.runids import resolve_run_id
 
     with ResultsDB(db) as store:
+        run = resolve_run_id(store, run, db)
         res = infer_from_run(store, run, method, threshold, window=window)
     name = out.name.rsplit(".", 1)[0]
     text = res.yaml(name)

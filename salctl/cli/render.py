@@ -12,7 +12,7 @@ from salctl.errors import SalctlError
 
 
 def render(
-    run_id: str | None = typer.Argument(None, help="Run id (see `salctl runs list`); or --scripted."),
+    run_id: str | None = typer.Argument(None, help="Run id, or a prefix only it starts with (see `salctl runs list`); or --scripted."),
     out: Path = typer.Option(..., "--out", help="Output video: FILE.mp4 (needs imageio-ffmpeg) or FILE.gif."),
     scripted: str | None = typer.Option(None, "--scripted", help="Comma-separated task keys to film with their scripted solvers instead of a run, e.g. fk/microwave."),
     epoch: str = typer.Option("latest", "--epoch", help="The run's checkpoint to act with: an epoch number or latest (only the newest two are kept)."),

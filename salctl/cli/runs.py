@@ -69,6 +69,29 @@ def _cells(r: dict) -> dict[str, str]:
     }
 
 
+def tell_apart(rows: list[dict]) -> None:
+    """Label each run so that runs of one seed differ in their labels where their tasks
+    differ: a single-domain run's label names its domain ("Single domain (mw)"; a seed has one
+    such run per domain), and runs of one label and seed whose tasks still differ add their
+    number of tasks ("FK&MW(50/50) (2 tasks)"). ``rows`` have ``label``, ``arch``, ``seed`` and
+    ``tasks``; their labels are changed in place."""
+    from salctl.archs import ARCHS
+    from salctl.envs.registry import DOMAINS
+
+    for r in rows:
+        spec = ARCHS.get(r["arch"])
+        if spec is not None and spec.single_domain:
+            trained = {t.split("/", 1)[0] for t in r["tasks"]}
+            r["label"] += f" ({'+'.join(d for d in DOMAINS if d in trained)})"
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["label"], r["seed"]), []).append(r)
+    for same in groups.values():
+        if len({tuple(r["tasks"]) for r in same}) > 1:
+            for r in same:
+                r["label"] += f" ({len(r['tasks'])} tasks)"
+
+
 def fit_columns(rows: list[dict[str, str]], width: int) -> list[str] | None:
     """The columns of `LIST_COLUMNS` that fit ``width`` terminal columns whole, dropping those
     of `DROP_ORDER` in turn; None when even the ones that always stay do not fit (a rich table
@@ -118,6 +141,7 @@ def list_runs(
         d = details[r["run_id"]]
         r["label"] = run_label(d, show_alignment=len(sal) > 1)
         r["tasks"] = list(d.get("tasks", ()))
+    tell_apart(rows)
     if json_out:
         print_json(rows)
         return
@@ -194,7 +218,7 @@ def _task_table(tasks: list[str], epochs: list[dict], width: int):
 
 @app.command("show")
 def show(
-    run_id: str = typer.Argument(..., help="Run id (see `salctl runs list`)."),
+    run_id: str = typer.Argument(..., help="Run id, or a prefix only it starts with (see `salctl runs list`)."),
     db: str = DB_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print the run and its epochs as JSON."),
 ) -> None:
@@ -202,8 +226,10 @@ def show(
     then the files it wrote besides its checkpoints: clips (``train.video_every``), t-SNE
     latents, affinity sums, an inferred alignment."""
     from salctl.db import ResultsDB
+    from salctl.runids import resolve_run_id
 
     with ResultsDB(db) as store:
+        run_id = resolve_run_id(store, run_id, db)
         run = store.get_run(run_id)
         epochs = store.run_epochs(run_id)
         files = store.artifacts(run_id)
@@ -255,7 +281,7 @@ def show(
 
 @app.command("resume")
 def resume(
-    run_id: str = typer.Argument(..., help="The run to resume (see `salctl runs list`)."),
+    run_id: str = typer.Argument(..., help="The run to resume: its id, or a prefix only it starts with (see `salctl runs list`)."),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
     stale_after: float = STALE_OPTION,
@@ -267,10 +293,14 @@ def resume(
     from salctl.cli._progress import TrainProgress
     from salctl.db import ResultsDB
     from salctl.launch import execute_run
+    from salctl.runids import resolve_run_id
 
-    with ResultsDB(db) as store, TrainProgress(run_id) as progress:
-        result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
-                             restart=restart, on_progress=progress.update, on_notice=progress.notice)
+    with ResultsDB(db) as store:
+        run_id = resolve_run_id(store, run_id, db)
+        with TrainProgress(run_id) as progress:
+            result = execute_run(store, run_id, device=device, stale_after_s=stale_after,
+                                 force=force, restart=restart, on_progress=progress.update,
+                                 on_notice=progress.notice)
     if json_out:
         print_json(result)
     else:

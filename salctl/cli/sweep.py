@@ -144,7 +144,7 @@ class LiveTable:
 
 
 def worker(
-    run_id: str = typer.Argument(..., help="The run to execute."),
+    run_id: str = typer.Argument(..., help="The run to execute: its id, or a prefix only it starts with."),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
     stale_after: float = STALE_OPTION,
@@ -154,9 +154,11 @@ def worker(
     """Claim one run, resume it from its last checkpoint, and train it to the end (one process)."""
     from salctl.db import ResultsDB
     from salctl.launch import RunTaken, execute_run
+    from salctl.runids import resolve_run_id
     from salctl.sweep import WORKER_TAKEN
 
     with ResultsDB(db) as store:
+        run_id = resolve_run_id(store, run_id, db)
         try:
             result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
                                  on_notice=lambda m: print(m, file=sys.stderr),

@@ -28,7 +28,7 @@ def train(
     seed: int | None = seed_option(None, "Seed of everything random in the run, 0 to 2**32 - 1. (default: 0)"),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
-    resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),
+    resume: str | None = typer.Option(None, "--resume", help="Resume this run (its id, or a prefix only it starts with) from its latest checkpoint instead of starting a new run."),
     runs_dir: Path | None = runs_dir_option("Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print what the run would need (tasks, parameters, replay memory, checkpoint disk, evaluation episodes, estimated wall time from a few seconds of calibration here) and write nothing."),
     allow_oversize: bool = OVERSIZE_OPTION,
@@ -75,7 +75,9 @@ def train(
         if plan is not None:
             run_id = create_run(store, plan, runs_dir or default_runs_dir(db))
         else:
-            run_id = resume
+            from salctl.runids import resolve_run_id
+
+            run_id = resolve_run_id(store, resume, db)
         with TrainProgress(run_id) as progress:
             # A resumed run keeps its recorded device unless one is asked for; a run whose
             # worker still beats is refused (`salctl runs resume --force` takes it anyway).

@@ -11,7 +11,7 @@ from salctl.cli._out import console, print_json
 
 
 def tsne(
-    run: str = typer.Option(..., "--run", help="Run id (see `salctl runs list`)."),
+    run: str = typer.Option(..., "--run", help="Run id, or a prefix only it starts with (see `salctl runs list`)."),
     db: str = DB_OPTION,
     out: Path = typer.Option(Path("figures"), "--out", help="Directory for tsne-RUN_ID.png/.pdf/.json."),
     perplexity: float = typer.Option(30.0, "--perplexity", min=1.0, help="t-SNE perplexity (must be below the number of stored states)."),
@@ -22,9 +22,10 @@ def tsne(
     """t-SNE of the translation-layer and shared-trunk outputs after the first and the last epoch."""
     from salctl.db import ResultsDB
     from salctl.reports.tsne import TsneParams, draw
+    from salctl.runids import resolve_run_id
 
     with ResultsDB(db) as store:
-        paths = draw(store, run, out, TsneParams(perplexity=perplexity, seed=seed, max_iter=max_iter))
+        paths = draw(store, resolve_run_id(store, run, db), out, TsneParams(perplexity=perplexity, seed=seed, max_iter=max_iter))
     if json_out:
         print_json([str(p) for p in paths])
     else:
