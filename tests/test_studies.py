@@ -150,6 +150,30 @@ def test_bad_study_input_is_one_line_and_writes_nothing(cli, tmp_path):
     assert not out.exists() and not (tmp_path / "r.db").exists()
 
 
+def test_status_counts_the_planned_runs_not_the_rows_found(cli, tmp_path, monkeypatch):
+    from salctl.launch import create_run
+    from salctl.status import RunStatus
+
+    study, scale = studies.get_study("table1"), studies.get_scale("mini")
+    proc = study.procedures[2]
+    db = str(tmp_path / "r.db")
+    with ResultsDB(db) as store:  # one cell of the 5 procedures x 3 seeds, completed
+        (plan,) = studies.plan_procedure(study, scale, proc, [1], "cpu")
+        run_id = create_run(store, plan, tmp_path / "runs")
+        store.finish_run(run_id, RunStatus.COMPLETED)
+    monkeypatch.setenv("COLUMNS", "200")
+    res = cli("study", "status", "table1", "--db", db)
+    assert res.code == 0, res.err
+    assert "1/15 runs completed (5 procedures x 3 seed(s)); 14 not created" in res.out
+    assert res.out.count("not created") == 14 + 1
+    got = json.loads(cli("study", "status", "table1", "--db", db, "--json").out)
+    assert (got["planned"], got["completed"], got["not_created"]) == (15, 1, 14)
+    cell = next(p for p in got["procedures"] if p["procedure"] == proc.key)
+    assert [r["seed"] for r in cell["runs"]] == [1] and cell["missing_seeds"] == [0, 2]
+    res = cli("study", "status", "table1", "--db", db, "--seeds", "2")
+    assert "1/10 runs completed (5 procedures x 2 seed(s)); 9 not created" in res.out
+
+
 def test_ranking_puts_the_first_learner_first_and_never_learned_last():
     t = StudyTable("t", "", [("Door Open", "mw/a")], ["S", "E", "H"], ["single", "50-50", "high-fk"])
     t.ours = {("mw/a", "S"): (3.0, 2, 2), ("mw/a", "E"): (0.0, 2, 0), ("mw/a", "H"): (1.0, 2, 1)}

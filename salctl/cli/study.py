@@ -214,39 +214,55 @@ def _open_study(name: str, scale: str | None, db: str):
 def status(
     name: str = NAME_ARG,
     scale: str | None = typer.Option(None, "--scale", help="The scale to show. (default: the one the database holds)"),
+    seeds: int | None = typer.Option(None, "--seeds", min=1, help="Seeds per procedure the study was run with, 0..N-1. (default: the study's, as the paper says)"),
     db: str = DB_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print each procedure's runs as JSON."),
 ) -> None:
-    """What is done: each procedure's runs with their status and epochs."""
+    """What is done: each procedure's runs with their status and epochs, and the planned runs
+    (each procedure at each seed) not created yet."""
+    from salctl.studies import check_seeds
+
     study, sc, runs = _open_study(name, scale, db)
-    rows = [
-        {"procedure": p.key, "label": p.label,
-         "runs": [{"run_id": r["run_id"], "seed": r["seed"], "status": r["status"],
-                   "epochs_done": r["epochs_done"], "epochs_planned": r["epochs_planned"],
-                   "mean_success": r["mean_success"]} for r in runs[p.key]]}
-        for p in study.procedures
-    ]
+    n = check_seeds(seeds, study)
+    rows = []
+    for p in study.procedures:
+        found = {r["seed"] for r in runs[p.key]}
+        rows.append(
+            {"procedure": p.key, "label": p.label,
+             "runs": [{"run_id": r["run_id"], "seed": r["seed"], "status": r["status"],
+                       "epochs_done": r["epochs_done"], "epochs_planned": r["epochs_planned"],
+                       "mean_success": r["mean_success"]} for r in runs[p.key]],
+             "missing_seeds": [s for s in range(n) if s not in found]}
+        )
+    # A cell is a procedure at a seed: planned (seeds 0..n-1), or found at another seed.
+    cells = {(row["procedure"], s) for row in rows for s in range(n)}
+    cells |= {(row["procedure"], r["seed"]) for row in rows for r in row["runs"]}
+    done = len({(row["procedure"], r["seed"]) for row in rows for r in row["runs"]
+                if r["status"] == "completed"})
+    missing = sum(len(row["missing_seeds"]) for row in rows)
     if json_out:
-        print_json({"study": study.name, "scale": sc.name, "procedures": rows})
+        print_json({"study": study.name, "scale": sc.name, "seeds": n, "planned": len(cells),
+                    "completed": done, "not_created": missing, "procedures": rows})
         return
     from rich.table import Table
 
     t = Table(title=f"study {study.name} at scale {sc.name} in {db}")
     for col in ("procedure", "run_id", "seed", "status", "epoch", "success"):
         t.add_column(col, no_wrap=col == "run_id")
-    done = total = 0
     for row in rows:
-        if not row["runs"]:
-            t.add_row(row["label"], "-", "-", "not created", "-", "-")
-        for r in row["runs"]:
-            total += 1
-            done += r["status"] == "completed"
-            success = "-" if r["mean_success"] is None else f"{r['mean_success']:.3f}"
-            t.add_row(f"{row['label']} ({row['procedure']})", r["run_id"], str(r["seed"]), r["status"],
-                      f"{r['epochs_done']}/{r['epochs_planned']}", success)
+        label = f"{row['label']} ({row['procedure']})"
+        cells_of = [(r["seed"], [r["run_id"], r["status"], f"{r['epochs_done']}/{r['epochs_planned']}",
+                                 "-" if r["mean_success"] is None else f"{r['mean_success']:.3f}"])
+                    for r in row["runs"]]
+        cells_of += [(s, ["-", "not created", "-", "-"]) for s in row["missing_seeds"]]
+        for seed, (run_id, state, epochs, success) in sorted(cells_of, key=lambda c: c[0]):
+            t.add_row(label, run_id, str(seed), state, epochs, success)
     out = console()
     out.print(t)
-    out.print(f"{done}/{total} runs completed", soft_wrap=True)
+    tail = (f"; {missing} not created (salctl study run {study.name} --scale {sc.name}"
+            f"{'' if seeds is None else f' --seeds {n}'} creates them)" if missing else "")
+    out.print(f"{done}/{len(cells)} runs completed ({len(study.procedures)} procedures x {n} "
+              f"seed(s)){tail}", soft_wrap=True, highlight=False)
 
 
 @app.command("report")
