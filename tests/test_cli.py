@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -215,3 +216,20 @@ def test_a_config_or_spec_seed_out_of_range_fails_before_any_row(cli, tmp_path, 
     assert res.code == 2 and "seed" in res.err and res.err.count("\n") == 1
     with ResultsDB(db) as store:
         assert store.list_runs() == []
+
+
+def test_envs_is_readable_at_80_columns_and_wide_keeps_every_field(cli, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "80")
+    res = cli("envs")
+    assert res.code == 0, res.err
+    lines = res.out.splitlines()
+    assert len(lines) <= 60 and max(map(len, lines)) <= 80
+    rows = json.loads(cli("envs", "--json").out)
+    for r in rows:  # each task on a line of its own, its key whole, its solver's verdict beside it
+        line = next(ln for ln in lines if ln.startswith(r["key"] + " "))
+        assert re.split(r"\s{2,}", line)[2] == ("no" if r["key"] == "fk/left-hinge-cabinet" else "yes")
+    assert "mw: Meta-World, 39 obs, 4 actions" in res.out and "fk: Franka Kitchen, 62 obs, 9 actions" in res.out
+    assert "microhandle_site" not in res.out  # the asides are --wide's
+    monkeypatch.setenv("COLUMNS", "1000")  # nothing folded
+    wide = cli("envs", "--wide").out
+    assert all(r["success"] in wide and r["proof"] in wide for r in rows)
