@@ -233,3 +233,43 @@ def test_envs_is_readable_at_80_columns_and_wide_keeps_every_field(cli, monkeypa
     monkeypatch.setenv("COLUMNS", "1000")  # nothing folded
     wide = cli("envs", "--wide").out
     assert all(r["success"] in wide and r["proof"] in wide for r in rows)
+
+
+class _StoppedTrainer:
+    """A `salctl.training.Trainer` that records one epoch, then is stopped by Ctrl-C."""
+
+    epoch = recorded_epoch = env_steps = 0
+
+    def __init__(self, plan, run_dir):
+        self.tasks = list(plan.task_keys)
+
+    def resume(self, notice):
+        return None
+
+    def run(self, on_epoch, on_artifact, on_progress):
+        from salctl.records import EpochRecord, TaskEpoch
+
+        on_epoch(EpochRecord(epoch=1, env_steps=10, gradient_steps=1, wall_time_s=0.1,
+                             shares={"mw": 1.0}, tasks=tuple(TaskEpoch(t, 0, 1, 0.0, 10, 10) for t in self.tasks)))
+        raise KeyboardInterrupt
+
+
+def test_ctrl_c_says_what_was_kept_and_how_to_resume(cli, tmp_path, monkeypatch):
+    import types
+
+    # The trainer's module stands in for salctl.training, whose torch takes seconds to import.
+    monkeypatch.setitem(sys.modules, "salctl.training",
+                        types.SimpleNamespace(Trainer=_StoppedTrainer))
+    db = str(tmp_path / "r.db")
+    res = cli("train", "--config", "mini", "--tasks", "mw/reach-v3", "--arch", "single",
+              "--db", db, "--device", "cpu")
+    assert res.code == 130
+    with ResultsDB(db) as store:
+        (run,) = store.list_runs()
+    run_id = run["run_id"]
+    assert run["status"] == "failed" and run["error"] == "interrupted" and run["epochs_done"] == 1
+    last = res.err.strip().splitlines()[-1]
+    assert last == (f"salctl: interrupted: run {run_id} kept 1/2 epoch(s) in {db}; resume it with "
+                    f"`salctl runs resume {run_id} --db {db}`")
+    res = cli("runs", "resume", run_id[:6], "--db", db)  # stopped again: the same line
+    assert res.code == 130 and res.err.strip().splitlines()[-1] == last

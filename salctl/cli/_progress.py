@@ -44,3 +44,20 @@ class TrainProgress:
         done = p.epoch if p.phase == "done" else p.epoch - 1 + p.step / max(p.steps, 1) * 0.999
         status = f"{p.phase}: {self._rates} | mean success {self._success}"
         self._bar.update(self._task, completed=done, status=status)
+
+
+def say_interrupted(store, run_id: str, db: str) -> None:
+    """After Ctrl-C stopped run ``run_id`` (`salctl.launch.execute_run` has marked it failed,
+    "interrupted"): one line on stderr with the epochs the database kept and the command
+    that resumes the run from its last checkpoint."""
+    import shlex
+    import sys
+
+    try:
+        run = store.get_run(run_id)
+        done, planned = run["epochs_done"], run["epochs_planned"]
+        kept = (f"kept {done}/{planned} epoch(s)" if done else f"no epoch of {planned} finished")
+    except Exception:  # the database is out of reach: the command still resumes it
+        kept = "kept the epochs it finished"
+    print(f"salctl: interrupted: run {run_id} {kept} in {db}; resume it with "
+          f"`salctl runs resume {run_id} --db {shlex.quote(db)}`", file=sys.stderr)

@@ -290,17 +290,21 @@ def resume(
     json_out: bool = typer.Option(False, "--json", help="Print {run_id, status, final} as JSON."),
 ) -> None:
     """Resume a failed or abandoned run from its last checkpoint, in this process."""
-    from salctl.cli._progress import TrainProgress
+    from salctl.cli._progress import TrainProgress, say_interrupted
     from salctl.db import ResultsDB
     from salctl.launch import execute_run
     from salctl.runids import resolve_run_id
 
     with ResultsDB(db) as store:
         run_id = resolve_run_id(store, run_id, db)
-        with TrainProgress(run_id) as progress:
-            result = execute_run(store, run_id, device=device, stale_after_s=stale_after,
-                                 force=force, restart=restart, on_progress=progress.update,
-                                 on_notice=progress.notice)
+        try:
+            with TrainProgress(run_id) as progress:
+                result = execute_run(store, run_id, device=device, stale_after_s=stale_after,
+                                     force=force, restart=restart, on_progress=progress.update,
+                                     on_notice=progress.notice)
+        except KeyboardInterrupt:
+            say_interrupted(store, run_id, db)
+            raise typer.Exit(130) from None
     if json_out:
         print_json(result)
     else:

@@ -40,7 +40,7 @@ def train(
 
     A config's sac.batch_size counts transitions per domain per gradient step, split equally over the domain's tasks (paper preset 1280: 128 per task with ten tasks; the prototype 640); a ratio splits the total between domains, and by default each domain takes its own optimizer step on its own batch (sac.actor_update: per-domain). --arch single defaults to one-hot task IDs (--alignment unique). docs/protocol.md lists the paper preset value by value.
     """
-    from salctl.cli._progress import TrainProgress
+    from salctl.cli._progress import TrainProgress, say_interrupted
     from salctl.db import ResultsDB
     from salctl.envs.registry import parse_task_keys
     from salctl.launch import create_run, default_runs_dir, execute_run
@@ -78,14 +78,18 @@ def train(
             from salctl.runids import resolve_run_id
 
             run_id = resolve_run_id(store, resume, db)
-        with TrainProgress(run_id) as progress:
-            # A resumed run keeps its recorded device unless one is asked for; a run whose
-            # worker still beats is refused (`salctl runs resume --force` takes it anyway).
-            result = execute_run(
-                store, run_id, device=device if resume is None or device != "auto" else None,
-                stale_after_s=60.0, on_progress=progress.update, on_notice=progress.notice,
-                tensorboard=None if resume is None or tensorboard is None else str(tensorboard),
-            )
+        try:
+            with TrainProgress(run_id) as progress:
+                # A resumed run keeps its recorded device unless one is asked for; a run whose
+                # worker still beats is refused (`salctl runs resume --force` takes it anyway).
+                result = execute_run(
+                    store, run_id, device=device if resume is None or device != "auto" else None,
+                    stale_after_s=60.0, on_progress=progress.update, on_notice=progress.notice,
+                    tensorboard=None if resume is None or tensorboard is None else str(tensorboard),
+                )
+        except KeyboardInterrupt:
+            say_interrupted(store, run_id, db)
+            raise typer.Exit(130) from None
     if json_out:
         print_json(result)
     else:
