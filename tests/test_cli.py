@@ -273,3 +273,18 @@ def test_ctrl_c_says_what_was_kept_and_how_to_resume(cli, tmp_path, monkeypatch)
                     f"`salctl runs resume {run_id} --db {db}`")
     res = cli("runs", "resume", run_id[:6], "--db", db)  # stopped again: the same line
     assert res.code == 130 and res.err.strip().splitlines()[-1] == last
+
+
+def test_the_progress_line_shows_the_epoch_being_trained_at_80_columns(capsys, monkeypatch):
+    import types
+
+    from salctl.cli._progress import TrainProgress
+
+    monkeypatch.setenv("COLUMNS", "80")
+    with TrainProgress("335774176cb6") as progress:  # a salctl.training.Progress, without torch
+        progress.update(types.SimpleNamespace(epoch=12, epochs=200, step=50, steps=100,
+                                              env_steps_per_s=1234.0, updates_per_s=56.7,
+                                              mean_success=0.25, phase="train"))
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert len(line) <= 80
+    assert re.search(r"335774176cb6 epoch +12/200 ", line) and "success 0.250" in line
