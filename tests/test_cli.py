@@ -288,3 +288,47 @@ def test_the_progress_line_shows_the_epoch_being_trained_at_80_columns(capsys, m
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert len(line) <= 80
     assert re.search(r"335774176cb6 epoch +12/200 ", line) and "success 0.250" in line
+
+
+def _leaf_commands():
+    """Every command of `salctl` as its words, e.g. ("runs", "show")."""
+    import typer
+
+    from salctl.cli import app
+
+    def walk(cmd, words):
+        subs = getattr(cmd, "commands", None)
+        if not subs:
+            return [(words, cmd)]
+        return [leaf for name, sub in subs.items() for leaf in walk(sub, (*words, name))]
+
+    return walk(typer.main.get_command(app), ())
+
+
+@pytest.mark.parametrize("words", [w for w, _ in _leaf_commands()], ids=" ".join)
+def test_every_command_takes_json_as_the_readme_says(words):
+    cmd = dict(_leaf_commands())[words]
+    assert any("--json" in p.opts for p in cmd.params), f"salctl {' '.join(words)} has no --json"
+
+
+def test_json_of_alignment_random_report_tables_and_worker(cli, tmp_path):
+    res = cli("alignment", "random", "--seed", "3", "--json")
+    got = json.loads(res.out)
+    assert got["name"] == "random-3" and len(got["ids"]) == 20 and got["out"] is None
+    out = tmp_path / "a.yaml"
+    got = json.loads(cli("alignment", "random", "--seed", "3", "--out", str(out), "--json").out)
+    assert got["out"] == str(out) and out.exists()
+
+    from tests.test_reports import _add_run
+
+    db = str(tmp_path / "r.db")
+    with ResultsDB(db) as store:
+        run_id = _add_run(store, "single", "unique", "50-50", 0, 1.0, {"mw/reach-v3": [5, 9, 10]})
+    rows = json.loads(cli("report", "tables", "--db", db, "--json").out)
+    assert rows == json.loads(cli("report", "tables", "--db", db, "--format", "json").out)
+    paths = json.loads(cli("report", "tables", "--db", db, "--json", "--out", str(tmp_path / "t")).out)
+    assert paths and all(p.endswith(".json") for p in paths)
+    res = cli("report", "tables", "--db", db, "--json", "--format", "csv")
+    assert res.code == 2 and res.err.count("\n") == 1
+    res = cli("worker", run_id, "--db", db, "--json")  # completed: nothing to do, said on stderr
+    assert res.code != 0 and res.out == "" and "already completed" in res.err

@@ -52,6 +52,12 @@ OVERSIZE_OPTION = typer.Option(
 )
 
 
+def json_option(help: str) -> Any:
+    """`--json`: one JSON document on stdout instead of text for people; help worded per
+    command."""
+    return typer.Option(False, "--json", help=help)
+
+
 # The options of a sweep's launch (`salctl sweep`, `salctl study run`).
 BACKEND_OPTION = typer.Option("local", "--backend", help="local (worker processes on this machine) or ray.")
 WORKERS_OPTION = typer.Option(1, "--workers", min=1, help="Local backend: worker processes at once.")

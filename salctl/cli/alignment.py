@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION, seed_option
+from salctl.cli._options import DB_OPTION, json_option, seed_option
 from salctl.cli._out import console, print_json
 
 app = typer.Typer(help="Task-ID alignments (paper sections 4.3-4.4).", no_args_is_help=True)
@@ -45,22 +45,26 @@ def show(
 def random(
     seed: int = seed_option(..., "Seed of the permutation."),
     out: Path | None = typer.Option(None, "--out", help="Write the YAML here instead of stdout."),
+    json_out: bool = json_option("Print {name, description, ids, out} as JSON instead of the YAML (written to --out all the same)."),
 ) -> None:
     """Make a seeded random one-to-one pairing of the first two domains' tasks, Meta-World's and the kitchen's (paper 4.3, appendix G)."""
     from salctl.alignments import dump_alignment, random_alignment
     from salctl.envs.registry import DOMAINS
 
     first, second = list(DOMAINS.values())[:2]
-    text = dump_alignment(
-        f"random-{seed}",
-        f"Seeded random one-to-one pairing of {first.label} and {second.label} tasks "
-        f"(salctl alignment random --seed {seed}).",
-        random_alignment(seed, first.name, second.name),
-    )
-    if out is None:
+    name = f"random-{seed}"
+    description = (f"Seeded random one-to-one pairing of {first.label} and {second.label} tasks "
+                   f"(salctl alignment random --seed {seed}).")
+    ids = random_alignment(seed, first.name, second.name)
+    text = dump_alignment(name, description, ids)
+    if out is not None:
+        out.write_text(text)
+    if json_out:
+        print_json({"name": name, "description": description, "ids": ids,
+                    "out": None if out is None else str(out)})
+    elif out is None:
         typer.echo(text, nl=False)
     else:
-        out.write_text(text)
         typer.echo(f"wrote {out}", err=True)
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION
+from salctl.cli._options import DB_OPTION, json_option
 from salctl.cli._out import print_json
 
 app = typer.Typer(help="Tables 1, 4 and 5 and success curves from the results database.", no_args_is_help=True)
@@ -28,6 +28,7 @@ def tables(
     arch: str | None = ARCH_OPTION,
     alignment: str | None = ALIGNMENT_OPTION,
     ratio: str | None = RATIO_OPTION,
+    json_out: bool = json_option("Print the tables as JSON, as --format json does; with --out, write them as .json files and print their paths as a JSON list."),
 ) -> None:
     """Millions of a task's samples updated until it first reaches the threshold (Tables 1, 4,
     5: mean over the seeds that reached it, n/N, 0 where none did, total row) and the final
@@ -40,12 +41,19 @@ def tables(
 
     if fmt not in FORMATS:
         raise SalctlError(f"unknown format {fmt!r}; valid formats: {', '.join(FORMATS)}")
+    if json_out and fmt not in ("md", "json"):  # md: the default, not asked for
+        raise SalctlError(f"--json writes JSON; it does not take --format {fmt}")
+    fmt = "json" if json_out else fmt
     sel = select(db, runs=runs, arch=arch, alignment=alignment, ratio=ratio)
     built = build_tables(sel, threshold)
     if out is None:
         typer.echo(render_all(built, fmt), nl=False)
         return
-    for path in write_all(built, fmt, out):
+    paths = write_all(built, fmt, out)
+    if json_out:
+        print_json([str(p) for p in paths])
+        return
+    for path in paths:
         typer.echo(str(path))
 
 

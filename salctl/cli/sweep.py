@@ -22,6 +22,7 @@ from salctl.cli._options import (
     TENSORBOARD_OPTION,
     WORKERS_OPTION,
     device_option,
+    json_option,
     runs_dir_option,
 )
 from salctl.cli._out import console, print_json
@@ -150,6 +151,7 @@ def worker(
     stale_after: float = STALE_OPTION,
     force: bool = typer.Option(False, "--force", help="Take the run even if its heartbeat is fresh."),
     tensorboard: Path | None = TENSORBOARD_OPTION,
+    json_out: bool = json_option("Print {run_id, status, final} as JSON on stdout."),
 ) -> None:
     """Claim one run, resume it from its last checkpoint, and train it to the end (one process)."""
     from salctl.db import ResultsDB
@@ -173,4 +175,10 @@ def worker(
                 raise
             print(f"salctl: run {run_id} failed: {type(e).__name__}: {e}", file=sys.stderr)
             raise typer.Exit(1) from None
-    print_json(result)
+    if json_out:
+        print_json(result)
+    else:
+        final = result["final"]
+        mean = sum(final.values()) / len(final) if final else 0.0
+        console().print(f"run {run_id} {result['status']}: mean final success {mean:.3f} over "
+                        f"{len(final)} tasks", highlight=False)
