@@ -332,3 +332,19 @@ def test_json_of_alignment_random_report_tables_and_worker(cli, tmp_path):
     assert res.code == 2 and res.err.count("\n") == 1
     res = cli("worker", run_id, "--db", db, "--json")  # completed: nothing to do, said on stderr
     assert res.code != 0 and res.out == "" and "already completed" in res.err
+
+
+def test_the_default_out_of_the_reports_is_untracked_and_ignored():
+    """`report curves`, `tsne` and `study report` write into figures/ by default: running the
+    README's commands must not overwrite tracked files."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        pytest.skip("not a git checkout")
+    outs = {p.default for words, cmd in _leaf_commands() for p in cmd.params
+            if "--out" in p.opts and words in (("report", "curves"), ("tsne",), ("study", "report"))}
+    assert {str(o) for o in outs} == {"figures"}
+    git = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True)  # noqa: E731
+    assert git("ls-files", "figures").stdout == ""
+    assert git("check-ignore", "-q", "figures/curves_mw.png").returncode == 0
