@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from salctl import yamlio
 from salctl.envs.registry import DOMAINS, all_task_keys
 from salctl.errors import SalctlError
 
@@ -79,7 +80,7 @@ def resolve_path(name_or_path: str) -> Path | Traversable:
 def parse_alignment(text: str, source: str, name: str) -> Alignment:
     """Validate alignment YAML ``text``; errors name ``source``, the key and the problem."""
     try:
-        data = yaml.safe_load(text)
+        data = yamlio.safe_load(text, source)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""

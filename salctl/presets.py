@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from salctl import yamlio
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
 from salctl.envs.registry import paper_task_keys
 from salctl.errors import SalctlError
@@ -178,7 +179,7 @@ def load_config(name_or_path: str) -> RunConfig:
             f"unknown config {name_or_path!r}; presets: {', '.join(PRESETS)} (or a YAML path)"
         )
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yamlio.safe_load(path.read_text(), str(path)) or {}
     except yaml.YAMLError as e:
         raise SalctlError(f"{path}: YAML syntax error: {getattr(e, 'problem', e)}") from None
     return config_from_mapping(data, str(path))

@@ -45,6 +45,7 @@ from typing import Any
 
 import yaml
 
+from salctl import yamlio
 from salctl.errors import SalctlError
 from salctl.plan import RunPlan
 
@@ -64,7 +65,7 @@ def read_spec(path: str | Path) -> list[dict[str, list]]:
     refused."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yamlio.safe_load(path.read_text(), str(path))
     except FileNotFoundError:
         raise SalctlError(f"{path}: sweep spec not found") from None
     except yaml.YAMLError as e:

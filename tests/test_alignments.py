@@ -96,3 +96,23 @@ def test_shipped_files_exist():
     assert {p.name[:-5] for p in ALIGNMENTS_DIR.iterdir() if p.name.endswith(".yaml")} == {
         "unique", "manual", *(f"random-{i}" for i in range(5))
     }
+
+
+def test_a_key_given_twice_is_refused_naming_the_key_and_the_file(tmp_path, cli):
+    text = _write(tmp_path, load_alignment("unique").ids)
+    lines = Path(text).read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.strip().startswith("mw/push-v3:"))
+    p = tmp_path / "twice.yaml"  # push given a second ID further down: PyYAML kept the last
+    p.write_text("\n".join([*lines, lines[at].replace(": 1", ": 7")]) + "\n")
+    with pytest.raises(SalctlError, match=rf"twice\.yaml: key 'mw/push-v3' is given twice \(lines {at + 1} and {len(lines) + 1}\)"):
+        load_alignment(str(p))
+    p.write_text("name: a\nname: b\nids: {}\n")  # at the top level too
+    res = cli("alignment", "show", str(p))
+    assert res.code == 2 and "twice.yaml: key 'name' is given twice" in res.err and res.err.count("\n") == 1
+    for name in ("unique", "manual", *(f"random-{i}" for i in range(5))):
+        load_alignment(name)  # the shipped files name each key once
+    merged = tmp_path / "merged.yaml"  # a merge key's values may be overridden, as YAML means
+    merged.write_text("base: &b {a: 1, b: 2}\nother: {<<: *b, a: 3}\n")
+    from salctl.yamlio import safe_load
+
+    assert safe_load(merged.read_text(), str(merged))["other"] == {"a": 3, "b": 2}

@@ -35,6 +35,9 @@ def test_yaml_overrides_fields(tmp_path):
         ("sac: {compile: on}\n", r"sac.compile must be a str, got True \(YAML reads on, off"),
         ("preset: huge\n", "unknown preset 'huge'"),
         ("train: [1\n", "YAML syntax error"),
+        ("train: {epochs: 3}\nseed: 1\ntrain: {epochs: 5}\n",
+         r"bad\.yaml: key 'train' is given twice \(lines 1 and 3\)"),
+        ("train: {epochs: 3, warmup_steps: 0, epochs: 5}\n", r"bad\.yaml: key 'epochs' is given twice"),
     ],
 )
 def test_bad_config_files_are_refused(tmp_path, text, message):

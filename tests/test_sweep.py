@@ -42,6 +42,12 @@ def test_bad_specs_fail_before_any_run(cli, tmp_path):
         (spec_file(tmp_path, "d.yaml", seed="zero"), "seed must be an integer"),
         (spec_file(tmp_path, "e.yaml", tasks="mw/reach-v3,fk/oven"), "unknown task 'oven'"),
     ]
+    twice = tmp_path / "f.yaml"  # PyYAML kept the last of a key given twice
+    twice.write_text("config: mini\nseed: [0, 1]\ntasks: mw/reach-v3\nseed: 2\n")
+    cases.append((str(twice), "f.yaml: key 'seed' is given twice (lines 2 and 4)"))
+    grid = tmp_path / "g.yaml"
+    grid.write_text("config: mini\ngrids:\n  - {arch: sal, ratio: 50-50, arch: pad-max}\n")
+    cases.append((str(grid), "g.yaml: key 'arch' is given twice (line 3)"))
     for path, message in cases:
         res = cli("sweep", path, "--db", db)
         assert res.code == 2 and message in res.err, (message, res.err)
