@@ -10,6 +10,8 @@ from typing import Any
 
 import typer
 
+from salctl.config import MAX_SEED
+
 DB_OPTION = typer.Option(
     "results.db", "--db", envvar="SALCTL_DB",
     help="Results database: a SQLite path or any SQLAlchemy URL (also $SALCTL_DB).",
@@ -33,6 +35,12 @@ def runs_dir_option(help: str = "Where run directories go. (default: runs/ besid
 
 DEVICE_OPTION = device_option()
 
+
+def seed_option(default: Any, help: str) -> Any:
+    """`--seed`, refused outside 0 .. `salctl.config.MAX_SEED` before anything runs or is
+    written (a negative seed would fail deep in numpy, after the run's row was created)."""
+    return typer.Option(default, "--seed", min=0, max=MAX_SEED, help=help)
+
 TENSORBOARD_OPTION = typer.Option(
     None, "--tensorboard", metavar="DIR",
     help="Also log every run to TensorBoard under DIR, one TensorBoard run per salctl run named by its procedure label, seed and id (needs pip install 'salctl\\[tensorboard]'). The database stays the record.",
@@ -42,6 +50,12 @@ OVERSIZE_OPTION = typer.Option(
     False, "--allow-oversize",
     help="Start runs whose full replay buffers exceed this machine's memory (refused otherwise).",
 )
+
+
+def json_option(help: str) -> Any:
+    """`--json`: one JSON document on stdout instead of text for people; help worded per
+    command."""
+    return typer.Option(False, "--json", help=help)
 
 
 # The options of a sweep's launch (`salctl sweep`, `salctl study run`).

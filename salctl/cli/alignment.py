@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION
+from salctl.cli._options import DB_OPTION, json_option, seed_option
 from salctl.cli._out import console, print_json
 
 app = typer.Typer(help="Task-ID alignments (paper sections 4.3-4.4).", no_args_is_help=True)
@@ -43,30 +43,34 @@ def show(
 
 @app.command("random")
 def random(
-    seed: int = typer.Option(..., "--seed", help="Seed of the permutation."),
+    seed: int = seed_option(..., "Seed of the permutation."),
     out: Path | None = typer.Option(None, "--out", help="Write the YAML here instead of stdout."),
+    json_out: bool = json_option("Print {name, description, ids, out} as JSON instead of the YAML (written to --out all the same)."),
 ) -> None:
     """Make a seeded random one-to-one pairing of the first two domains' tasks, Meta-World's and the kitchen's (paper 4.3, appendix G)."""
     from salctl.alignments import dump_alignment, random_alignment
     from salctl.envs.registry import DOMAINS
 
     first, second = list(DOMAINS.values())[:2]
-    text = dump_alignment(
-        f"random-{seed}",
-        f"Seeded random one-to-one pairing of {first.label} and {second.label} tasks "
-        f"(salctl alignment random --seed {seed}).",
-        random_alignment(seed, first.name, second.name),
-    )
-    if out is None:
+    name = f"random-{seed}"
+    description = (f"Seeded random one-to-one pairing of {first.label} and {second.label} tasks "
+                   f"(salctl alignment random --seed {seed}).")
+    ids = random_alignment(seed, first.name, second.name)
+    text = dump_alignment(name, description, ids)
+    if out is not None:
+        out.write_text(text)
+    if json_out:
+        print_json({"name": name, "description": description, "ids": ids,
+                    "out": None if out is None else str(out)})
+    elif out is None:
         typer.echo(text, nl=False)
     else:
-        out.write_text(text)
         typer.echo(f"wrote {out}", err=True)
 
 
 @app.command("infer")
 def infer(
-    run: str = typer.Option(..., "--run", help="A run trained with unique IDs (see `salctl runs list`); its first epochs are enough."),
+    run: str = typer.Option(..., "--run", help="A run trained with unique IDs, its id or a prefix only it starts with (see `salctl runs list`); its first epochs are enough."),
     db: str = DB_OPTION,
     method: str = typer.Option("transfer", "--method", help="transfer: within each domain, the return of task k acting with task i's ID, matched across domains by graph matching (paper 5.3); latent: CKA of the shared trunk's outputs along each task's episodes; affinity: TAG's lookahead affinity, measured during training (train.affinity_every > 0; train.affinity_space: action, within each domain and graph-matched, or parameters)."),
     window: str = typer.Option("epoch", "--window", help="affinity: average the TAG measurements of the run's newest epoch (epoch), when the critics know their tasks best, or of the whole run (run)."),
@@ -81,8 +85,10 @@ def infer(
     from salctl.db import ResultsDB
     from salctl.infer import infer_from_run
     from salctl.infer.output import plot_matrix
+    from salctl.runids import resolve_run_id
 
     with ResultsDB(db, read_only=True) as store:
+        run = resolve_run_id(store, run, db)
         res = infer_from_run(store, run, method, threshold, window=window)
     name = out.name.rsplit(".", 1)[0]
     text = res.yaml(name)

@@ -69,6 +69,29 @@ def _cells(r: dict) -> dict[str, str]:
     }
 
 
+def tell_apart(rows: list[dict]) -> None:
+    """Label each run so that runs of one seed differ in their labels where their tasks
+    differ: a single-domain run's label names its domain ("Single domain (mw)"; a seed has one
+    such run per domain), and runs of one label and seed whose tasks still differ add their
+    number of tasks ("FK&MW(50/50) (2 tasks)"). ``rows`` have ``label``, ``arch``, ``seed`` and
+    ``tasks``; their labels are changed in place."""
+    from salctl.archs import ARCHS
+    from salctl.envs.registry import DOMAINS
+
+    for r in rows:
+        spec = ARCHS.get(r["arch"])
+        if spec is not None and spec.single_domain:
+            trained = {t.split("/", 1)[0] for t in r["tasks"]}
+            r["label"] += f" ({'+'.join(d for d in DOMAINS if d in trained)})"
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["label"], r["seed"]), []).append(r)
+    for same in groups.values():
+        if len({tuple(r["tasks"]) for r in same}) > 1:
+            for r in same:
+                r["label"] += f" ({len(r['tasks'])} tasks)"
+
+
 def fit_columns(rows: list[dict[str, str]], width: int) -> list[str] | None:
     """The columns of `LIST_COLUMNS` that fit ``width`` terminal columns whole, dropping those
     of `DROP_ORDER` in turn; None when even the ones that always stay do not fit (a rich table
@@ -118,6 +141,7 @@ def list_runs(
         d = details[r["run_id"]]
         r["label"] = run_label(d, show_alignment=len(sal) > 1)
         r["tasks"] = list(d.get("tasks", ()))
+    tell_apart(rows)
     if json_out:
         print_json(rows)
         return
@@ -149,9 +173,52 @@ def list_runs(
     out.print(table)
 
 
+def _mean(epoch: dict, tasks: list[str], field: str) -> float | None:
+    values = [epoch["tasks"][t][field] for t in tasks if t in epoch["tasks"]]
+    return sum(values) / len(values) if values else None
+
+
+def _fmt_return(x: float | None) -> str:
+    return "-" if x is None or x != x else f"{x:,.1f}"
+
+
+def shown_epochs(n: int, room: int) -> list[int]:
+    """Which of ``n`` epochs (indices) a table with ``room`` epoch columns shows: all when they
+    fit, else ``room`` spread evenly from the first to the last (the last always)."""
+    if n <= room:
+        return list(range(n))
+    if room <= 1:
+        return [n - 1]
+    return sorted({round(i * (n - 1) / (room - 1)) for i in range(room)})
+
+
+def _task_table(tasks: list[str], epochs: list[dict], width: int):
+    """One row per task: its whole key, its success rate at the epochs that fit ``width``
+    (evenly spread, the last always), and its mean return at the last epoch."""
+    from rich.table import Table
+
+    last = epochs[-1]
+    returns = [_fmt_return(last["tasks"].get(t, {}).get("mean_return")) for t in tasks]
+    # A rich table draws "| cell |": two spaces of padding and one rule per column, one more rule.
+    fixed = max(len("task"), *map(len, tasks)) + 3 + max(len("return"), *map(len, returns)) + 3 + 1
+    per = max(len(f"e{epochs[-1]['epoch']}"), len("0.00")) + 3
+    picked = shown_epochs(len(epochs), max((width - fixed) // per, 1))
+    what = ("every epoch" if len(picked) == len(epochs)
+            else f"{len(picked)} of {len(epochs)} epochs (--json: all)")
+    table = Table(title=f"success rate per task at {what}; return at epoch {last['epoch']}")
+    table.add_column("task", no_wrap=True)
+    for i in picked:
+        table.add_column(f"e{epochs[i]['epoch']}", justify="right", no_wrap=True)
+    table.add_column("return", justify="right", no_wrap=True)
+    for t, ret in zip(tasks, returns, strict=True):
+        cells = [epochs[i]["tasks"].get(t) for i in picked]
+        table.add_row(t, *("-" if c is None else f"{c['success_rate']:.2f}" for c in cells), ret)
+    return table
+
+
 @app.command("show")
 def show(
-    run_id: str = typer.Argument(..., help="Run id (see `salctl runs list`)."),
+    run_id: str = typer.Argument(..., help="Run id, or a prefix only it starts with (see `salctl runs list`)."),
     db: str = DB_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print the run and its epochs as JSON."),
 ) -> None:
@@ -159,8 +226,10 @@ def show(
     then the files it wrote besides its checkpoints: clips (``train.video_every``), t-SNE
     latents, affinity sums, an inferred alignment."""
     from salctl.db import ResultsDB
+    from salctl.runids import resolve_run_id
 
     with ResultsDB(db, read_only=True) as store:
+        run_id = resolve_run_id(store, run_id, db)
         run = store.get_run(run_id)
         epochs = store.run_epochs(run_id)
         files = store.artifacts(run_id)
@@ -180,21 +249,22 @@ def show(
     out = console()
     out.print(
         f"[bold]{run['run_id']}[/] {run['status']}  arch={run['arch']} alignment={run['alignment']} "
-        f"ratio={run['ratio']} seed={run['seed']} preset={run['preset']}"
+        f"ratio={run['ratio']} seed={run['seed']} preset={run['preset']}", highlight=False
     )
     if run["error"]:
-        out.print(f"[red]error:[/] {run['error']}")
-    tasks = run["tasks"]
-    table = Table()
-    for col in ("epoch", "env steps", "grad steps", "mean", *[t.split("/", 1)[1][:12] for t in tasks]):
-        table.add_column(col, justify="right")
-    for e in epochs:
-        rates = [e["tasks"][t]["success_rate"] for t in tasks]
-        table.add_row(
-            str(e["epoch"]), f"{e['env_steps']:,}", f"{e['gradient_steps']:,}",
-            _fmt(sum(rates) / len(rates)), *[f"{r:.2f}" for r in rates],
-        )
-    out.print(table)
+        out.print(f"[red]error:[/] {run['error']}", highlight=False)
+    tasks = list(run["tasks"])
+    if not epochs:
+        out.print(f"no epoch finished yet (0/{run['epochs_planned']})", highlight=False)
+    else:
+        table = Table(title="epochs (means over tasks)")
+        for col in ("epoch", "env steps", "grad steps", "success", "return"):
+            table.add_column(col, justify="right", no_wrap=True)
+        for e in epochs:
+            table.add_row(str(e["epoch"]), f"{e['env_steps']:,}", f"{e['gradient_steps']:,}",
+                          _fmt(_mean(e, tasks, "success_rate")), _fmt_return(_mean(e, tasks, "mean_return")))
+        out.print(table)
+        out.print(_task_table(tasks, epochs, out.width))
     if files:
         from pathlib import Path
 
@@ -211,7 +281,7 @@ def show(
 
 @app.command("resume")
 def resume(
-    run_id: str = typer.Argument(..., help="The run to resume (see `salctl runs list`)."),
+    run_id: str = typer.Argument(..., help="The run to resume: its id, or a prefix only it starts with (see `salctl runs list`)."),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
     stale_after: float = STALE_OPTION,
@@ -220,13 +290,21 @@ def resume(
     json_out: bool = typer.Option(False, "--json", help="Print {run_id, status, final} as JSON."),
 ) -> None:
     """Resume a failed or abandoned run from its last checkpoint, in this process."""
-    from salctl.cli._progress import TrainProgress
+    from salctl.cli._progress import TrainProgress, say_interrupted
     from salctl.db import ResultsDB
     from salctl.launch import execute_run
+    from salctl.runids import resolve_run_id
 
-    with ResultsDB(db) as store, TrainProgress(run_id) as progress:
-        result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
-                             restart=restart, on_progress=progress.update, on_notice=progress.notice)
+    with ResultsDB(db) as store:
+        run_id = resolve_run_id(store, run_id, db)
+        try:
+            with TrainProgress(run_id) as progress:
+                result = execute_run(store, run_id, device=device, stale_after_s=stale_after,
+                                     force=force, restart=restart, on_progress=progress.update,
+                                     on_notice=progress.notice)
+        except KeyboardInterrupt:
+            say_interrupted(store, run_id, db)
+            raise typer.Exit(130) from None
     if json_out:
         print_json(result)
     else:

@@ -13,6 +13,7 @@ from salctl.cli._options import (
     OVERSIZE_OPTION,
     TENSORBOARD_OPTION,
     runs_dir_option,
+    seed_option,
 )
 from salctl.cli._out import print_json
 
@@ -24,10 +25,10 @@ def train(
     config: str = typer.Option("mini", "--config", help="Preset (mini, cpu, paper, paper-proto) or a YAML file of overrides."),
     tasks: str | None = typer.Option(None, "--tasks", help="Comma-separated task keys, e.g. mw/reach-v3,fk/microwave. (default: the preset's, else all twenty)"),
     epochs: int | None = typer.Option(None, "--epochs", min=1, help="Number of epochs. (default: the config's)"),
-    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random in the run. (default: 0)"),
+    seed: int | None = seed_option(None, "Seed of everything random in the run, 0 to 2**32 - 1. (default: 0)"),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
-    resume: str | None = typer.Option(None, "--resume", help="Resume this run id from its latest checkpoint instead of starting a new run."),
+    resume: str | None = typer.Option(None, "--resume", help="Resume this run (its id, or a prefix only it starts with) from its latest checkpoint instead of starting a new run."),
     runs_dir: Path | None = runs_dir_option("Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print what the run would need (tasks, parameters, replay memory, checkpoint disk, evaluation episodes, estimated wall time from a few seconds of calibration here) and write nothing."),
     allow_oversize: bool = OVERSIZE_OPTION,
@@ -39,7 +40,7 @@ def train(
 
     A config's sac.batch_size counts transitions per domain per gradient step, split equally over the domain's tasks (paper preset 1280: 128 per task with ten tasks; the prototype 640); a ratio splits the total between domains, and by default each domain takes its own optimizer step on its own batch (sac.actor_update: per-domain). --arch single defaults to one-hot task IDs (--alignment unique). docs/protocol.md lists the paper preset value by value.
     """
-    from salctl.cli._progress import TrainProgress
+    from salctl.cli._progress import TrainProgress, say_interrupted
     from salctl.db import ResultsDB
     from salctl.envs.registry import parse_task_keys
     from salctl.launch import create_run, default_runs_dir, execute_run
@@ -74,15 +75,21 @@ def train(
         if plan is not None:
             run_id = create_run(store, plan, runs_dir or default_runs_dir(db))
         else:
-            run_id = resume
-        with TrainProgress(run_id) as progress:
-            # A resumed run keeps its recorded device unless one is asked for; a run whose
-            # worker still beats is refused (`salctl runs resume --force` takes it anyway).
-            result = execute_run(
-                store, run_id, device=device if resume is None or device != "auto" else None,
-                stale_after_s=60.0, on_progress=progress.update, on_notice=progress.notice,
-                tensorboard=None if resume is None or tensorboard is None else str(tensorboard),
-            )
+            from salctl.runids import resolve_run_id
+
+            run_id = resolve_run_id(store, resume, db)
+        try:
+            with TrainProgress(run_id) as progress:
+                # A resumed run keeps its recorded device unless one is asked for; a run whose
+                # worker still beats is refused (`salctl runs resume --force` takes it anyway).
+                result = execute_run(
+                    store, run_id, device=device if resume is None or device != "auto" else None,
+                    stale_after_s=60.0, on_progress=progress.update, on_notice=progress.notice,
+                    tensorboard=None if resume is None or tensorboard is None else str(tensorboard),
+                )
+        except KeyboardInterrupt:
+            say_interrupted(store, run_id, db)
+            raise typer.Exit(130) from None
     if json_out:
         print_json(result)
     else:
