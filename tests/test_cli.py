@@ -103,7 +103,10 @@ def test_bad_input_fails_before_any_row(cli, tmp_path, args, message):
 
 
 def test_unknown_run_is_one_line(cli, tmp_path):
-    res = cli("runs", "show", "abc", "--db", str(tmp_path / "r.db"))
+    db = str(tmp_path / "r.db")
+    with ResultsDB(db):
+        pass  # an empty results database: the run, not the file, is what is missing
+    res = cli("runs", "show", "abc", "--db", db)
     assert res.code == 2 and "abc" in res.err and res.err.count("\n") == 1
 
 
