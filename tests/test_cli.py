@@ -184,7 +184,7 @@ def test_help_texts_say_the_paper_batch_and_the_tensorboard_extra(cli):
         (["train", "--video-every", "-1"], "Invalid value for '--video-every'"),
         (["train", "--no-such-option"], "No such option: --no-such-option"),
         (["study", "run", "table1", "--scale", "mini", "--seed", "-1"], "Invalid value for '--seed'"),
-        (["study", "run", "table1", "--scale", "mini", "--seeds", "0"], "Invalid value for '--seeds'"),
+        (["study", "run", "table1", "--scale", "mini", "--seeds", "0"], "--seeds must be at least 1"),
         (["study", "run", "table1", "--scale", "mini", "--workers", "0"], "Invalid value for '--workers'"),
         (["alignment", "random", "--seed", "-1"], "Invalid value for '--seed'"),
         (["tsne", "--run", "abc", "--seed", "-1"], "Invalid value for '--seed'"),

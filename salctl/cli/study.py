@@ -31,7 +31,7 @@ app = typer.Typer(
 )
 
 SCALE_OPTION = typer.Option("cpu", "--scale", help="mini (seconds, tests), cpu (a 2-core machine) or paper (the paper preset, all twenty tasks).")
-SEEDS_OPTION = typer.Option(None, "--seeds", min=1, help="Seeds per procedure, 0..N-1. (default: the study's, as the paper says)")
+SEEDS_OPTION = typer.Option(None, "--seeds", help="Seeds per procedure, 0..N-1. (default: the study's, as the paper says)")
 NAME_ARG = typer.Argument(..., help="Study name: fig2, fig3, fig6, table1 or fig7 (salctl study list).")
 
 
@@ -214,7 +214,7 @@ def _open_study(name: str, scale: str | None, db: str):
 def status(
     name: str = NAME_ARG,
     scale: str | None = typer.Option(None, "--scale", help="The scale to show. (default: the one the database holds)"),
-    seeds: int | None = typer.Option(None, "--seeds", min=1, help="Seeds per procedure the study was run with, 0..N-1. (default: the study's, as the paper says)"),
+    seeds: int | None = typer.Option(None, "--seeds", help="Seeds per procedure the study was run with, 0..N-1. (default: the study's, as the paper says)"),
     db: str = DB_OPTION,
     json_out: bool = typer.Option(False, "--json", help="Print each procedure's runs as JSON."),
 ) -> None:
