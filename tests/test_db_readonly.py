@@ -49,7 +49,7 @@ def _reads(db: Path, ids: dict[str, str], out: Path) -> list[tuple[tuple[str, ..
         (("runs", "list", "--db", d), 0, sal),
         (("runs", "show", sal, "--db", d), 0, "latents-0002.npz"),
         (("runs", "show", sal, "--db", d, "--json"), 0, str(db.resolve().parent / "runs" / sal)),
-        (("study", "status", "table1", "--db", d), 0, "5/5 runs completed"),
+        (("study", "status", "table1", "--db", d, "--seeds", "1"), 0, "5/5 runs completed"),
         (("study", "report", "table1", "--db", d, "--out", str(out / "study")), 0, ""),
         (("tsne", "--run", sal, "--db", d, "--out", str(out / "tsne"), "--perplexity", "2",
           "--max-iter", "250"), 0, "wrote"),

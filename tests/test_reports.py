@@ -474,7 +474,8 @@ def test_compare_gives_each_procedure_against_single_with_an_interval(cli, tmp_p
     assert (samples[0]["mean"], samples[0]["single_mean"]) == (1.0, 3.0)
     assert samples[0]["verdict"].startswith("no verdict possible")  # 3 against 3 again
     res = cli("report", "compare", "--db", db, "--threshold", "1.5")
-    assert res.code == 2 and res.err.strip().endswith("--threshold must be in (0, 1], not 1.5")
+    assert res.code == 2 and "Invalid value for '--threshold'" in res.err
+    assert "less than or equal to 1" in res.err and len(res.err.strip().splitlines()) == 1
     res = cli("report", "compare", "--db", db, "--arch", "sal")
     assert res.code == 2 and "no run of architecture 'single' among the selected runs" in res.err
     assert len(res.err.strip().splitlines()) == 1

@@ -309,7 +309,6 @@ class FrankaKitchenTask(gym.Env):
         _load()
         self.task = task
         self.reward_version = str(reward_version)
-        self._version = int(self.reward_version)
         self.definition = TASKS[task]
         self.max_episode_steps = int(max_episode_steps)
         self._kitchen = _KitchenEnv(tasks_to_complete=[], terminate_on_tasks_completed=False)
@@ -331,6 +330,11 @@ class FrankaKitchenTask(gym.Env):
                     "reward_version": self.reward_version},
             max_episode_steps=None,
         )
+
+    @property
+    def _version(self) -> int:
+        """The reward version as a number, for "from version N on" tests."""
+        return int(self.reward_version)
 
     # ---- construction -------------------------------------------------------------
     def _setup_ids(self, m) -> None:
