@@ -180,6 +180,13 @@ STUDIES: dict[str, Study] = {
                 _kitchen("light-switch", "2"),
                 _kitchen("slide-cabinet", "3"),
                 _kitchen("light-switch", "3"),
+                # The arm's start (version 5: reset noise on its joints) and its servos (6:
+                # gravity compensated as well), against the basin the version-4 learners
+                # parked in (README in docs/studies/kitchen).
+                _kitchen("slide-cabinet", "5"),
+                _kitchen("slide-cabinet", "6"),
+                _kitchen("light-switch", "5"),
+                _kitchen("light-switch", "6"),
                 # Exploration control: SAC's target entropy 0 instead of -9 (-1 per action
                 # dimension); the version-4 learners reached -9 by 25k steps, acting at the
                 # action bounds with their shoulder at its joint limit (README in

@@ -54,7 +54,7 @@ def make_env(
     d = check_task(domain, task)
     kw = {}
     if d.reward_versions:
-        kw["reward_version"] = d.check_reward_version(reward_version or d.reward_versions[-1])
+        kw["reward_version"] = d.check_reward_version(reward_version or d.reward_version)
     elif reward_version:
         d.check_reward_version(reward_version)
     return d.load().make_task_env(

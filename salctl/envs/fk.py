@@ -59,6 +59,14 @@ REWARD_VERSIONS: dict[str, str] = {
     "4": "push and sweep (slide cabinet, light switch): the grasp term averaged with "
          "Meta-World's reach-v3 term (the hand's distance to the object, margin from reset), "
          "since caging terms alone left a learner 44-47 cm from its object after 30k steps",
+    "5": "every task: the reward of version 4; each episode starts with the 7 arm joints "
+         "perturbed uniformly by up to ARM_RESET_NOISE rad (inside their ranges), since the "
+         "arm starts with its shoulder at its lower limit and learners parked it there, "
+         "35 cm from the slide cabinet's handle (docs/domains.md, \"Reward versions\")",
+    "6": "every task: version 5 with the arm's servos holding it against gravity, as the "
+         "real Franka's controller does; the kitchen's position servos have no gravity "
+         "compensation, so a zero action lets the arm sag and holding a pose takes a "
+         "state-dependent action",
 }
 """The kitchen's reward versions, oldest first; a run records the one it trained on
 (`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
@@ -68,6 +76,11 @@ CHANGED_IN: dict[str, tuple[str, ...]] = {
     "2": ("push",), "3": ("push", "sweep"), "4": ("push", "sweep"),
 }
 """Version -> the ported reward functions (`FKTask.reward`) it changed from the one before."""
+ARM_RESET_NOISE = 0.1
+"""From version 5: the largest perturbation (rad) of each arm joint at reset, drawn uniformly
+from the episode's seeded generator and clipped to the joint's range."""
+CONTROL_DT = 0.08
+"""The kitchen's control period (s): 40 substeps of 2 ms; an arm action of 1 is 2 rad/s."""
 KITCHEN_THRESHOLD = 0.3
 """The kitchen's own completion rule (gymnasium-robotics' ``BONUS_THRESH``): the task's joint
 within 0.3 of its goal value in joint space (the kettle: its 7-d free joint within 0.3 of the
@@ -323,6 +336,7 @@ class FrankaKitchenTask(gym.Env):
         self._last_action = np.zeros(9)
         self._setup_ids(m)
         self._setup_constants(m)
+        self._kp = np.array(m.actuator_gainprm[:7, 0])
         self.spec = gym.envs.registration.EnvSpec(
             id=f"salctl/FrankaKitchen-{task}-v0",
             entry_point="salctl.envs.fk:FrankaKitchenTask",
@@ -356,6 +370,7 @@ class FrankaKitchenTask(gym.Env):
                 self._coupled.append((qa2, int(m.jnt_dofadr[j2]), a0, a1, ref1, ref2))
         S, B = _mj.mjtObj.mjOBJ_SITE, _mj.mjtObj.mjOBJ_BODY
         self._ee = _mj.mj_name2id(m, S, "end_effector")
+        self._arm_joints = [_mj.mj_name2id(m, J, f"robot:panda0_joint{i}") for i in range(1, 8)]
         self._reach = _mj.mj_name2id(m, S, t.reach_site)
         self._lpad = _mj.mj_name2id(m, B, "panda0_leftfinger")
         self._rpad = _mj.mj_name2id(m, B, "panda0_rightfinger")
@@ -736,17 +751,43 @@ class FrankaKitchenTask(gym.Env):
         self._pending_seed = None
         super().reset(seed=seed)
         robot_obs, _ = self._robot.reset(seed=seed)
+        if self._version >= 5:
+            robot_obs = self._perturb_arm()
         obs = self._obs(robot_obs)
         self._steps = 0
         self._last_action = np.zeros(9)
         _, info = self.evaluate_state()
         return obs, info
 
+    def _perturb_arm(self) -> np.ndarray:
+        """Version 5: move each arm joint by up to `ARM_RESET_NOISE` rad (uniform, from this
+        episode's seeded generator, clipped to its range) and return the robot's observation of
+        that state; the kitchen's next control target is taken from this observation."""
+        m, d = self.model, self.data
+        noise = self.np_random.uniform(-ARM_RESET_NOISE, ARM_RESET_NOISE, 7)
+        lo, hi = m.jnt_range[self._arm_joints].T
+        d.qpos[:7] = np.clip(d.qpos[:7] + noise, lo, hi)
+        d.qvel[:7] = 0.0
+        _mj.mj_forward(m, d)
+        return self._robot._get_obs()
+
+    def _hold(self, action: np.ndarray) -> np.ndarray:
+        """Version 6: ``action`` plus the arm action that holds the current state against
+        gravity (and the velocity terms), ``qfrc_bias / kp`` of servo lead as a velocity: the
+        kitchen's position servos push ``kp x (target - position)`` with no gravity
+        compensation, so without it a zero action lets the arm sag (0.6 rad in 50 steps from
+        reset) and holding a pose takes a state-dependent action. The real Franka's
+        controller compensates gravity itself. The sum is clipped to the action bounds."""
+        out = action.copy()
+        out[:7] += self.data.qfrc_bias[:7] / self._kp / (2.0 * CONTROL_DT)
+        return np.clip(out, -1.0, 1.0)
+
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (9,):
             raise ValueError(f"action must have shape (9,), got {action.shape}")
-        robot_obs, _, _, _, _ = self._robot.step(action)
+        robot_obs, _, _, _, _ = self._robot.step(self._hold(action) if self._version >= 6
+                                                 else action)
         obs = self._obs(robot_obs)
         # mj_step leaves positions one substep behind qpos; bring them up to date so the
         # reward and success judge the state the observation reports.

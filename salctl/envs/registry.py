@@ -79,6 +79,9 @@ class Domain:
     ``reward_version``; every run records the version of each versioned domain
     (`salctl.config.RunConfig.reward_versions`), so a changed reward is a new procedure and the
     runs recorded before it keep theirs."""
+    reward_version: str = ""
+    """The version new runs train on (default: the last of `reward_versions`); later ones are
+    there for studies to name until they have been shown to learn."""
 
     def __post_init__(self) -> None:
         if not re.fullmatch(r"[a-z][a-z0-9_-]*", self.name or ""):
@@ -91,6 +94,11 @@ class Domain:
             raise SalctlError(f"domain {self.name!r}: sizes and episode length must be positive")
         if not 0 <= self.goal_dim <= self.obs_dim:
             raise SalctlError(f"domain {self.name!r}: goal_dim must lie in [0, obs_dim]")
+        if self.reward_versions and not self.reward_version:
+            object.__setattr__(self, "reward_version", self.reward_versions[-1])
+        if self.reward_version and self.reward_version not in self.reward_versions:
+            raise SalctlError(f"domain {self.name!r}: reward_version {self.reward_version!r} "
+                              f"is not among its reward_versions")
         for field, value in (("label", self.title), ("short", self.name.upper()),
                              ("table", f"table-{self.name}")):
             if not getattr(self, field):
@@ -227,7 +235,8 @@ DOMAINS: dict[str, Domain] = _Registry({
         goal_dim=3,
         module="salctl.envs.fk",
         step_cost=5.0,  # bench/envs.py: a kitchen step costs about five Meta-World ones
-        reward_versions=("1", "2", "3", "4"),  # salctl.envs.fk.REWARD_VERSIONS
+        reward_versions=("1", "2", "3", "4", "5", "6"),  # salctl.envs.fk.REWARD_VERSIONS
+        reward_version="4",  # salctl.envs.fk.REWARD_VERSION
         diagnostics=("kitchen_completed",),  # salctl.envs.fk.KITCHEN_THRESHOLD
         label="Franka Kitchen",
         short="FK",
@@ -289,7 +298,7 @@ def all_task_keys() -> tuple[str, ...]:
 
 def current_reward_versions() -> dict[str, str]:
     """Domain -> the reward version a new run trains on, for every versioned domain."""
-    return {d.name: d.reward_versions[-1] for d in DOMAINS.values() if d.reward_versions}
+    return {d.name: d.reward_version for d in DOMAINS.values() if d.reward_versions}
 
 
 def first_reward_versions() -> dict[str, str]:

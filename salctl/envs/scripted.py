@@ -50,8 +50,10 @@ class ScriptedPolicy(Protocol):
         ...
 
 
-def scripted_policy(domain: str, task: str) -> ScriptedPolicy:
-    """The scripted solver of ``domain``/``task``.
+def scripted_policy(domain: str, task: str,
+                    reward_version: str | None = None) -> ScriptedPolicy:
+    """The scripted solver of ``domain``/``task`` (for a versioned domain, the solver of its
+    ``reward_version``, None: the current one).
 
     ``mw``: Meta-World's own scripted policy for the task. ``fk``: `KitchenSolver`. Any other
     domain (a plugin): the ``scripted_policy(task)`` function of its module
@@ -69,6 +71,8 @@ def scripted_policy(domain: str, task: str) -> ScriptedPolicy:
             f"no scripted solvers for domain {domain!r} (its module {DOMAINS[domain].module} "
             f"has no scripted_policy(task)); domains with solvers: {', '.join(having)}"
         )
+    if domain == "fk":
+        return factory(task, reward_version)
     return factory(task)
 
 
@@ -261,13 +265,16 @@ class KitchenSolver:
     lead = 0.15
     """How far along the path (fraction of it) the held hand is led ahead of the object."""
 
-    def __init__(self, task: str):
-        from salctl.envs.fk import TASKS
+    def __init__(self, task: str, reward_version: str | None = None):
+        from salctl.envs.fk import REWARD_VERSION, TASKS, check_reward_version
 
         if task not in TASKS:
             raise SalctlError(
                 f"unknown Franka Kitchen task {task!r}; valid tasks: {', '.join(TASKS)}"
             )
+        # From version 6 the kitchen holds the arm against gravity itself (`FrankaKitchenTask.
+        # _hold`); before it the solver's actions carry that hold.
+        self._holds_arm = int(check_reward_version(reward_version or REWARD_VERSION)) < 6
         self._setup(task)
         self._plan_path()
 
@@ -409,6 +416,8 @@ class KitchenSolver:
     def _to_action(self, dq: np.ndarray) -> np.ndarray:
         """Joint displacement -> arm action, holding the arm against gravity (the servo
         pushes kp x (target - position) and has no gravity compensation)."""
+        if not self._holds_arm:
+            return dq / (_VEL_SCALE * _CONTROL_DT)
         self._mj.mj_rne(self.model, self.data, 0, self._bias)
         return (dq + self._bias[:_N_ARM] / self._kp) / (_VEL_SCALE * _CONTROL_DT)
 
