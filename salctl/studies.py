@@ -187,6 +187,10 @@ STUDIES: dict[str, Study] = {
                 _kitchen("slide-cabinet", "6"),
                 _kitchen("light-switch", "5"),
                 _kitchen("light-switch", "6"),
+                # The action as a target pose (version 7): a velocity into a joint limit does
+                # nothing, which left versions 4-6 parked at four limits.
+                _kitchen("slide-cabinet", "7"),
+                _kitchen("light-switch", "7"),
                 # Exploration control: SAC's target entropy 0 instead of -9 (-1 per action
                 # dimension); the version-4 learners reached -9 by 25k steps, acting at the
                 # action bounds with their shoulder at its joint limit (README in

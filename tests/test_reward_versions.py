@@ -94,5 +94,83 @@ def test_the_registry_and_the_kitchen_module_name_the_same_versions():
     from salctl.envs.registry import DOMAINS
 
     assert DOMAINS["fk"].reward_versions == tuple(fk.REWARD_VERSIONS)
-    assert DOMAINS["fk"].reward_versions[-1] == fk.REWARD_VERSION
+    assert DOMAINS["fk"].reward_version == fk.REWARD_VERSION
     assert set(fk.CHANGED_IN) <= set(fk.REWARD_VERSIONS)
+
+
+def test_a_domain_trains_on_its_named_version_or_else_its_last():
+    from salctl.envs.registry import Domain
+
+    kw = dict(name="zz", title="Z", tasks=("a",), obs_dim=2, action_dim=1, goal_dim=0,
+              module="zz")
+    assert Domain(**kw, reward_versions=("1", "2")).reward_version == "2"
+    assert Domain(**kw, reward_versions=("1", "2"), reward_version="1").reward_version == "1"
+    with pytest.raises(SalctlError, match="reward_version '3' is not among"):
+        Domain(**kw, reward_versions=("1", "2"), reward_version="3")
+
+
+def _arm_after_reset(version: str, seed: int):
+    from salctl.envs.fk import make_task_env
+
+    env = make_task_env("slide-cabinet", 0, 500, reward_version=version)
+    try:
+        obs, info = env.reset(seed=seed)
+        return env.unwrapped.data.qpos[:7].copy(), obs, info
+    finally:
+        env.close()
+
+
+def test_version_5_starts_the_arm_perturbed_within_its_ranges_and_seeded():
+    from salctl.envs import fk
+
+    q4, _, _ = _arm_after_reset("4", 0)
+    assert (q4 == _arm_after_reset("4", 1)[0]).all()  # version 4: always the kitchen's pose
+    q5a, obs, info = _arm_after_reset("5", 0)
+    q5b, _, _ = _arm_after_reset("5", 1)
+    assert (q5a == _arm_after_reset("5", 0)[0]).all()  # the same seed, the same start
+    assert not (q5a == q5b).all()
+    env = fk.make_task_env("slide-cabinet", 0, 500, reward_version="5")
+    lo, hi = env.unwrapped.model.jnt_range[env.unwrapped._arm_joints].T
+    env.close()
+    for q in (q5a, q5b):
+        assert (abs(q - q4) <= fk.ARM_RESET_NOISE + 1e-9).all()
+        assert (q >= lo - 1e-9).all() and (q <= hi + 1e-9).all()
+    # The observation reports the perturbed state (up to the kitchen's observation noise).
+    assert abs(obs[:7] - q5a).max() < 0.01
+    assert info["success"] == 0.0
+
+
+def _drift(version: str, steps: int = 50) -> float:
+    import numpy as np
+
+    from salctl.envs.fk import make_task_env
+
+    env = make_task_env("slide-cabinet", 0, 500, reward_version=version)
+    try:
+        env.reset(seed=0)
+        q0 = env.unwrapped.data.qpos[:7].copy()
+        for _ in range(steps):
+            env.step(np.zeros(9, np.float32))
+        return float(abs(env.unwrapped.data.qpos[:7] - q0).max())
+    finally:
+        env.close()
+
+
+def test_version_6_holds_the_arm_where_a_zero_action_leaves_it():
+    """The kitchen's servos have no gravity compensation: under a zero action the arm sags
+    (0.6 rad in 50 steps from reset); version 6 holds it."""
+    assert _drift("5") > 0.3
+    assert _drift("6") < 0.02
+
+
+def test_the_solver_solves_the_slide_cabinet_on_every_version():
+    from salctl.envs.fk import make_task_env
+    from salctl.envs.scripted import run_episode, scripted_policy
+
+    for version in REWARD_VERSIONS:
+        env = make_task_env("slide-cabinet", 0, 500, reward_version=version)
+        policy = scripted_policy("fk", "slide-cabinet", version)
+        try:
+            assert run_episode(env, policy.get_action, 1).first_success is not None, version
+        finally:
+            env.close()

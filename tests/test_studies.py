@@ -314,3 +314,13 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     assert res.code == 2 and "at scales mini, cpu; pass --scale" in res.err
     res = cli("study", "report", "table1", "--db", db, "--scale", "mini", "--out", str(tmp_path / "r2"))
     assert res.code == 0 and "Drawer Close" in res.out
+
+
+def test_the_study_help_names_every_study():
+    """The help is written out (the CLI does not import the study table to show it), so it must
+    follow the table."""
+    from salctl.cli.study import NAME_ARG, app
+    from salctl.studies import STUDIES
+
+    for name in STUDIES:
+        assert name in NAME_ARG.help and name in app.info.help, name

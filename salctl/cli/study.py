@@ -26,13 +26,13 @@ from salctl.cli._options import (
 from salctl.cli._out import console, print_json
 
 app = typer.Typer(
-    help="The paper's studies (fig2, fig3, fig6, table1, fig7) as named grids of runs, at scale "
-    "mini, cpu or paper.", no_args_is_help=True,
+    help="The paper's studies (fig2, fig3, fig6, table1, fig7) and ours (kitchen) as named grids "
+    "of runs, at scale mini, cpu or paper.", no_args_is_help=True,
 )
 
 SCALE_OPTION = typer.Option("cpu", "--scale", help="mini (seconds, tests), cpu (a 2-core machine) or paper (the paper preset, all twenty tasks).")
 SEEDS_OPTION = typer.Option(None, "--seeds", help="Seeds per procedure, 0..N-1. (default: the study's, as the paper says)")
-NAME_ARG = typer.Argument(..., help="Study name: fig2, fig3, fig6, table1 or fig7 (salctl study list).")
+NAME_ARG = typer.Argument(..., help="Study name: fig2, fig3, fig6, table1, fig7 or kitchen (salctl study list).")
 
 
 def _resolve(name: str, scale: str, seeds: int | None):

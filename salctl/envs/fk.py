@@ -8,7 +8,8 @@ computed on the kitchen's MuJoCo sites and joints, and its own success rule (`TA
 Observation: Box(-inf, inf, (62,), float64) = the kitchen's 59-d array (9 robot qpos, 9 robot
 qvel, 21 object qpos, 20 object qvel, with the kitchen's observation noise), then the 3-d goal
 position of the task's judged point. No task ID. Every observation is a fresh array.
-Action: Box(-1, 1, (9,), float32), joint velocities of the 7 arm joints and the 2 fingers.
+Action: Box(-1, 1, (9,), float32), joint velocities of the 7 arm joints and the 2 fingers (from
+reward version 7: their target positions, each joint's range mapped to [-1, 1]).
 ``info["success"]`` (0.0 or 1.0) on every step and at reset, with ``kitchen_completed`` (the
 kitchen's own, laxer rule, `KITCHEN_THRESHOLD`: a diagnostic), ``progress`` (the task joint's
 fraction of the way from its initial to its goal value), ``obj_to_target`` (judged point to its
@@ -67,6 +68,11 @@ REWARD_VERSIONS: dict[str, str] = {
          "real Franka's controller does; the kitchen's position servos have no gravity "
          "compensation, so a zero action lets the arm sag and holding a pose takes a "
          "state-dependent action",
+    "7": "every task: version 6 with the action a target pose instead of a velocity: each "
+         "joint's range (fingers included) mapped to [-1, 1], the arm moving toward the "
+         "target at up to the kitchen's speed; a velocity pushed into a joint limit does "
+         "nothing, so a learner's critic is flat there and versions 4-6 parked the arm at "
+         "four limits, 35-39 cm from the slide cabinet's handle",
 }
 """The kitchen's reward versions, oldest first; a run records the one it trained on
 (`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
@@ -337,6 +343,9 @@ class FrankaKitchenTask(gym.Env):
         self._setup_ids(m)
         self._setup_constants(m)
         self._kp = np.array(m.actuator_gainprm[:7, 0])
+        robot_jnts = [*self._arm_joints, self._ljnt, self._rjnt]
+        lo, hi = m.jnt_range[robot_jnts].T
+        self._pose_mid, self._pose_half = (lo + hi) / 2.0, (hi - lo) / 2.0
         self.spec = gym.envs.registration.EnvSpec(
             id=f"salctl/FrankaKitchen-{task}-v0",
             entry_point="salctl.envs.fk:FrankaKitchenTask",
@@ -375,8 +384,8 @@ class FrankaKitchenTask(gym.Env):
         self._lpad = _mj.mj_name2id(m, B, "panda0_leftfinger")
         self._rpad = _mj.mj_name2id(m, B, "panda0_rightfinger")
         self._ljnt = _mj.mj_name2id(m, J, "robot:panda0_finger_joint1")
-        self._fq = (int(m.jnt_qposadr[self._ljnt]),
-                    int(m.jnt_qposadr[_mj.mj_name2id(m, J, "robot:panda0_finger_joint2")]))
+        self._rjnt = _mj.mj_name2id(m, J, "robot:panda0_finger_joint2")
+        self._fq = (int(m.jnt_qposadr[self._ljnt]), int(m.jnt_qposadr[self._rjnt]))
         if t.point_site is not None:
             self._psite, self._pbody = _mj.mj_name2id(m, S, t.point_site), -1
         else:
@@ -771,6 +780,15 @@ class FrankaKitchenTask(gym.Env):
         _mj.mj_forward(m, d)
         return self._robot._get_obs()
 
+    def _toward(self, action: np.ndarray) -> np.ndarray:
+        """Version 7: the target pose ``action`` (each joint's range mapped to [-1, 1]) as the
+        kitchen's velocity action that moves toward it at up to full speed (2 rad/s, or m/s for
+        the fingers): ``clip((target - observed) / (2 x 0.08), -1, 1)``, from the same observed
+        position the kitchen adds that velocity to."""
+        target = self._pose_mid + np.clip(action, -1.0, 1.0) * self._pose_half
+        observed = np.asarray(self._robot._last_robot_qpos[:9], dtype=np.float64)
+        return np.clip((target - observed) / (2.0 * CONTROL_DT), -1.0, 1.0)
+
     def _hold(self, action: np.ndarray) -> np.ndarray:
         """Version 6: ``action`` plus the arm action that holds the current state against
         gravity (and the velocity terms), ``qfrc_bias / kp`` of servo lead as a velocity: the
@@ -786,8 +804,9 @@ class FrankaKitchenTask(gym.Env):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (9,):
             raise ValueError(f"action must have shape (9,), got {action.shape}")
-        robot_obs, _, _, _, _ = self._robot.step(self._hold(action) if self._version >= 6
-                                                 else action)
+        move = self._toward(action) if self._version >= 7 else action
+        robot_obs, _, _, _, _ = self._robot.step(self._hold(move) if self._version >= 6
+                                                 else move)
         obs = self._obs(robot_obs)
         # mj_step leaves positions one substep behind qpos; bring them up to date so the
         # reward and success judge the state the observation reports.

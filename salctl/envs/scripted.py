@@ -274,7 +274,10 @@ class KitchenSolver:
             )
         # From version 6 the kitchen holds the arm against gravity itself (`FrankaKitchenTask.
         # _hold`); before it the solver's actions carry that hold.
-        self._holds_arm = int(check_reward_version(reward_version or REWARD_VERSION)) < 6
+        version = int(check_reward_version(reward_version or REWARD_VERSION))
+        self._holds_arm = version < 6
+        # From version 7 an arm action is a target pose, each joint's range mapped to [-1, 1].
+        self._targets = version >= 7
         self._setup(task)
         self._plan_path()
 
@@ -416,6 +419,10 @@ class KitchenSolver:
     def _to_action(self, dq: np.ndarray) -> np.ndarray:
         """Joint displacement -> arm action, holding the arm against gravity (the servo
         pushes kp x (target - position) and has no gravity compensation)."""
+        if self._targets:
+            rng = np.array(self.model.jnt_range[:_N_ARM])
+            mid, half = rng.mean(axis=1), (rng[:, 1] - rng[:, 0]) / 2.0
+            return (self.data.qpos[:_N_ARM] + dq - mid) / half
         if not self._holds_arm:
             return dq / (_VEL_SCALE * _CONTROL_DT)
         self._mj.mj_rne(self.model, self.data, 0, self._bias)
