@@ -180,24 +180,22 @@ STUDIES: dict[str, Study] = {
                 _kitchen("light-switch", "2"),
                 _kitchen("slide-cabinet", "3"),
                 _kitchen("light-switch", "3"),
+                _kitchen("slide-cabinet", "4"),
+                _kitchen("light-switch", "4"),
                 # The arm's start (version 5: reset noise on its joints) and its servos (6:
-                # gravity compensated as well), against the basin the version-4 learners
-                # parked in (README in docs/studies/kitchen).
+                # held against gravity as well), against the basin the version-4 learners
+                # parked in; version 7, the current one, makes the action a target pose
+                # (README in docs/studies/kitchen).
                 _kitchen("slide-cabinet", "5"),
                 _kitchen("slide-cabinet", "6"),
-                _kitchen("light-switch", "5"),
-                _kitchen("light-switch", "6"),
-                # The action as a target pose (version 7): a velocity into a joint limit does
-                # nothing, which left versions 4-6 parked at four limits.
-                _kitchen("slide-cabinet", "7"),
-                _kitchen("light-switch", "7"),
-                # Exploration control: SAC's target entropy 0 instead of -9 (-1 per action
+                # Exploration control (on version 4): SAC's target entropy 0 instead of -9 (-1 per action
                 # dimension); the version-4 learners reached -9 by 25k steps, acting at the
                 # action bounds with their shoulder at its joint limit (README in
                 # docs/studies/kitchen).
                 Procedure("slide-cabinet-entropy-0", "Single domain, target entropy 0", "single",
                           "unique", domains=("fk",), tasks=("fk/slide-cabinet",),
-                          config={"sac": {"target_entropy_scale": 0.0}}),
+                          config={"sac": {"target_entropy_scale": 0.0},
+                                  "reward_versions": {"fk": "4"}}),
             ),
             3, "ours: one seed of each task first, then 3 seeds of those that learn", "learning",
             scale_config={"cpu": {

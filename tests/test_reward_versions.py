@@ -174,3 +174,40 @@ def test_the_solver_solves_the_slide_cabinet_on_every_version():
             assert run_episode(env, policy.get_action, 1).first_success is not None, version
         finally:
             env.close()
+
+
+def test_version_7_takes_a_target_pose_and_holds_the_arm_there():
+    """From version 7 an action is a pose: each joint's range mapped to [-1, 1]; a constant
+    action brings the arm to it and keeps it there (before, a constant velocity ran every joint
+    into a limit)."""
+    import numpy as np
+
+    from salctl.envs.fk import make_task_env
+
+    env = make_task_env("slide-cabinet", 0, 500, reward_version="7")
+    try:
+        u = env.unwrapped
+        lo, hi = u.model.jnt_range[u._arm_joints].T
+        for value in (0.3, -0.5):
+            env.reset(seed=0)
+            for _ in range(60):
+                env.step(np.full(9, value, np.float32))
+            want = (lo + hi) / 2 + value * (hi - lo) / 2
+            assert abs(u.data.qpos[:7] - want).max() < 0.01, value
+            q = u.data.qpos[:7].copy()
+            for _ in range(20):
+                env.step(np.full(9, value, np.float32))
+            assert abs(u.data.qpos[:7] - q).max() < 0.005
+    finally:
+        env.close()
+    v4 = make_task_env("slide-cabinet", 0, 500, reward_version="4")
+    try:
+        v4.reset(seed=0)
+        for _ in range(60):
+            v4.step(np.full(9, 0.3, np.float32))
+        # a velocity of 0.3 for 60 steps runs joints into their limits
+        u = v4.unwrapped
+        lo, hi = u.model.jnt_range[u._arm_joints].T
+        assert (np.isclose(u.data.qpos[:7], hi, atol=0.02)).sum() >= 2
+    finally:
+        v4.close()

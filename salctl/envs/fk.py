@@ -76,7 +76,7 @@ REWARD_VERSIONS: dict[str, str] = {
 }
 """The kitchen's reward versions, oldest first; a run records the one it trained on
 (`salctl.config.RunConfig.reward_versions`). Runs stored before versions existed trained on "1"."""
-REWARD_VERSION = "4"
+REWARD_VERSION = "7"
 """The version a new run trains on."""
 CHANGED_IN: dict[str, tuple[str, ...]] = {
     "2": ("push",), "3": ("push", "sweep"), "4": ("push", "sweep"),
