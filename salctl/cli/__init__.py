@@ -13,7 +13,7 @@ import typer
 from salctl.cli import alignment, envs, render, report, runs, study, sweep, train, tsne
 from salctl.errors import SalctlError
 
-app = typer.Typer(
+app = typer.Typer(rich_markup_mode="markdown",
     name="salctl",
     help="Train one SAC agent across Meta-World MT10 and Franka Kitchen with a Shared, "
     "domain-Agnostic, Latent (SAL) policy, and rebuild the paper's tables and figures.",

@@ -9,7 +9,7 @@ import typer
 from salctl.cli._options import DB_OPTION, json_option, seed_option
 from salctl.cli._out import console, print_json
 
-app = typer.Typer(help="Task-ID alignments (paper sections 4.3-4.4).", no_args_is_help=True)
+app = typer.Typer(rich_markup_mode="markdown", help="Task-ID alignments (paper sections 4.3-4.4).", no_args_is_help=True)
 
 
 @app.command("show")

@@ -9,7 +9,7 @@ import typer
 from salctl.cli._options import DB_OPTION, json_option
 from salctl.cli._out import print_json
 
-app = typer.Typer(help="Tables 1, 4 and 5 and success curves from the results database.", no_args_is_help=True)
+app = typer.Typer(rich_markup_mode="markdown", help="Tables 1, 4 and 5 and success curves from the results database.", no_args_is_help=True)
 
 RUNS_OPTION = typer.Option(None, "--runs", help="Only these run ids (comma-separated).")
 ARCH_OPTION = typer.Option(None, "--arch", help="Only runs of these architectures (comma-separated).")

@@ -8,7 +8,7 @@ from salctl.cli._options import DB_OPTION, DEVICE_OPTION, STALE_OPTION
 from salctl.cli._out import console, print_json
 from salctl.status import RunStatus
 
-app = typer.Typer(help="List and inspect runs in the results database.", no_args_is_help=True)
+app = typer.Typer(rich_markup_mode="markdown", help="List and inspect runs in the results database.", no_args_is_help=True)
 
 
 def _fmt(x: float | None) -> str:

@@ -25,7 +25,7 @@ from salctl.cli._options import (
 )
 from salctl.cli._out import console, print_json
 
-app = typer.Typer(
+app = typer.Typer(rich_markup_mode="markdown",
     help="The paper's studies (fig2, fig3, fig6, table1, fig7) and ours (kitchen) as named grids "
     "of runs, at scale mini, cpu or paper.", no_args_is_help=True,
 )
