@@ -107,7 +107,7 @@ def _kitchen(task: str, reward: str | None = None) -> Procedure:
     if reward is None:
         return Procedure(task, "Single domain", "single", "unique", domains=("fk",),
                          paper_column="single", tasks=(f"fk/{task}",))
-    return Procedure(f"{task}-v{reward}", f"Single domain, reward {reward}", "single", "unique",
+    return Procedure(f"{task}-v{reward}", f"Single domain, kitchen v{reward}", "single", "unique",
                      domains=("fk",), tasks=(f"fk/{task}",),
                      config={"reward_versions": {"fk": reward}})
 
