@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from salctl import threads
 from salctl.buffers import ReplayBuffer
 from salctl.checkpoints import (
     CHUNK_DIR,
@@ -154,6 +155,11 @@ class Trainer:
         """The ``decoupled`` collector's worker count once the run has started: its records
         depend on it (each worker acts for its tasks in one batched forward pass), so it is
         checkpointed and a resume uses it, whatever this machine's cores (``workers: 0``)."""
+        self.torch_threads: int | None = None
+        """The learner's torch threads once the run has started (`salctl.threads`: one beside
+        simulator workers, else the free cores, at most what the process has): its records
+        depend on it in their last digits, so it is checkpointed and a resume uses it."""
+        self._threads_before: int | None = None
         self.epoch_timings: list[dict[str, float]] = []
         """Seconds each epoch of this process spent in each of `PHASES` (measurements only:
         not checkpointed)."""
@@ -164,6 +170,13 @@ class Trainer:
         if self._envs or self._collector is not None:
             return
         t = self.cfg.train
+        # Simulator workers beside the learner (collectors, evaluators) leave it one thread;
+        # alone, it takes the free cores (`salctl.threads`).
+        self._threads_before = torch.get_num_threads()
+        if self.torch_threads is None:
+            self.torch_threads = threads.pick(threads.simulator_pools(t),
+                                              ceiling=self._threads_before)
+        torch.set_num_threads(self.torch_threads)
         if t.collector in ("parallel", "decoupled"):
             cores = os.cpu_count() or 1
             if t.collector == "parallel":
@@ -185,11 +198,6 @@ class Trainer:
                     self.collector_workers or t.workers or cores,
                 )
                 self.collector_workers = self._collector.workers
-            # The workers take the cores: a learner with as many threads again would only
-            # make both wait (on 2 cores, 2 threads beside 2 workers quadruple a CPU update).
-            threads = max(1, cores - self._collector.workers)
-            self._threads_before = torch.get_num_threads()
-            torch.set_num_threads(min(self._threads_before, threads))
         for s in self.specs:
             tasks = list(s.tasks)
             if self._collector is None:
@@ -216,7 +224,9 @@ class Trainer:
         if self._collector is not None:
             self._collector.close()
             self._collector = None
+        if self._threads_before is not None:
             torch.set_num_threads(self._threads_before)
+            self._threads_before = None
         for env in [*self._envs.values(), *self._eval_envs.values()]:
             env.close()
         self._envs.clear()
@@ -253,6 +263,7 @@ class Trainer:
             "pending": self._pending,
             "affinity": self._affinity,
             "collector_workers": self.collector_workers,
+            "torch_threads": self.torch_threads,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -279,6 +290,7 @@ class Trainer:
         self.env_steps = int(state["env_steps"])
         self._pending = state.get("pending")
         self.collector_workers = state.get("collector_workers")
+        self.torch_threads = state.get("torch_threads")  # None before checkpoints kept it
         if "affinity" in state:
             self._affinity.update({k: np.asarray(v).copy() for k, v in state["affinity"].items()})
 

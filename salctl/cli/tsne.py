@@ -19,7 +19,9 @@ def tsne(
     max_iter: int = typer.Option(1000, "--max-iter", min=250, help="t-SNE iterations."),
     json_out: bool = typer.Option(False, "--json", help="Print the written paths as a JSON list."),
 ) -> None:
-    """t-SNE of the translation-layer and shared-trunk outputs after the first and the last epoch."""
+    """t-SNE of the translation-layer and shared-trunk outputs after the first and the last epoch.
+
+    The embeddings take the free cores (the cores less those the 1-minute load average says are busy), recorded in tsne-RUN_ID.json."""
     from salctl.db import ResultsDB
     from salctl.reports.tsne import TsneParams, draw
     from salctl.runids import resolve_run_id

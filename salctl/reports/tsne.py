@@ -46,18 +46,24 @@ def latent_snapshots(db, run_id: str) -> list[tuple[int, Path]]:
     return arts
 
 
-def embed(x: np.ndarray, params: TsneParams) -> np.ndarray:
-    """``[n, d]`` -> ``[n, 2]`` with scikit-learn's t-SNE; perplexity must be below ``n``."""
+def embed(x: np.ndarray, params: TsneParams, threads: int | None = None) -> np.ndarray:
+    """``[n, d]`` -> ``[n, 2]`` with scikit-learn's t-SNE; perplexity must be below ``n``.
+    Its OpenMP and BLAS pools take ``threads`` (default: `salctl.threads.pick`, the free
+    cores)."""
     from sklearn.manifold import TSNE
+
+    from salctl.threads import limited, pick
 
     if params.perplexity >= len(x):
         raise SalctlError(
             f"perplexity {params.perplexity:g} needs more than {len(x)} points; pass a smaller --perplexity"
         )
-    return TSNE(
-        n_components=2, perplexity=params.perplexity, max_iter=params.max_iter,
-        init=params.init, random_state=params.seed,
-    ).fit_transform(np.asarray(x, np.float64))
+    n = pick() if threads is None else threads
+    with limited(n):
+        return TSNE(
+            n_components=2, perplexity=params.perplexity, max_iter=params.max_iter,
+            init=params.init, random_state=params.seed, n_jobs=n,
+        ).fit_transform(np.asarray(x, np.float64))
 
 
 def id_colours(ids: list[int]) -> dict[int, tuple]:
@@ -81,9 +87,10 @@ def _states(counts: dict[str, set[int]]) -> str:
         f"{t} {'/'.join(str(n) for n in sorted(v))}" for t, v in counts.items())
 
 
-def figure(run: dict, data: dict[int, Any], params: TsneParams):
+def figure(run: dict, data: dict[int, Any], params: TsneParams, threads: int | None = None):
     """The 2 x 2 figure of the run ``run`` (`ResultsDB.get_run`) from ``data``: epoch -> its
-    latents (``translation``, ``trunk``, ``task``, ``domain``), the first and the last epoch."""
+    latents (``translation``, ``trunk``, ``task``, ``domain``), the first and the last epoch;
+    each embedding with ``threads`` (`embed`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -108,7 +115,7 @@ def figure(run: dict, data: dict[int, Any], params: TsneParams):
     domains: dict[str, str] = {}
     for ax, (kind, epoch, title) in zip(axes.flat, panels, strict=True):
         z = data[epoch]
-        xy = embed(z[kind], params)
+        xy = embed(z[kind], params, threads)
         labels, doms = np.asarray(z["task"]).astype(str), np.asarray(z["domain"]).astype(str)
         for t in tasks:
             m = labels == t
@@ -150,14 +157,18 @@ def figure(run: dict, data: dict[int, Any], params: TsneParams):
 
 
 def draw(db, run_id: str, out_dir: Path, params: TsneParams) -> list[Path]:
-    """Write ``tsne-RUN_ID.png``, ``.pdf`` and ``.json`` (the parameters) into ``out_dir``."""
+    """Write ``tsne-RUN_ID.png``, ``.pdf`` and ``.json`` (the parameters, and the threads the
+    embeddings took: `salctl.threads`) into ``out_dir``."""
     import matplotlib.pyplot as plt
+
+    from salctl.threads import pick
 
     run = db.get_run(run_id)
     snaps = latent_snapshots(db, run_id)
     (first_epoch, first), (last_epoch, last) = snaps[0], snaps[-1]
+    threads = pick()
     fig = figure({**run, "run_id": run_id}, {first_epoch: np.load(first), last_epoch: np.load(last)},
-                 params)
+                 params, threads)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = [out_dir / f"tsne-{run_id}.png", out_dir / f"tsne-{run_id}.pdf"]
@@ -167,7 +178,7 @@ def draw(db, run_id: str, out_dir: Path, params: TsneParams) -> list[Path]:
     meta = out_dir / f"tsne-{run_id}.json"
     meta.write_text(json.dumps({
         "run_id": run_id, "epochs": [first_epoch, last_epoch], "tsne": asdict(params),
-        "latents": [str(first), str(last)],
+        "latents": [str(first), str(last)], "threads": threads,
     }, indent=2))
     return [*paths, meta]
 
