@@ -16,6 +16,11 @@ cores where the processes outnumber them. With the
 ``parallel`` evaluator the evaluation is shared by its workers (at most one per core), and
 overlapped with the next epoch only the part longer than an epoch's training, and the last
 evaluation, count.
+
+The calibration is cached (`salctl.calibration`): a dry run or a study plan reuses the times
+measured for the same machine, versions, device, threads, domains and learner, and says when
+and at what load they were measured; ``recalibrate`` measures again, and ``calibrate=False``
+gives the sizes alone, measuring nothing.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import numpy as np
 
 from salctl.plan import RunPlan, machine_memory
 
-__all__ = ["estimate"]
+__all__ = ["estimate", "learner_state_bytes", "measure", "random_batches"]
 
 
 def _timed(fn, budget_s: float, least: int = 3) -> float:
@@ -39,42 +44,15 @@ def _timed(fn, budget_s: float, least: int = 3) -> float:
     return (time.perf_counter() - start) / n
 
 
-def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
-    """The dry run's figures for ``plan`` (see the module docstring); ``budget_s`` is the
-    calibration time spent on each of env steps and gradient steps."""
-    import torch
-
+def random_batches(plan: RunPlan, rng: np.random.Generator) -> dict:
+    """Random batches of every domain with rows, of the run's batch size (its shares half way
+    through a ratio's schedule, whatever they are)."""
     from salctl.buffers import Batch
-    from salctl.envs.vector import TaskVectorEnv
-    from salctl.sac import MultiTaskSAC
-
-    cfg, t = plan.config, plan.config.train
-    device = plan.torch_device()
-    learner = MultiTaskSAC(plan.domains, plan.num_ids, cfg.arch, cfg.net, cfg.sac, device,
-                           cfg.seed)
-    actor = sum(p.numel() for p in learner.actor.parameters())
-    critics = sum(p.numel() for p in learner.critics.parameters())
-
-    rng = np.random.default_rng(0)
-    step_s = act_s = episode_s = 0.0
-    for d in plan.domains:
-        env = TaskVectorEnv(d.name, d.tasks, cfg.seed, d.max_episode_steps, t.vector,
-                            d.reward_version)
-        obs = env.reset(seed=cfg.seed)
-        idx = np.arange(d.n_tasks)
-        actions = rng.uniform(-1, 1, (d.n_tasks, d.action_dim)).astype(np.float32)
-        one_step = _timed(lambda e=env, a=actions: e.step(a), budget_s / len(plan.domains))
-        one_act = _timed(lambda n=d.name, o=obs, i=idx: learner.act(n, o, i, False),
-                         budget_s / (4 * len(plan.domains)))
-        env.close()
-        step_s, act_s = step_s + one_step, act_s + one_act
-        # An evaluation episode of every task of the domain: its own episode length.
-        episode_s += d.max_episode_steps * (one_step + one_act)
-
     from salctl.ratio import batch_counts
 
+    cfg = plan.config
     counts = batch_counts(cfg.sac.batch_size, cfg.ratio, {d.name: d.n_tasks for d in plan.domains},
-                          progress=0.5)  # a batch's size, whatever its shares
+                          progress=0.5)
 
     def fake(d, k: np.ndarray) -> Batch:
         n = int(k.sum())
@@ -87,28 +65,143 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
             task_idx=np.repeat(np.arange(d.n_tasks), k),
         )
 
-    batches = {d.name: fake(d, counts[d.name]) for d in plan.domains if counts[d.name].sum()}
+    return {d.name: fake(d, counts[d.name]) for d in plan.domains if counts[d.name].sum()}
+
+
+def measure(plan: RunPlan, learner, budget_s: float) -> dict:
+    """Seconds on this machine, now: per domain, a vector step of its tasks with random
+    actions (``vector_step_s``) and acting on them (``act_s``); and a gradient step of
+    ``learner`` at the run's batch on random data (``update_s``). ``budget_s`` is spent on
+    each of the env steps and the gradient steps."""
+    import torch
+
+    from salctl.envs.vector import TaskVectorEnv
+
+    cfg, t = plan.config, plan.config.train
+    device = plan.torch_device()
+    rng = np.random.default_rng(0)
+    domains = {}
+    for d in plan.domains:
+        env = TaskVectorEnv(d.name, d.tasks, cfg.seed, d.max_episode_steps, t.vector,
+                            d.reward_version)
+        try:
+            obs = env.reset(seed=cfg.seed)
+            idx = np.arange(d.n_tasks)
+            actions = rng.uniform(-1, 1, (d.n_tasks, d.action_dim)).astype(np.float32)
+            step = _timed(lambda e=env, a=actions: e.step(a), budget_s / len(plan.domains))
+            act = _timed(lambda n=d.name, o=obs, i=idx: learner.act(n, o, i, False),
+                         budget_s / (4 * len(plan.domains)))
+        finally:
+            env.close()
+        domains[d.name] = {"vector_step_s": step, "act_s": act}
+    batches = random_batches(plan, rng)
 
     def update() -> None:
         learner.update(batches)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
 
-    update_s = _timed(update, budget_s)
+    return {"domains": domains, "update_s": _timed(update, budget_s)}
+
+
+def learner_state_bytes(learner) -> int:
+    """Bytes of the learner's checkpointed state once it has stepped: the actor, the critics
+    and their targets, and the Adam moments of every parameter its optimizers hold (two
+    tensors of the parameter's size, and a step counter) -- computed, so it needs no step."""
+    import torch
+
     state = learner.state_dict()
-    state_bytes = sum(
-        v.numel() * v.element_size()
-        for part in ("actor", "critics", "critic_targets") for v in state[part].values()
-    )
-    state_bytes += sum(
-        v.numel() * v.element_size()
-        for opt in (*learner.actor_opts.values(), learner.critic_opt, learner.alpha_opt)
-        for s in opt.state.values() for v in s.values() if torch.is_tensor(v)
-    )
+    out = sum(v.numel() * v.element_size()
+              for part in ("actor", "critics", "critic_targets") for v in state[part].values())
+    for opt in (*learner.actor_opts.values(), learner.critic_opt, learner.alpha_opt):
+        for group in opt.param_groups:
+            for p in group["params"]:
+                moments = 3 if group.get("amsgrad") else 2
+                out += moments * p.numel() * p.element_size()
+                out += torch.tensor(0.0, dtype=torch.float32).element_size()  # its step
+    return int(out)
+
+
+def estimate(plan: RunPlan, budget_s: float = 1.0, *, calibrate: bool = True,
+             recalibrate: bool = False) -> dict:
+    """The dry run's figures for ``plan`` (see the module docstring); ``budget_s`` is the
+    calibration time spent on each of env steps and gradient steps, where they are measured.
+    The times come from the calibration cache when it has them and ``recalibrate`` is off;
+    with ``calibrate`` off nothing is measured and ``calibration`` and ``wall_time_s`` are
+    None. The learner is calibrated with the threads the run's learner will take
+    (`salctl.threads`)."""
+    import torch
+
+    from salctl import calibration as cache
+    from salctl import threads
+    from salctl.sac import MultiTaskSAC
+
+    cfg, t = plan.config, plan.config.train
+    device = plan.torch_device()
+    before = torch.get_num_threads()
+    n_threads = threads.pick(threads.simulator_pools(t), ceiling=before)
+    torch.set_num_threads(n_threads)
+    try:
+        learner = MultiTaskSAC(plan.domains, plan.num_ids, cfg.arch, cfg.net, cfg.sac, device,
+                               cfg.seed)
+        measured = None
+        if calibrate:
+            key = cache.key(plan, device, n_threads)
+            measured = None if recalibrate else cache.load(key)
+            if measured is None:
+                load = threads.load_1min()
+                measured = cache.store(key, measure(plan, learner, budget_s), load, budget_s)
+    finally:
+        torch.set_num_threads(before)
+    actor = sum(p.numel() for p in learner.actor.parameters())
+    critics = sum(p.numel() for p in learner.critics.parameters())
+    state_bytes = learner_state_bytes(learner)
+
+    from salctl.ratio import batch_counts
 
     vector_steps = t.epochs * t.steps_per_epoch
     updating = max(0, vector_steps - max(t.warmup_steps - 1, 0))
     gradient_steps = updating * t.updates_per_step
+    # Samples of a task per epoch once a ratio is at equal shares: the unit of the tables
+    # (docs/protocol.md, "The paper's grid").
+    even = batch_counts(cfg.sac.batch_size, cfg.ratio, {d.name: d.n_tasks for d in plan.domains},
+                        progress=1.0)
+    per_task = float(np.mean(np.concatenate(list(even.values()))))
+    replay = plan.replay_bytes()
+    from salctl.checkpoints import disk_rows_bound
+    from salctl.plan import transition_bytes
+
+    rows = disk_rows_bound(t.buffer_capacity, t.steps_per_epoch)
+    chunks = sum(d.n_tasks * rows * transition_bytes(d.obs_dim, d.action_dim)
+                 for d in plan.domains)
+    out = {
+        "tasks": len(plan.task_keys),
+        "domains": [{"name": d.name, "tasks": d.n_tasks} for d in plan.domains],
+        "device": device,
+        "actor_parameters": int(actor),
+        "critic_parameters": int(critics),
+        "replay_bytes": int(replay),
+        "machine_memory": machine_memory(),
+        "learner_state_bytes": state_bytes,
+        "checkpoint_disk_bytes": int(chunks + 2 * state_bytes),
+        "gradient_steps": int(gradient_steps),
+        "evaluations": t.epochs,
+        "samples_per_task_epoch": t.steps_per_epoch * t.updates_per_step * per_task,
+        "eval_episodes_per_task": t.epochs * t.eval_episodes,
+        "eval_episodes": t.epochs * t.eval_episodes * len(plan.task_keys),
+        "calibration": None,
+        "wall_time_s": None,
+    }
+    if measured is None:
+        return out
+    times = measured["times"]
+    step_s = sum(times["domains"][d.name]["vector_step_s"] for d in plan.domains)
+    act_s = sum(times["domains"][d.name]["act_s"] for d in plan.domains)
+    update_s = times["update_s"]
+    # An evaluation episode of every task of a domain: its own episode length.
+    episode_s = sum(d.max_episode_steps * (times["domains"][d.name]["vector_step_s"]
+                                           + times["domains"][d.name]["act_s"])
+                    for d in plan.domains)
     train_s = vector_steps * (step_s + act_s) + gradient_steps * update_s
     if t.collector != "inline":
         import os
@@ -130,34 +223,11 @@ def estimate(plan: RunPlan, budget_s: float = 1.0) -> dict:
         if t.eval_overlap:
             per_eval, per_epoch = eval_s / t.epochs, train_s / t.epochs
             eval_s = (t.epochs - 1) * max(0.0, per_eval - per_epoch) + per_eval
-    # Samples of a task per epoch once a ratio is at equal shares: the unit of the tables
-    # (docs/protocol.md, "The paper's grid").
-    even = batch_counts(cfg.sac.batch_size, cfg.ratio, {d.name: d.n_tasks for d in plan.domains},
-                        progress=1.0)
-    per_task = float(np.mean(np.concatenate(list(even.values()))))
-    replay = plan.replay_bytes()
-    from salctl.checkpoints import disk_rows_bound
-    from salctl.plan import transition_bytes
-
-    rows = disk_rows_bound(t.buffer_capacity, t.steps_per_epoch)
-    chunks = sum(d.n_tasks * rows * transition_bytes(d.obs_dim, d.action_dim)
-                 for d in plan.domains)
-    return {
-        "tasks": len(plan.task_keys),
-        "domains": [{"name": d.name, "tasks": d.n_tasks} for d in plan.domains],
-        "device": device,
-        "actor_parameters": int(actor),
-        "critic_parameters": int(critics),
-        "replay_bytes": int(replay),
-        "machine_memory": machine_memory(),
-        "learner_state_bytes": int(state_bytes),
-        "checkpoint_disk_bytes": int(chunks + 2 * state_bytes),
-        "gradient_steps": int(gradient_steps),
-        "evaluations": t.epochs,
-        "samples_per_task_epoch": t.steps_per_epoch * t.updates_per_step * per_task,
-        "eval_episodes_per_task": t.epochs * t.eval_episodes,
-        "eval_episodes": t.epochs * t.eval_episodes * len(plan.task_keys),
-        "calibration": {"vector_step_s": step_s, "act_s": act_s, "update_s": update_s,
-                        "torch_threads": torch.get_num_threads()},
-        "wall_time_s": {"training": train_s, "evaluation": eval_s, "total": train_s + eval_s},
+    out["calibration"] = {
+        "vector_step_s": step_s, "act_s": act_s, "update_s": update_s,
+        "torch_threads": n_threads, "source": measured["source"],
+        "measured_at": measured["measured_at"], "load_at_calibration": measured["load_1min"],
+        "cache_file": measured["path"],
     }
+    out["wall_time_s"] = {"training": train_s, "evaluation": eval_s, "total": train_s + eval_s}
+    return out

@@ -394,13 +394,17 @@ def code_versions(runs: Sequence[dict[str, Any]]) -> dict[str, list[str]]:
 
 
 def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
-                   budget_s: float = 0.5, on_procedure=None) -> dict[str, Any]:
+                   budget_s: float = 0.5, on_procedure=None, *, calibrate: bool = True,
+                   recalibrate: bool = False) -> dict[str, Any]:
     """What the study costs here: each procedure's dry-run estimate (`salctl.estimate`, calibrated
-    on this machine with the threads a sweep of ``workers`` gives each run), and the study's wall
-    time with ``workers`` runs at once, longest runs first onto the least-loaded worker. Where
-    the workers outnumber the cores, they share them. The times hold for a machine that runs
-    nothing else: ``load_at_calibration`` is the load average (one minute) when they were
-    measured, so a plan calibrated beside other work says so."""
+    on this machine with the threads a sweep of ``workers`` gives each run, or taken from the
+    calibration cache), and the study's wall time with ``workers`` runs at once, longest runs
+    first onto the least-loaded worker. Where the workers outnumber the cores, they share them.
+    The times hold for a machine that runs nothing else: ``load_at_calibration`` is the highest
+    load average (one minute) at which the procedures' times were measured, so a plan
+    calibrated beside other work says so; ``calibration`` says how many came from the cache and
+    when the oldest and newest were measured. With ``calibrate`` off nothing is measured and
+    every time is None (``recalibrate``: measured again, whatever the cache holds)."""
     import os
 
     import torch
@@ -409,32 +413,46 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
 
     cores = os.cpu_count() or 1
     threads = max(1, cores // max(1, workers))
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     procs = []
     try:
         for proc in study.procedures:
             planned = plan_procedure(study, scale, proc, [0])[0]
-            est = estimate(planned, budget_s)
+            est = estimate(planned, budget_s, calibrate=calibrate, recalibrate=recalibrate)
+            total = None if est["wall_time_s"] is None else est["wall_time_s"]["total"]
             procs.append({"procedure": proc.key, "label": proc.label, "runs": seeds,
                           "tasks": est["tasks"], "gradient_steps": est["gradient_steps"],
                           "evaluations": est["evaluations"],
                           "samples_per_task_epoch": est["samples_per_task_epoch"],
-                          "wall_time_s": est["wall_time_s"]["total"], "estimate": est})
+                          "wall_time_s": total, "estimate": est})
             if on_procedure is not None:
                 on_procedure(proc.key)
     finally:
         torch.set_num_threads(before)
+    out = {
+        "study": study.name, "scale": scale.name, "seeds": seeds, "workers": workers,
+        "cores": cores, "threads_per_run": threads, "runs": len(procs) * seeds,
+        "gradient_steps": sum(p["gradient_steps"] * seeds for p in procs),
+        "run_time_s": None, "wall_time_s": None, "procedures": procs,
+        "load_at_calibration": None, "calibration": None,
+    }
+    if not calibrate:
+        return out
     times = sorted((p["wall_time_s"] for p in procs for _ in range(seeds)), reverse=True)
     loads = [0.0] * max(1, workers)
     for t in times:
         loads[loads.index(min(loads))] += t
     share = max(1.0, workers / cores)
-    return {
-        "study": study.name, "scale": scale.name, "seeds": seeds, "workers": workers,
-        "cores": cores, "threads_per_run": threads, "runs": len(times),
-        "gradient_steps": sum(p["gradient_steps"] * seeds for p in procs),
-        "run_time_s": sum(times), "wall_time_s": max(loads) * share, "procedures": procs,
-        "load_at_calibration": None if load is None else round(load, 2),
-    }
+    cals = [p["estimate"]["calibration"] for p in procs]
+    measured_loads = [c["load_at_calibration"] for c in cals if c["load_at_calibration"] is not None]
+    stamps = sorted(c["measured_at"] for c in cals)
+    out.update({
+        "run_time_s": sum(times), "wall_time_s": max(loads) * share,
+        "load_at_calibration": max(measured_loads) if measured_loads else None,
+        "calibration": {"cached": sum(c["source"] == "cache" for c in cals),
+                        "measured": sum(c["source"] == "measured" for c in cals),
+                        "oldest": stamps[0] if stamps else None,
+                        "newest": stamps[-1] if stamps else None},
+    })
+    return out

@@ -1,4 +1,5 @@
-"""Shared fixtures: a CLI runner that goes through `salctl.cli.main` (its error handling too)."""
+"""Shared fixtures: a CLI runner that goes through `salctl.cli.main` (its error handling too),
+a calibration cache of each test's own."""
 
 from __future__ import annotations
 
@@ -13,6 +14,13 @@ class CliResult:
     code: int
     out: str
     err: str
+
+
+@pytest.fixture(autouse=True)
+def _own_cache_dir(tmp_path_factory, monkeypatch):
+    """Every test has a calibration cache of its own (`salctl.calibration`): none reads or
+    fills the user's ``~/.cache/salctl``, and none reuses another test's times."""
+    monkeypatch.setenv("SALCTL_CACHE_DIR", str(tmp_path_factory.mktemp("salctl-cache")))
 
 
 @pytest.fixture

@@ -66,3 +66,15 @@ CPUS_PER_RUN_OPTION = typer.Option(1.0, "--cpus-per-run", min=0.0, help="Ray bac
 GPUS_PER_RUN_OPTION = typer.Option(0.0, "--gpus-per-run", min=0.0, help="Ray backend: GPUs each run declares.")
 RETRY_FAILED_OPTION = typer.Option(False, "--retry-failed", help="Also restart runs that failed.")
 SWEEP_JSON_OPTION = typer.Option(False, "--json", help="Print the outcome of every run as JSON on stdout.")
+
+
+# The dry run's calibration (`salctl train --dry-run`, `salctl study plan`; salctl/calibration.py).
+RECALIBRATE_OPTION = typer.Option(
+    False, "--recalibrate",
+    help="Measure the times again instead of reusing the calibration cache ($SALCTL_CACHE_DIR, default ~/.cache/salctl), and store the new ones.",
+)
+NO_CALIBRATE_OPTION = typer.Option(
+    False, "--no-calibrate",
+    help="Measure nothing: sizes, parameters and memory only, no times (answers at once).",
+)
+

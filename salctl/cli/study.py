@@ -13,7 +13,9 @@ from salctl.cli._options import (
     CPUS_PER_RUN_OPTION,
     DB_OPTION,
     GPUS_PER_RUN_OPTION,
+    NO_CALIBRATE_OPTION,
     OVERSIZE_OPTION,
+    RECALIBRATE_OPTION,
     RETRY_FAILED_OPTION,
     STALE_OPTION,
     SWEEP_JSON_OPTION,
@@ -86,21 +88,32 @@ def plan(
     workers: int = typer.Option(2, "--workers", min=1, help="Runs at once, for the wall-time estimate."),
     out: Path | None = typer.Option(None, "--out", help="Write the study's sweep spec here (salctl sweep takes it as is)."),
     json_out: bool = typer.Option(False, "--json", help="Print the plan and estimate as JSON."),
+    recalibrate: bool = RECALIBRATE_OPTION,
+    no_calibrate: bool = NO_CALIBRATE_OPTION,
 ) -> None:
-    """The study's runs, what they cost on this machine (the dry run's calibration, a few
-    seconds per procedure) and the sweep spec it runs. Nothing is written but --out."""
+    """The study's runs, what they cost on this machine and the sweep spec it runs. Nothing is
+    written but --out (and the calibration cache).
+
+    The times come from the dry run's calibration, a few seconds per procedure the first time
+    and then from the calibration cache (keyed by machine, versions, device, threads, tasks and
+    learner; the output says when and at what load they were measured): --recalibrate measures
+    again, --no-calibrate measures nothing and plans without times."""
+    from salctl.errors import SalctlError
     from salctl.studies import estimate_study, spec, spec_yaml
 
+    if recalibrate and no_calibrate:
+        raise SalctlError("--recalibrate measures the times and --no-calibrate measures none: pass one")
     study, sc, n = _resolve(name, scale, seeds)
     err = console(stderr=True)
-    with err.status(f"calibrating {study.name} at {sc.name} ...") as status:
-        est = estimate_study(study, sc, n, workers,
-                             on_procedure=lambda k: status.update(f"calibrated {k} ..."))
+    with err.status(f"{'planning' if no_calibrate else 'calibrating'} {study.name} at {sc.name} ...") as status:
+        est = estimate_study(study, sc, n, workers, calibrate=not no_calibrate,
+                             recalibrate=recalibrate,
+                             on_procedure=lambda k: status.update(f"{'planned' if no_calibrate else 'calibrated'} {k} ..."))
     if out is not None:
         out.write_text(spec_yaml(study, sc, n))
     if json_out:
         for p in est["procedures"]:
-            p.pop("estimate")
+            p["calibration"] = p.pop("estimate")["calibration"]
         print_json({**est, "spec": spec(study, sc, n), "out": str(out) if out else None})
         return
     from rich.table import Table
@@ -108,16 +121,35 @@ def plan(
     def hours(s: float) -> str:
         return f"{s / 3600:.1f} h" if s >= 3600 else f"{s / 60:.1f} min"
 
+    timed = est["wall_time_s"] is not None
     t = Table(title=f"salctl study plan {study.name} --scale {sc.name}: {est['runs']} runs "
                     f"({n} seed(s) each), nothing written")
-    for col in ("procedure", "runs", "tasks", "gradient steps per run", "evaluations, M samples/task each", "per run"):
+    cols = ["procedure", "runs", "tasks", "gradient steps per run", "evaluations, M samples/task each"]
+    for col in cols + (["per run"] if timed else []):
         t.add_column(col, justify="left" if col == "procedure" else "right")
     for p in est["procedures"]:
         t.add_row(f"{p['label']} ({p['procedure']})", str(p["runs"]), str(p["tasks"]),
                   f"{p['gradient_steps']:,}", f"{p['evaluations']} x {p['samples_per_task_epoch'] / 1e6:.4g}",
-                  hours(p["wall_time_s"]))
+                  *([hours(p["wall_time_s"])] if timed else []))
     out_con = console()
     out_con.print(t)
+    if not timed:
+        out_con.print(f"gradient steps in all: {est['gradient_steps']:,}; times not estimated "
+                      "(--no-calibrate)", soft_wrap=True)
+        if out is not None:
+            out_con.print(f"wrote {out}")
+        return
+    cal = est["calibration"]
+    if cal["cached"] == 0:
+        source = f"times measured now for all {cal['measured']} procedures"
+    elif cal["measured"] == 0:
+        span = cal["oldest"] if cal["oldest"] == cal["newest"] else f"{cal['oldest']} to {cal['newest']}"
+        source = (f"times from the calibration cache for all {cal['cached']} procedures, measured "
+                  f"{span} (--recalibrate measures again)")
+    else:
+        source = (f"times from the calibration cache for {cal['cached']} procedures (measured from "
+                  f"{cal['oldest']}), measured now for {cal['measured']}")
+    out_con.print(source, soft_wrap=True, highlight=False)
     out_con.print(
         f"gradient steps in all: {est['gradient_steps']:,}; run time in all {hours(est['run_time_s'])}; "
         f"estimated wall time with --workers {workers} on {est['cores']} cores "
@@ -128,7 +160,8 @@ def plan(
     out_con.print(
         "the times hold for a machine that runs nothing but the study"
         + (f"; these were measured beside other work (load {load:.1f} on {est['cores']} cores), "
-           "which slowed them: plan again on an idle machine for the study's own cost" if busy else ""),
+           "which slowed them: plan again on an idle machine with --recalibrate for the study's "
+           "own cost" if busy else ""),
         soft_wrap=True)
     if out is not None:
         out_con.print(f"wrote {out}")

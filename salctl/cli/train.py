@@ -10,7 +10,9 @@ import typer
 from salctl.cli._options import (
     DB_OPTION,
     DEVICE_OPTION,
+    NO_CALIBRATE_OPTION,
     OVERSIZE_OPTION,
+    RECALIBRATE_OPTION,
     TENSORBOARD_OPTION,
     runs_dir_option,
     seed_option,
@@ -30,7 +32,9 @@ def train(
     device: str = DEVICE_OPTION,
     resume: str | None = typer.Option(None, "--resume", help="Resume this run (its id, or a prefix only it starts with) from its latest checkpoint instead of starting a new run."),
     runs_dir: Path | None = runs_dir_option("Where run directories (checkpoints, latents) go. (default: runs/ beside a SQLite file)"),
-    dry_run: bool = typer.Option(False, "--dry-run", help="Print what the run would need (tasks, parameters, replay memory, checkpoint disk, evaluation episodes, estimated wall time from a few seconds of calibration here) and write nothing."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print what the run would need (tasks, parameters, replay memory, checkpoint disk, evaluation episodes, estimated wall time from a few seconds of calibration here, reused from the calibration cache once measured) and write nothing but the cache."),
+    recalibrate: bool = RECALIBRATE_OPTION,
+    no_calibrate: bool = NO_CALIBRATE_OPTION,
     allow_oversize: bool = OVERSIZE_OPTION,
     tensorboard: Path | None = TENSORBOARD_OPTION,
     video_every: int | None = typer.Option(None, "--video-every", min=0, help="Film a clip of each domain every N epochs and at the last, beside the checkpoints (train.video_every; 0: never). (default: the config's, 0)"),
@@ -39,14 +43,21 @@ def train(
     """Train one SAL (or baseline) agent and write every epoch to the results database.
 
     A config's sac.batch_size counts transitions per domain per gradient step, split equally over the domain's tasks (paper preset 1280: 128 per task with ten tasks; the prototype 640); a ratio splits the total between domains, and by default each domain takes its own optimizer step on its own batch (sac.actor_update: per-domain). --arch single defaults to one-hot task IDs (--alignment unique). docs/protocol.md lists the paper preset value by value.
+
+    The learner takes one torch thread beside simulator workers (a parallel or decoupled collector, a parallel evaluator), otherwise the free cores (the cores less those the 1-minute load average says are busy), at most OMP_NUM_THREADS; a resumed run keeps the count it started with.
     """
     from salctl.cli._progress import TrainProgress, say_interrupted
     from salctl.db import ResultsDB
     from salctl.envs.registry import parse_task_keys
+    from salctl.errors import SalctlError
     from salctl.launch import create_run, default_runs_dir, execute_run
     from salctl.plan import check_device, check_memory, plan_run
     from salctl.presets import load_config, make_config
 
+    if (recalibrate or no_calibrate) and not dry_run:
+        raise SalctlError(f"{'--recalibrate' if recalibrate else '--no-calibrate'} goes with --dry-run")
+    if recalibrate and no_calibrate:
+        raise SalctlError("--recalibrate measures the times and --no-calibrate measures none: pass one")
     plan = None
     if resume is None:
         cfg = make_config(
@@ -64,12 +75,17 @@ def train(
         if dry_run:
             from salctl.estimate import estimate
 
-            _show_estimate(estimate(plan), json_out)
+            if no_calibrate:
+                est = estimate(plan, calibrate=False)
+            else:
+                from salctl.cli._out import console
+
+                with console(stderr=True).status("calibrating ..."):
+                    est = estimate(plan, recalibrate=recalibrate)
+            _show_estimate(est, json_out)
             return
         check_memory(plan, allow_oversize)
     elif dry_run:
-        from salctl.errors import SalctlError
-
         raise SalctlError("--dry-run plans a new run; it does not take --resume")
     with ResultsDB(db) as store:
         if plan is not None:
@@ -128,7 +144,21 @@ def _show_estimate(est: dict, json_out: bool) -> None:
     t.add_row("evaluations", f"{est['evaluations']}, one every {unit:.4g}M samples of each task at equal shares ({unit * est['evaluations']:.4g}M in all)")
     t.add_row("evaluation episodes", f"{est['eval_episodes_per_task']:,} per task, {est['eval_episodes']:,} in all")
     c = est["calibration"]
-    t.add_row("measured here", f"vector step {c['vector_step_s'] * 1e3:.1f} ms, acting {c['act_s'] * 1e3:.1f} ms, gradient step {c['update_s'] * 1e3:.1f} ms on {est['device']}")
+    if c is None:
+        t.add_row("estimated wall time", "not estimated (--no-calibrate)")
+        console().print(t)
+        return
+    t.add_row("measured here", f"vector step {c['vector_step_s'] * 1e3:.1f} ms, acting {c['act_s'] * 1e3:.1f} ms, gradient step {c['update_s'] * 1e3:.1f} ms on {est['device']} ({c['torch_threads']} thread(s)), {_calibrated_when(c)}")
     w = est["wall_time_s"]
     t.add_row("estimated wall time", f"{hours(w['total'])}: training {hours(w['training'])}, evaluation at most {hours(w['evaluation'])} (no early success)")
     console().print(t)
+
+
+def _calibrated_when(cal: dict) -> str:
+    """Where a calibration's times came from: "measured now at load 0.4", or "from the
+    calibration cache, measured 2025-01-31T12:00:00+00:00 at load 1.9 ..."."""
+    load = cal.get("load_at_calibration")
+    at = "" if load is None else f" at load {load:.1f}"
+    if cal["source"] == "cache":
+        return f"from the calibration cache, measured {cal['measured_at']}{at} (--recalibrate measures again)"
+    return f"measured now{at}" + ("" if cal.get("cache_file") else " (not cached: the cache directory is not writable)")
