@@ -98,7 +98,7 @@ def _action_block(learner, name: str, k: int, b: Batch, lr: float) -> np.ndarray
 def lookahead_affinity(learner, batches: Mapping[str, Batch], lr: float, seed: int) -> np.ndarray:
     """``Z`` ``[n_tasks, n_tasks]`` (the learner's global task order) with the step on the shared
     weights, on ``batches``; rows and columns of tasks without rows in the batches are NaN."""
-    from salctl.networks import squash
+    from salctl.acting import squash
 
     actor = copy.deepcopy(learner.actor).to(dtype=F64, device="cpu")
     critics = copy.deepcopy(learner.critics).to(dtype=F64, device="cpu").requires_grad_(False)

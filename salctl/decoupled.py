@@ -104,8 +104,11 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, expected: list
             mine: list[tuple[int, int]], seed: int, weights_ready, data_ready) -> None:
     """Act and step this worker's tasks (``(domain index, task index)`` pairs) each epoch."""
     torch.set_num_threads(1)
-    from salctl.evaluation import Unit, open_envs, seed_of
+    from salctl.acting import action
+    from salctl.evaluation import Unit, open_envs
     from salctl.networks import Actor
+    from salctl.seeds import seed_of
+    from salctl.specs import task_offsets
 
     specs = recipe.specs
     envs, blocks, wblock = {}, [], None
@@ -125,7 +128,7 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, expected: list
                 p.data = slots[r, at:at + p.numel()].view_as(p)
                 at += p.numel()
             actors.append(actor)
-        offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
+        offsets = task_offsets(specs)
         envs = open_envs(specs, [Unit(d, i, 0, 1) for d, i in sorted(mine)], seed)
     except Exception as e:
         report_failure(conn, e)
@@ -149,7 +152,7 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, expected: list
         eps = torch.cat([torch.randn((1, spec.action_dim), generator=noise[(d, i)]) for i in idx])
         with torch.no_grad():
             ((mean, log_std),) = actor([(spec.name, x, tasks[d])])
-            return torch.tanh(mean + log_std.exp() * eps).numpy()
+            return action(mean, log_std, eps).numpy()
 
     def epoch(arg) -> None:
         ep, steps, warm, seeds = arg

@@ -30,21 +30,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from salctl.networks import squash
-from salctl.plan import DomainSpec
+from salctl.acting import action
+from salctl.seeds import seed_of
+from salctl.specs import DomainSpec, task_offsets
 from salctl.workers import WorkerPool, report_failure, serve
 
 __all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "episode_seed", "seed_of",
            "evaluate_units", "task_units"]
-
-def seed_of(*parts: int) -> int:
-    """A 31-bit seed that depends only on ``parts``, their number included: a SeedSequence
-    reads its entropy as one integer, so ``(s, 6, u)`` and ``(s, 6, u, 0)`` would otherwise
-    be the same stream. Each random stream of a run has a tag of its own as ``parts[1]``: 1
-    learner, 2 loop, 3 training resets, 4 evaluation resets, 5 evaluation noise, 6 and 7
-    decoupled noise and warm-up, 8 TAG's lookahead, 9 inference probes."""
-    return int(np.random.SeedSequence([*parts, len(parts)]).generate_state(1)[0] & 0x7FFFFFFF)
-
 
 def episode_seed(seed: int, epoch: int, domain_index: int, episode: int) -> int:
     """Reset seed of evaluation episode ``episode`` of every task of the run's domain
@@ -147,7 +139,7 @@ def _act_row(actor, spec: DomainSpec, obs: np.ndarray, task_index: int,
     obs_t = torch.as_tensor(np.asarray(obs, np.float32).reshape(1, -1), device=dev)
     task_t = torch.tensor([task_index], device=dev)
     ((mean, log_std),) = actor([(spec.name, obs_t, task_t)])
-    a = torch.tanh(mean) if eps is None else squash(mean, log_std, eps.to(dev))[0]
+    a = action(mean, log_std, None if eps is None else eps.to(dev))
     return a[0].cpu().numpy()
 
 
@@ -169,11 +161,13 @@ def _one_thread(actor):
 
 
 def evaluate_units(actor, specs: Sequence[DomainSpec], units: Sequence[Unit], envs: dict,
-                   sched: EvalSchedule, global_offsets: Sequence[int]) -> EvalResult:
+                   sched: EvalSchedule, global_offsets: Sequence[int] | None = None) -> EvalResult:
     """Run ``units`` with ``actor`` on ``envs`` (``(domain index, task index)`` -> env; see the
-    module docstring for what makes the result independent of where it runs)."""
+    module docstring for what makes the result independent of where it runs). Noise is drawn
+    per global task index (``global_offsets``, default `salctl.specs.task_offsets`)."""
+    offsets = task_offsets(specs) if global_offsets is None else global_offsets
     with _one_thread(actor):
-        return _evaluate(actor, specs, units, envs, sched, global_offsets)
+        return _evaluate(actor, specs, units, envs, sched, offsets)
 
 
 def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
@@ -267,7 +261,6 @@ def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int, nice: int) 
                       torch.Generator().manual_seed(0))
         actor.eval()
         envs = open_envs(recipe.specs, units, seed)
-        offsets = np.cumsum([0, *(s.n_tasks for s in recipe.specs)]).tolist()
     except Exception as e:
         report_failure(conn, e)
         for env in envs.values():
@@ -277,7 +270,7 @@ def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int, nice: int) 
     def handle(cmd, arg) -> EvalResult:
         weights, sched = arg
         actor.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
-        return evaluate_units(actor, recipe.specs, units, envs, sched, offsets)
+        return evaluate_units(actor, recipe.specs, units, envs, sched)
 
     try:
         serve(conn, handle)

@@ -47,11 +47,11 @@ from collections.abc import Sequence
 
 import torch
 from torch import nn
-from torch.nn import functional as F
 
+from salctl.acting import squash, tanh_gaussian_log_prob
 from salctl.archs import ARCHS, ArchSpec
 from salctl.config import NetConfig
-from salctl.plan import DomainSpec
+from salctl.specs import DomainSpec, task_offsets
 
 __all__ = [
     "ARCHS",
@@ -62,10 +62,6 @@ __all__ = [
     "squash",
     "tanh_gaussian_log_prob",
 ]
-
-LOG_2PI = math.log(2.0 * math.pi)
-LOG_2 = math.log(2.0)
-
 
 def _init_linear(layer: nn.Linear, gen: torch.Generator) -> nn.Linear:
     """PyTorch's default Linear initialisation, drawn from ``gen``."""
@@ -96,25 +92,6 @@ def pad_columns(spec: DomainSpec, pad_dim: int) -> torch.Tensor:
     """Destination column in the padded layout of each of ``spec``'s observation entries."""
     body = spec.obs_dim - spec.goal_dim
     return torch.cat([torch.arange(body), torch.arange(pad_dim - spec.goal_dim, pad_dim)]).long()
-
-
-def tanh_gaussian_log_prob(
-    eps: torch.Tensor, log_std: torch.Tensor, pre_tanh: torch.Tensor
-) -> torch.Tensor:
-    """Log-density of ``a = tanh(mean + std * eps)`` summed over the last axis.
-
-    ``log N(u; mean, std) - sum log(1 - tanh(u)^2)``, with the Jacobian term written as
-    ``2 * (log 2 - u - softplus(-2u))`` for numerical stability (SAC paper, appendix C).
-    """
-    gauss = -0.5 * eps.pow(2) - log_std - 0.5 * LOG_2PI
-    jac = 2.0 * (LOG_2 - pre_tanh - F.softplus(-2.0 * pre_tanh))
-    return (gauss - jac).sum(-1)
-
-
-def squash(mean: torch.Tensor, log_std: torch.Tensor, eps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """`Actor.sample` for given standard-normal noise ``eps``: ``(action, log_prob)``."""
-    u = mean + log_std.exp() * eps
-    return torch.tanh(u), tanh_gaussian_log_prob(eps, log_std, u)
 
 
 class MultiHead(nn.Module):
@@ -186,12 +163,8 @@ class Actor(nn.Module):
         self.log_std_max = net.log_std_max
         self.pad_dim = max(d.obs_dim for d in domains)
         # Global task index = offset of the domain + local index (the shared head's slices).
-        offsets, total = {}, 0
-        for d in domains:
-            offsets[d.name] = total
-            total += d.n_tasks
-        self.offsets = offsets
-        self.n_tasks_total = total
+        self.offsets = dict(zip(self.domains, task_offsets(domains), strict=True))
+        self.n_tasks_total = total = sum(d.n_tasks for d in domains)
         self.max_action_dim = max(d.action_dim for d in domains)
 
         for d in domains:
@@ -306,8 +279,7 @@ class Actor(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Reparameterised ``(action [n, A], log_prob [n])`` drawn with ``gen``."""
         eps = torch.randn(mean.shape, generator=gen, device=mean.device, dtype=mean.dtype)
-        u = mean + log_std.exp() * eps
-        return torch.tanh(u), tanh_gaussian_log_prob(eps, log_std, u)
+        return squash(mean, log_std, eps)
 
 
 class TwinQ(nn.Module):

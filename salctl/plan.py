@@ -24,6 +24,7 @@ from salctl.envs.registry import DOMAINS, VECTOR_MODES, split_key
 from salctl.errors import SalctlError
 from salctl.names import AFFINITY_SPACES, COLLECTORS, EVAL_GOALS, EVALUATORS, INFER_METHODS
 from salctl.ratio import check_ratio
+from salctl.specs import DomainSpec
 
 __all__ = [
     "DEVICES", "EVAL_GOALS", "DomainSpec", "RunPlan", "check_device", "check_memory",
@@ -32,53 +33,6 @@ __all__ = [
 
 DEVICES = ("auto", "cpu", "cuda")
 """Device names (``cuda:N`` too)."""
-
-
-@dataclass(frozen=True)
-class DomainSpec:
-    """One domain of a run: its sizes and its tasks in the run, in order."""
-
-    name: str
-    """Short domain name, e.g. ``mw``."""
-    obs_dim: int
-    """Size of the raw observation (goal included)."""
-    action_dim: int
-    """Size of the action; actions lie in [-1, 1]."""
-    goal_dim: int
-    """The last ``goal_dim`` observation entries are the goal."""
-    task_keys: tuple[str, ...]
-    """This domain's tasks in the run, e.g. ``("mw/reach-v3", ...)``; local task index = position."""
-    task_ids: tuple[int, ...]
-    """One-hot slot of each task; tasks of different domains may share one (alignment)."""
-    reward_version: str | None = None
-    """The domain's reward version (`salctl.config.RunConfig.reward_versions`); None for a
-    domain whose reward is not versioned."""
-    max_episode_steps: int = 500
-    """The episode length of the domain's tasks in the run (`episode_length`)."""
-
-    def __post_init__(self) -> None:
-        if len(self.task_keys) != len(self.task_ids):
-            raise ValueError(
-                f"domain {self.name!r}: {len(self.task_keys)} task keys but "
-                f"{len(self.task_ids)} task IDs"
-            )
-        if not self.task_keys:
-            raise ValueError(f"domain {self.name!r} has no tasks")
-        if not 0 <= self.goal_dim <= self.obs_dim:
-            raise ValueError(
-                f"domain {self.name!r}: goal_dim {self.goal_dim} outside [0, obs_dim={self.obs_dim}]"
-            )
-        if self.action_dim < 1:
-            raise ValueError(f"domain {self.name!r}: action_dim must be positive")
-
-    @property
-    def n_tasks(self) -> int:
-        return len(self.task_keys)
-
-    @property
-    def tasks(self) -> tuple[str, ...]:
-        """Task names without the domain prefix."""
-        return tuple(k.split("/", 1)[1] for k in self.task_keys)
 
 
 @dataclass(frozen=True)

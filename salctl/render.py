@@ -613,7 +613,6 @@ def film_actor(
                          max_episode_steps=steps or longest,
                          goals=cfg.train.eval_goals, deterministic=True, stop_at_success=False,
                          keep_states=0)
-    offsets = np.cumsum([0, *(s.n_tasks for s in specs)]).tolist()
     units = {specs[u.domain_index].task_keys[u.task_index]: u
              for u in task_units(specs, episodes)}
     tracks = []
@@ -631,7 +630,7 @@ def film_actor(
             if notice:
                 notice(f"{key}: epoch {epoch}, {episodes} episode(s) of {length} steps")
             evaluate_units(actor, specs, [unit],
-                           {(unit.domain_index, unit.task_index): rec}, sched, offsets)
+                           {(unit.domain_index, unit.task_index): rec}, sched)
         finally:
             rec.close()
         tracks.append(track)

@@ -66,10 +66,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from salctl.acting import action, squash
 from salctl.archs import ACTOR_UPDATES, COMPILE_SETTINGS
 from salctl.buffers import Batch
 from salctl.config import NetConfig, SACConfig
-from salctl.networks import Actor, DomainSpec, TwinQ, squash
+from salctl.networks import Actor, TwinQ
+from salctl.specs import DomainSpec
 
 __all__ = ["ACTOR_UPDATES", "COMPILE_SETTINGS", "MultiTaskSAC", "compile_mode"]
 
@@ -238,7 +240,7 @@ class MultiTaskSAC:
     ) -> torch.Tensor:
         """``tanh(mean)`` where ``eps`` is None, else the tanh-Gaussian action of noise ``eps``."""
         ((mean, log_std),) = self.actor([(domain, obs, task)])
-        return torch.tanh(mean) if eps is None else squash(mean, log_std, eps)[0]
+        return action(mean, log_std, eps)
 
     def _noise(self, domain: str, n: int, gen: torch.Generator) -> torch.Tensor:
         """Standard-normal ``[n, action_dim]`` from ``gen``: `Actor.sample`'s draw."""

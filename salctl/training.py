@@ -58,13 +58,13 @@ from salctl.evaluation import (
     diagnostic_rates,
     evaluate_units,
     open_envs,
-    seed_of,
     task_units,
 )
 from salctl.plan import RunPlan
 from salctl.ratio import batch_counts, ramp_progress, shares
 from salctl.records import EpochRecord, TaskEpoch
 from salctl.sac import MultiTaskSAC
+from salctl.seeds import seed_of
 
 log = logging.getLogger(__name__)
 
@@ -583,7 +583,6 @@ class Trainer:
         if self._evaluator is not None:
             self._evaluator.submit(self.learner.actor.state_dict(), sched)
         else:
-            offsets = [self.learner.offsets[s.name] for s in self.specs]
             actor = self.learner.actor
             if next(actor.parameters()).device.type != "cpu":
                 # A CPU copy, as the parallel evaluator's workers act: the same records
@@ -591,7 +590,7 @@ class Trainer:
                 actor = self._snapshot or copy.deepcopy(actor).cpu().requires_grad_(False)
             self._result = evaluate_units(
                 actor, self.specs, task_units(self.specs, sched.episodes),
-                self._eval_envs, sched, offsets,
+                self._eval_envs, sched,
             )
         self._pending["eval_s"] = time.perf_counter() - t0
         self._timings()["evaluation"] += self._pending["eval_s"]

@@ -14,10 +14,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from salctl.acting import action
 from salctl.config import RunConfig
 from salctl.errors import SalctlError
-from salctl.evaluation import open_envs, seed_of, task_units
-from salctl.plan import DomainSpec, plan_run
+from salctl.evaluation import open_envs, task_units
+from salctl.plan import plan_run
+from salctl.seeds import seed_of
+from salctl.specs import DomainSpec
 
 
 def load_actor(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int]):
@@ -56,7 +59,7 @@ def rollouts(actor, specs: list[DomainSpec], d: int, ids: np.ndarray, episodes: 
                     [(spec.name, torch.as_tensor(obs, dtype=torch.float32), ids_t)])
             if keep_trunk:
                 trunk.append(hs[0].numpy())
-            act = torch.tanh(out[0]).numpy()
+            act = action(*out).numpy()
             for k in range(n):
                 o, r, term, trunc, _ = envs[(d, k)].step(act[k])
                 ret[k] += r
