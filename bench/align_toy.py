@@ -28,6 +28,7 @@ import toy_pair  # noqa: E402
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig  # noqa: E402
 from salctl.infer.matching import match  # noqa: E402
 from salctl.infer.methods import METHODS, evidence  # noqa: E402
+from salctl.observers import run_observers  # noqa: E402
 from salctl.plan import plan_run  # noqa: E402
 from salctl.training import Trainer  # noqa: E402
 
@@ -78,7 +79,7 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             plan = plan_run(cfg, "cpu")
             t0 = time.perf_counter()
-            Trainer(plan, Path(tmp)).run(on_artifact=lambda *a: None)
+            Trainer(plan, Path(tmp)).run(observers=run_observers())
             train_s = time.perf_counter() - t0
             arts = [{"kind": "affinity", "epoch": args.epochs,
                      "path": str(Path(tmp) / f"affinity-{args.epochs:04d}.npz")}]

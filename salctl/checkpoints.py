@@ -1,6 +1,9 @@
-"""Incremental checkpoints of the replay buffers: append-only chunk files with checksums.
+"""A run directory's checkpoints: `CheckpointManager` writes, prunes and reads them with one
+fallback policy (resuming, rendering and inference all read through it), and the replay
+buffers' incremental chunk files with checksums.
 
-A checkpoint ``checkpoint-EEEE.pt`` (`salctl.training.Trainer.save_checkpoint`) holds the small
+A checkpoint ``checkpoint-EEEE.pt`` (`CheckpointManager.write` of
+`salctl.training.Trainer.state_dict`) holds the small
 state: networks, optimisers, generators, counters, each buffer's positions, sizes and add
 counters (`salctl.buffers.ReplayBuffer.state_dict` without its storage) and the manifest of the
 chunk files below. The transitions are under ``replay/`` in the run directory: each checkpoint
@@ -55,8 +58,9 @@ import json
 import logging
 import os
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -66,8 +70,9 @@ from salctl.errors import SalctlError
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "CHUNK_DIR", "COPY_DIR", "ChunkError", "ChunkStore", "check_digest", "checkpoints", "digest_path",
-    "disk_rows_bound", "fsync_dir", "read_manifest", "replay_copies", "write_digest",
+    "CHECKPOINT_KEEP", "CHUNK_DIR", "COPY_DIR", "CheckpointManager", "ChunkError", "ChunkStore",
+    "Damaged", "check_digest", "checkpoints", "digest_path", "disk_rows_bound", "fsync_dir",
+    "read_checkpoint", "read_manifest", "replay_copies", "write_digest",
 ]
 
 CHUNK_DIR = "replay"
@@ -112,18 +117,6 @@ def fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def read_manifest(checkpoint: Path) -> dict | None:
-    """The chunk manifest of a checkpoint file on disk; None when it is unreadable or predates
-    chunk files."""
-    import torch
-
-    try:
-        state = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    except Exception:  # cut short or corrupt: it lists nothing that must be kept
-        return None
-    return state.get("replay") if isinstance(state, dict) else None
 
 
 def _segments(start: int, stop: int, capacity: int) -> list[tuple[int, int]]:
@@ -427,3 +420,169 @@ def check_digest(data: Path, digest: Path) -> str | None:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return None if h.hexdigest() == want else "altered: its checksum differs"
+
+
+# ---- the checkpoint manager ---------------------------------------------------------------------
+
+CHECKPOINT_KEEP = 2
+"""Checkpoints kept in a run directory: the newest, and one to fall back on if it is cut short."""
+
+
+class Damaged(SalctlError):
+    """A checkpoint file is cut short or altered: its length or checksum differs from its
+    record, or (written without one) it fails to unpickle. A reader falls back past it."""
+
+
+def _damaged(e: Exception) -> bool:
+    """Whether ``torch.load``'s error says the file itself is damaged (for checkpoints written
+    before they had checksums): an unpickling or archive error."""
+    import pickle
+    import zipfile
+
+    if isinstance(e, pickle.UnpicklingError | EOFError | zipfile.BadZipFile):
+        return True
+    text = str(e)
+    return isinstance(e, RuntimeError) and any(
+        k in text for k in ("PytorchStreamReader", "zip archive", "invalid load key", "unexpected EOF")
+    )
+
+
+def read_checkpoint(path: Path, device: str = "cpu") -> dict:
+    """The state in checkpoint file ``path``, checked against its recorded length and checksum.
+    Raises `Damaged` when it is cut short or altered, and one `SalctlError` line when it is
+    intact but cannot be loaded (out of memory, a library that cannot read it): a reader must
+    not fall back past that, or it would throw the checkpoint's epochs away."""
+    import torch
+
+    damage = check_digest(path, digest_path(path))
+    if damage is not None:
+        raise Damaged(damage)
+    try:
+        return torch.load(path, map_location=device, weights_only=False)
+    except Exception as e:
+        if digest_path(path).exists() or not _damaged(e):
+            raise SalctlError(
+                f"checkpoint {path.name} is intact but could not be loaded "
+                f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+                "nothing was changed: mend the cause and try again"
+            ) from None
+        raise Damaged(type(e).__name__) from None
+
+
+def read_manifest(checkpoint: Path) -> dict | None:
+    """The chunk manifest of a checkpoint file on disk; None when it is damaged, unreadable or
+    predates chunk files (`read_checkpoint`'s checks)."""
+    try:
+        state = read_checkpoint(checkpoint)
+    except SalctlError:  # it lists nothing that must be kept
+        return None
+    return state.get("replay") if isinstance(state, dict) else None
+
+
+class CheckpointManager:
+    """The checkpoints of run directory ``run_dir`` (``checkpoint-EEEE.pt``, each with its
+    ``.sha256`` record and the replay chunks it lists): `write` and prune them, and read them
+    with one fallback policy (`newest`), which resuming, rendering and inference all use.
+
+    The policy: the newest checkpoint is used unless it is damaged (`Damaged`: cut short or
+    altered) or a replay chunk it lists is (`ChunkError`, for a reader that restores the
+    replay); then the one before it, said through ``notice``. An intact checkpoint that fails
+    to load for another reason stops the reader in one line (`read_checkpoint`)."""
+
+    def __init__(self, run_dir: Path, keep: int = CHECKPOINT_KEEP):
+        self.run_dir = Path(run_dir)
+        self.keep = keep
+        self.store = ChunkStore(self.run_dir)
+        """The run directory's replay chunk files (module docstring)."""
+
+    def paths(self) -> list[Path]:
+        """The checkpoint files, oldest first."""
+        return checkpoints(self.run_dir)
+
+    def epochs(self) -> dict[int, Path]:
+        """Epoch -> its checkpoint file."""
+        return {int(p.stem.rsplit("-", 1)[1]): p for p in self.paths()}
+
+    # ---- writing
+
+    def write(self, epoch: int, buffers: Mapping[str, ReplayBuffer], state: Callable[[], dict]) -> Path:
+        """Write the replay transitions added since the last checkpoint (one chunk file per
+        domain), then ``checkpoint-EEEE.pt`` of ``state()`` (called once the chunks are
+        written, so the manifest it holds lists them) atomically (temp file, fsync, rename);
+        then prune: the newest `keep` checkpoints at or before this one stay, with the chunk
+        files they list. A write the disk refuses (full, or past a file size limit) leaves the
+        kept checkpoints as they were, deletes its own temp files and raises one line."""
+        try:
+            return self._write(epoch, buffers, state)
+        except OSError as e:
+            for tmp in [*self.run_dir.glob("checkpoint-*.tmp"),
+                        *(self.run_dir / CHUNK_DIR).glob(".*.chunk.tmp"),
+                        *(self.run_dir / COPY_DIR).glob(".*.chunk.tmp")]:
+                tmp.unlink(missing_ok=True)
+            kept = self.paths()
+            raise SalctlError(
+                f"checkpoint of epoch {epoch} not written ({e.strerror or e}); the run "
+                f"resumes from {kept[-1].name if kept else 'its start'} once the disk has room"
+            ) from None
+
+    def _write(self, epoch: int, buffers: Mapping[str, ReplayBuffer], state_of) -> Path:
+        import torch
+
+        self.store.write(buffers)
+        path = self.run_dir / f"checkpoint-{epoch:04d}.pt"
+        tmp = path.with_suffix(".pt.tmp")
+        state = state_of()
+        with open(tmp, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
+        # Its length and checksum, so a reader tells a damaged file from one it cannot load
+        # for another reason. Written before the checkpoint appears under its name.
+        write_digest(tmp, digest_path(path))
+        os.replace(tmp, path)
+        fsync_dir(self.run_dir)
+        self.store.remember(path.name, state["replay"])
+        self.prune(path)
+        return path
+
+    def prune(self, newest: Path) -> None:
+        """Keep ``newest`` and the `keep` - 1 checkpoints before it; delete the others (a newer
+        one is one a resume fell back past: unusable), their records, stale temp files, and
+        the chunk files no kept checkpoint lists."""
+        older = [p for p in self.paths() if p.name < newest.name]
+        n_older = self.keep - 1
+        kept = [*(older[-n_older:] if n_older else []), newest]
+        for old in self.paths():
+            if old not in kept:
+                old.unlink(missing_ok=True)
+                digest_path(old).unlink(missing_ok=True)
+        for stale in [*self.run_dir.glob("checkpoint-*.pt.tmp"),
+                      *self.run_dir.glob("checkpoint-*.sha256.tmp")]:
+            stale.unlink(missing_ok=True)
+        self.store.collect(kept)
+
+    # ---- reading
+
+    def read(self, epoch: int, device: str = "cpu") -> dict:
+        """The state of the checkpoint of ``epoch`` (`read_checkpoint`: `Damaged` when it is
+        damaged, no fallback: that epoch was asked for)."""
+        return read_checkpoint(self.epochs()[epoch], device)
+
+    def newest(self, use: Callable[[Path, dict], Any] | None = None, device: str = "cpu",
+               notice: Callable[[str], None] | None = None) -> tuple[Path, Any] | None:
+        """The newest usable checkpoint and ``use(path, state)`` (default the state), by the
+        class's fallback policy: a damaged checkpoint, or one whose ``use`` raises `ChunkError`,
+        is passed over for the one before it, said through ``notice`` (else the log). None when
+        no checkpoint is usable (or there is none)."""
+        notice = notice or log.warning
+        for path in reversed(self.paths()):
+            try:
+                state = read_checkpoint(path, device)
+                value = state if use is None else use(path, state)
+            except (Damaged, ChunkError) as e:
+                notice(f"checkpoint {path.name} is unreadable ({e}); falling back to the previous one")
+                continue
+            if isinstance(state, dict) and "replay" in state:
+                self.store.remember(path.name, state["replay"])
+            return path, value
+        return None

@@ -35,8 +35,8 @@ from salctl.seeds import seed_of
 from salctl.specs import DomainSpec, task_offsets
 from salctl.workers import WorkerPool, report_failure, serve
 
-__all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "episode_seed", "seed_of",
-           "evaluate_units", "task_units"]
+__all__ = ["EvalSchedule", "EvalResult", "InlineEvaluator", "ParallelEvaluator", "deal_units",
+           "episode_seed", "evaluate_units", "open_evaluator", "seed_of", "task_units"]
 
 def episode_seed(seed: int, epoch: int, domain_index: int, episode: int) -> int:
     """Reset seed of evaluation episode ``episode`` of every task of the run's domain
@@ -311,6 +311,10 @@ class ParallelEvaluator:
         self._pool.send("eval", (frozen, sched))
         self.pending = sched
 
+    def start(self, actor, sched: EvalSchedule, cpu_copy=None) -> None:
+        """`submit` ``actor``'s weights (``cpu_copy`` is the inline evaluator's)."""
+        self.submit(actor.state_dict(), sched)
+
     def collect(self) -> EvalResult:
         """Wait for the submitted evaluation and return its merged result."""
         if self.pending is None:
@@ -324,3 +328,47 @@ class ParallelEvaluator:
     def close(self) -> None:
         self._pool.close()
         self.pending = None
+
+
+class InlineEvaluator:
+    """Evaluation here, on environments of its own (one per task, built as the training
+    envs are): `ParallelEvaluator`'s interface, `start` returning once the evaluation is done."""
+
+    def __init__(self, specs: Sequence[DomainSpec], seed: int):
+        self.specs = list(specs)
+        self._envs = open_envs(self.specs, task_units(self.specs, 1), seed)
+        self._result: EvalResult | None = None
+
+    def start(self, actor, sched: EvalSchedule, cpu_copy=None) -> None:
+        """Evaluate ``actor`` as ``sched`` says; off the CPU, a CPU copy of it (``cpu_copy``
+        when given) acts, as the parallel evaluator's workers do: the same records whichever
+        evaluator runs."""
+        if next(actor.parameters()).device.type != "cpu":
+            import copy
+
+            actor = cpu_copy or copy.deepcopy(actor).cpu().requires_grad_(False)
+        self._result = evaluate_units(actor, self.specs, task_units(self.specs, sched.episodes),
+                                      self._envs, sched)
+
+    def collect(self) -> EvalResult:
+        res, self._result = self._result, None
+        return res
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs = {}
+
+
+def open_evaluator(plan) -> InlineEvaluator | ParallelEvaluator:
+    """The evaluator ``plan``'s ``train.evaluator`` names. Its environments take the training
+    envs' construction seed (Meta-World: the same 50 goals per task); every evaluation episode
+    is reset with a seed of its own."""
+    import os
+
+    cfg, t = plan.config, plan.config.train
+    if t.evaluator == "parallel":
+        recipe = ActorRecipe(tuple(plan.domains), plan.num_ids, cfg.arch, cfg.net)
+        return ParallelEvaluator(recipe, t.eval_episodes, cfg.seed,
+                                 t.eval_workers or os.cpu_count() or 1, background=t.eval_overlap)
+    return InlineEvaluator(plan.domains, cfg.seed)

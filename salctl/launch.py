@@ -143,6 +143,7 @@ def execute_run(
     with recorded epochs but no readable checkpoint is refused, its rows kept, unless
     ``restart``: then it is trained again from its first epoch. ``tensorboard`` (else the
     run's ``train.tensorboard``) is a folder the run also logs to (`salctl.tensorboard`)."""
+    from salctl.observers import run_observers
     from salctl.training import Trainer
 
     notice = on_notice or (lambda _msg: None)
@@ -200,8 +201,6 @@ def execute_run(
         def on_artifact(epoch: int, kind: str, path: Path, meta: dict) -> None:
             patiently(lambda: db.add_artifact(run_id, epoch, kind, str(path), meta),
                       f"run {run_id}: epoch {epoch}'s {kind}", notice)
-            if view is not None:
-                view.artifact(epoch, kind, path, meta)
 
         def on_epoch(rec) -> None:
             patiently(lambda: db.record_epoch(run_id, rec), f"run {run_id}: epoch {rec.epoch}", notice)
@@ -215,6 +214,7 @@ def execute_run(
                 on_epoch=on_epoch,
                 on_artifact=on_artifact,
                 on_progress=on_progress,
+                observers=run_observers([view.clip] if view is not None else []),
             )
     except BaseException as e:
         with contextlib.suppress(Exception):

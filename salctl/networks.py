@@ -282,6 +282,22 @@ class Actor(nn.Module):
         return squash(mean, log_std, eps)
 
 
+def actor_from_state(plan, state: dict, what: str = "checkpoint") -> Actor:
+    """The actor of checkpoint state ``state`` (`salctl.checkpoints.read_checkpoint`) of a run
+    planned as ``plan`` (`salctl.plan.RunPlan`), on the CPU, for acting only. A state that does
+    not fit the plan is one `SalctlError` line naming ``what``."""
+    from salctl.errors import SalctlError
+
+    cfg = plan.config
+    actor = Actor(plan.domains, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(0))
+    try:
+        actor.load_state_dict(state["learner"]["actor"])
+    except Exception as e:
+        raise SalctlError(f"{what} could not be loaded "
+                          f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+    return actor.eval().requires_grad_(False)
+
+
 class TwinQ(nn.Module):
     """Two multi-head Q networks of one domain, stored stacked and evaluated together.
 

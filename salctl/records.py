@@ -1,12 +1,15 @@
 """What the training loop reports after each epoch.
 
 Plain frozen dataclasses with no dependencies: the loop builds them, the callback it was given
-(the results database, a test's list) consumes them. The learner never sees these.
+(the results database, a test's list) consumes `EpochRecord`, its epoch observers
+(`salctl.observers`) `EpochEnd`. The learner never sees these.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -52,3 +55,33 @@ class EpochRecord:
     """One entry per task of the run, in run order."""
     stats: dict[str, float] = field(default_factory=dict)
     """Learner statistics, means over the epoch's updates (losses, temperatures, ...)."""
+
+
+@dataclass(frozen=True)
+class EpochEnd:
+    """A finished epoch as its observers see it."""
+
+    epoch: int
+    plan: Any
+    """The run's `salctl.plan.RunPlan`."""
+    run_dir: Path
+    policy: Any | None
+    """A CPU copy of the evaluated actor, when an observer asked for it (`wants_policy`)."""
+    states: dict[str, Any] | None
+    """Task key -> the evaluation states kept (a capture epoch; else None)."""
+    affinity: dict[str, Any] | None
+    """The TAG sums up to this epoch (``train.affinity_every``; else None)."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """What the progress display shows, sent every few vector steps and at each epoch's end."""
+
+    epoch: int
+    epochs: int
+    step: int
+    steps: int
+    env_steps_per_s: float
+    updates_per_s: float
+    mean_success: float | None
+    phase: str

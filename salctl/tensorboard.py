@@ -1,8 +1,10 @@
 """TensorBoard: a live view of a run, written beside the results database, never instead of it.
 
 `TensorBoardLog` is a sink like the database: `salctl.launch.execute_run` hands it each epoch's
-record (`salctl.records.EpochRecord`) and each file the run writes, through the loop's
-``on_epoch`` and ``on_artifact`` callbacks. The loop does not know it is there.
+record (`salctl.records.EpochRecord`) through the loop's ``on_epoch`` callback, and the
+frames of each clip the run films through the video observer (`salctl.observers.VideoWriter`):
+the frames written to the clip's MP4, encoded once more as a GIF, never decoded from the file.
+The loop does not know it is there.
 
 One TensorBoard run per salctl run, in a subfolder of the log folder named by the run's
 procedure label, seed and id (`run_name`), so ``tensorboard --logdir DIR`` over a sweep shows
@@ -31,10 +33,11 @@ from __future__ import annotations
 
 import contextlib
 import re
-import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from salctl.errors import SalctlError
 
@@ -63,7 +66,7 @@ class TensorBoardLog:
 
     def __init__(self, logdir: str | Path, run: Mapping[str, Any], resumed_at: int = 0,
                  notice: Callable[[str], None] = print):
-        from salctl.reports.names import run_label
+        from salctl.labels import run_label
 
         writer = _writer_class()
         label = run_label(dict(run))
@@ -121,17 +124,20 @@ class TensorBoardLog:
             w.add_scalar(f"share/{domain}", share, step)
         w.flush()
 
-    def artifact(self, epoch: int, kind: str, path: Path, meta: Mapping[str, Any]) -> None:
-        """Log a file the run wrote: its clips (kind ``video``); other kinds are not shown."""
-        if kind == "video":
-            self._write(f"epoch {epoch}'s clip {Path(path).name}", lambda: self._clip(epoch, path, meta))
+    def clip(self, epoch: int, domain: str, frames: Sequence[np.ndarray], fps: float) -> None:
+        """Log one clip of the run (`salctl.observers.VideoWriter` hands it the frames it wrote
+        to the clip's MP4), as an animated GIF encoded from those frames."""
+        self._write(f"epoch {epoch}'s clip of {domain}", lambda: self._clip(epoch, domain, frames, fps))
 
-    def _clip(self, epoch: int, path: Path, meta: Mapping[str, Any]) -> None:
+    def _clip(self, epoch: int, domain: str, frames: Sequence[np.ndarray], fps: float) -> None:
         from tensorboard.compat.proto.summary_pb2 import Summary
 
-        gif, (height, width) = _as_gif(Path(path))
-        image = Summary.Image(height=height, width=width, colorspace=3, encoded_image_string=gif)
-        tag = f"video/{meta.get('domain', Path(path).stem)}"
+        from salctl.render.encoding import gif_bytes
+
+        height, width = frames[0].shape[:2]
+        image = Summary.Image(height=height, width=width, colorspace=3,
+                              encoded_image_string=gif_bytes(frames, fps))
+        tag = f"video/{domain}"
         # SummaryWriter's public add_image encodes one PNG frame and add_video needs moviepy; an
         # animated GIF goes in as an image summary through the writer's own event file (one
         # file per run, which TensorBoard reads back whole).
@@ -146,16 +152,3 @@ class TensorBoardLog:
             with contextlib.suppress(Exception):
                 self._w.close()
 
-
-def _as_gif(video: Path) -> tuple[bytes, tuple[int, int]]:
-    """The frames of an MP4 clip as animated GIF bytes, and their height and width."""
-    import imageio.v2 as imageio
-
-    from salctl.render import DEFAULT_FPS, write_video
-
-    with imageio.get_reader(str(video), format="FFMPEG") as reader:
-        frames = [f[..., :3] for f in reader]
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "clip.gif"
-        write_video(iter(frames), out, DEFAULT_FPS)
-        return out.read_bytes(), frames[0].shape[:2]

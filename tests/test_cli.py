@@ -249,7 +249,7 @@ class _StoppedTrainer:
     def resume(self, notice):
         return None
 
-    def run(self, on_epoch, on_artifact, on_progress):
+    def run(self, on_epoch, on_artifact, on_progress, observers=()):
         from salctl.records import EpochRecord, TaskEpoch
 
         on_epoch(EpochRecord(epoch=1, env_steps=10, gradient_steps=1, wall_time_s=0.1,

@@ -28,6 +28,7 @@ import pytest
 import torch
 
 from salctl.buffers import Batch
+from salctl.observers import run_observers
 from salctl.sac import MultiTaskSAC
 
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
@@ -371,7 +372,7 @@ def test_inline_and_parallel_evaluation_give_the_same_records_on_cuda(tmp_path):
         records, latents = [], {}
         trainer.run(on_epoch=records.append,
                     on_artifact=lambda epoch, kind, p, meta: latents.__setitem__(
-                        epoch, dict(np.load(p))))
+                        epoch, dict(np.load(p))), observers=run_observers())
         return [dataclasses.replace(r, wall_time_s=0.0) for r in records], latents
 
     inline, lat_inline = run(cfg, "inline")

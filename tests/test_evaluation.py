@@ -12,6 +12,7 @@ import pytest
 from salctl.alignments import load_alignment
 from salctl.errors import SalctlError
 from salctl.evaluation import deal_units
+from salctl.observers import run_observers
 from salctl.plan import DomainSpec, plan_run
 from salctl.presets import PRESETS
 from salctl.training import Trainer, checkpoints
@@ -36,7 +37,8 @@ def run(cfg, path, on_epoch=None):
     def on_artifact(epoch, kind, p, meta):
         latents[epoch] = dict(np.load(p))
 
-    trainer.run(on_epoch=on_epoch or records.append, on_artifact=on_artifact)
+    trainer.run(on_epoch=on_epoch or records.append, on_artifact=on_artifact,
+                observers=run_observers())
     return records, latents
 
 

@@ -123,6 +123,43 @@ def test_the_environments_import_nothing_of_the_learner():
     assert {m: t for m, t in reached.items() if t} == {}
 
 
+SINKS = ("salctl.render", "salctl.tensorboard", "salctl.affinity", "salctl.observers",
+         "salctl.db", "salctl.launch", "salctl.cli")
+"""What the training loop must not import: the files and views a run writes beside its
+records (given to it as epoch observers and callbacks), and the layers above it."""
+
+
+def test_the_training_loop_imports_no_sink():
+    """Neither in its source (imports inside functions counted) nor at run time: the TAG
+    measurement is the gradient steps' (`salctl.updates`), its files an observer's."""
+    import subprocess
+    import sys
+
+    reached = sorted(t for t in graph()["salctl.training"] if t.startswith(SINKS))
+    assert reached == []
+    code = ("import sys, salctl.training; "
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith('salctl'))))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True).stdout.split()
+    assert "salctl.training" in loaded
+    assert [m for m in loaded if m.startswith(SINKS)] == []
+
+
+UPPER = ("salctl.cli", "salctl.launch", "salctl.training")
+"""The floors that drive a run: what imports them is above them."""
+DRIVERS = ("salctl.cli", "salctl.launch", "salctl.sweep", "salctl.studies", "salctl.infer.auto",
+           "salctl.__main__", "salctl")
+"""The modules that may import the upper floors: the CLI, run orchestration (launch, sweeps,
+studies) and the calibration run of ``--alignment auto``."""
+
+
+def test_no_lower_module_imports_the_cli_launch_or_training():
+    g = graph()
+    up = {m: sorted(t for t in g[m] if t.startswith(UPPER) and not t.startswith(m))
+          for m in g if not (m == "salctl" or m.startswith(DRIVERS))}
+    assert {m: t for m, t in up.items() if t} == {}
+
+
 def floors(g: dict[str, set[str]]) -> dict[str, int]:
     """Each module's floor: 0 for a module that imports no other salctl module, else one above
     the highest module it imports; the modules of a cycle share one floor (it holds them all)."""

@@ -98,6 +98,7 @@ def test_tag_affinity_is_measured_stored_and_changes_no_training(tmp_path, space
     epoch's own sums, survives a resume and gives a file like the other methods'. (The
     parameter space is at chance on the toy pair, docs/alignment-inference.md: no pairing is
     asserted here.)"""
+    from salctl.observers import run_observers
     from salctl.plan import plan_run
     from salctl.training import Trainer
 
@@ -106,7 +107,7 @@ def test_tag_affinity_is_measured_stored_and_changes_no_training(tmp_path, space
     plain, measured = [], []
     Trainer(plan_run(toy_config(**short), "cpu"), tmp_path / "a").run(on_epoch=plain.append)
     t = Trainer(plan_run(toy_config(**measuring), "cpu"), tmp_path / "b")
-    t.run(on_epoch=measured.append, on_artifact=lambda *a: None)
+    t.run(on_epoch=measured.append, observers=run_observers())
     strip = [dataclasses.replace(r, wall_time_s=0.0) for r in plain]
     assert [dataclasses.replace(r, wall_time_s=0.0) for r in measured] == strip
     files = [np.load(tmp_path / "b" / f"affinity-000{e}.npz") for e in (1, 2)]
@@ -124,7 +125,7 @@ def test_tag_affinity_is_measured_stored_and_changes_no_training(tmp_path, space
     assert 0 < last["epoch_count"].max() < steps
     resumed = Trainer(plan_run(toy_config(**measuring), "cpu"), tmp_path / "b")
     resumed.resume()
-    np.testing.assert_array_equal(resumed._affinity["count"], last["count"])
+    np.testing.assert_array_equal(resumed.gradient_steps.affinity["count"], last["count"])
     db_path = str(tmp_path / "r.db")
     with ResultsDB(db_path) as db:
         run_id = create_run(db, toy_config(**measuring), tmp_path / "runs", "cpu")

@@ -21,6 +21,7 @@ from salctl.checkpoints import CHUNK_DIR, disk_rows_bound, read_manifest
 from salctl.config import NetConfig, RunConfig, SACConfig, TrainConfig
 from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
+from salctl.observers import run_observers
 from salctl.plan import plan_run
 from salctl.training import Trainer, TrainingDiverged, checkpoints
 
@@ -51,7 +52,8 @@ def run(cfg, tmp_path, name, **kw):
     trainer = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / name)
     trainer.resume()
     records, artifacts = [], []
-    trainer.run(on_epoch=records.append, on_artifact=lambda *a: artifacts.append(a), **kw)
+    trainer.run(on_epoch=records.append, on_artifact=lambda *a: artifacts.append(a),
+                observers=run_observers(), **kw)
     return trainer, records, artifacts
 
 
@@ -82,15 +84,15 @@ def test_an_epochs_wall_time_includes_its_inline_evaluation(tmp_path, monkeypatc
     evaluation made to take 0.3 s shows in every epoch's record."""
     import time
 
-    import salctl.training as training
+    import salctl.evaluation as evaluation
 
-    real = training.evaluate_units
+    real = evaluation.evaluate_units
 
     def slow(*a, **k):
         time.sleep(0.3)
         return real(*a, **k)
 
-    monkeypatch.setattr(training, "evaluate_units", slow)
+    monkeypatch.setattr(evaluation, "evaluate_units", slow)
     trainer, records, _ = run(toy_config(), tmp_path, "a")
     for rec, tm in zip(records, trainer.epoch_timings, strict=True):
         assert tm["evaluation"] >= 0.3
@@ -640,8 +642,8 @@ def test_every_environment_takes_the_domains_episode_length(monkeypatch, tmp_pat
     trainer = Trainer(plan, tmp_path / "a")
     try:
         trainer._open_envs()
-        assert {e.limit for e in trainer._envs["toy"]._env.envs} == {want}
-        assert {e.limit for e in trainer._eval_envs.values()} == {want}
+        assert {e.limit for e in trainer._collector._envs["toy"]._env.envs} == {want}
+        assert {e.limit for e in trainer._evaluator._envs.values()} == {want}
     finally:
         trainer.close()
     # A worker collector (a process of its own, so a registered domain) takes the length too.

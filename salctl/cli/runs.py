@@ -133,7 +133,7 @@ def list_runs(
         if limit is not None:
             rows = rows[-limit:]
         details = {r["run_id"]: store.get_run(r["run_id"]) for r in rows}
-    from salctl.reports.names import run_label
+    from salctl.labels import run_label
 
     sal = {(details[r["run_id"]].get("config") or {}).get("alignment") or r["alignment"]
            for r in rows if r["arch"] == "sal"}

@@ -50,6 +50,7 @@ def calibrate(cfg: RunConfig, device: str, run_dir: Path, run_id: str,
               notice: Callable[[str], None] = lambda _m: None) -> tuple[dict[str, int], Inferred, Path]:
     """Train (or resume) the calibration, infer the alignment, write its file; returns the run
     tasks' IDs, the inference and the file."""
+    from salctl.observers import run_observers
     from salctl.plan import plan_run
     from salctl.training import Trainer
 
@@ -61,7 +62,7 @@ def calibrate(cfg: RunConfig, device: str, run_dir: Path, run_id: str,
         notice(f"resuming the calibration of run {run_id} at epoch {trainer.epoch}")
     if trainer.recorded_epoch < calib.train.epochs:
         notice(f"calibrating run {run_id}: {calib.train.epochs} epoch(s) with unique IDs")
-        trainer.run(on_artifact=lambda *a: None)
+        trainer.run(observers=run_observers())
     t = cfg.train
     ev = evidence(t.infer_method, artifacts=_stored(cdir), run_dir=cdir, config=calib,
                   alignment_ids=dict(plan.alignment_ids))

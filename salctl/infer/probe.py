@@ -8,7 +8,7 @@ correspondence between the domains that a real pair of domains does not have.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -23,20 +23,20 @@ from salctl.seeds import seed_of
 from salctl.specs import DomainSpec
 
 
-def load_actor(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int]):
-    """The actor of the newest checkpoint in ``run_dir`` on the CPU, and the run's domains."""
-    from salctl.networks import Actor
-    from salctl.training import checkpoints
+def load_actor(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int],
+               notice: Callable[[str], None] | None = None):
+    """The actor of the run's newest usable checkpoint (`salctl.checkpoints.CheckpointManager`'s
+    fallback policy) on the CPU, the run's domains, and the checkpoint's file name."""
+    from salctl.checkpoints import CheckpointManager
+    from salctl.networks import actor_from_state
 
-    ckpts = checkpoints(Path(run_dir))
-    if not ckpts:
-        raise SalctlError(f"{run_dir}: the run has no checkpoint to probe (train at least one epoch)")
     plan = plan_run(cfg, "cpu", alignment_ids)
-    actor = Actor(plan.domains, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(0))
-    state = torch.load(ckpts[-1], map_location="cpu", weights_only=False)
-    actor.load_state_dict(state["learner"]["actor"])
-    actor.requires_grad_(False)
-    return actor, list(plan.domains), ckpts[-1].name
+    found = CheckpointManager(Path(run_dir)).newest(
+        lambda path, state: actor_from_state(plan, state, f"checkpoint {path.name}"), notice=notice)
+    if found is None:
+        raise SalctlError(f"{run_dir}: the run has no readable checkpoint to probe (train at least one epoch)")
+    path, actor = found
+    return actor, list(plan.domains), path.name
 
 
 def rollouts(actor, specs: list[DomainSpec], d: int, ids: np.ndarray, episodes: int, seed: int,
