@@ -30,21 +30,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from salctl.networks import squash
-from salctl.plan import DomainSpec
+from salctl.acting import action
+from salctl.seeds import seed_of
+from salctl.specs import DomainSpec, task_offsets
 from salctl.workers import WorkerPool, report_failure, serve
 
-__all__ = ["EvalSchedule", "EvalResult", "ParallelEvaluator", "deal_units", "episode_seed", "seed_of",
-           "evaluate_units", "task_units"]
-
-def seed_of(*parts: int) -> int:
-    """A 31-bit seed that depends only on ``parts``, their number included: a SeedSequence
-    reads its entropy as one integer, so ``(s, 6, u)`` and ``(s, 6, u, 0)`` would otherwise
-    be the same stream. Each random stream of a run has a tag of its own as ``parts[1]``: 1
-    learner, 2 loop, 3 training resets, 4 evaluation resets, 5 evaluation noise, 6 and 7
-    decoupled noise and warm-up, 8 TAG's lookahead, 9 inference probes."""
-    return int(np.random.SeedSequence([*parts, len(parts)]).generate_state(1)[0] & 0x7FFFFFFF)
-
+__all__ = ["EvalSchedule", "EvalResult", "InlineEvaluator", "ParallelEvaluator", "deal_units",
+           "episode_seed", "evaluate_units", "open_evaluator", "seed_of", "task_units"]
 
 def episode_seed(seed: int, epoch: int, domain_index: int, episode: int) -> int:
     """Reset seed of evaluation episode ``episode`` of every task of the run's domain
@@ -147,7 +139,7 @@ def _act_row(actor, spec: DomainSpec, obs: np.ndarray, task_index: int,
     obs_t = torch.as_tensor(np.asarray(obs, np.float32).reshape(1, -1), device=dev)
     task_t = torch.tensor([task_index], device=dev)
     ((mean, log_std),) = actor([(spec.name, obs_t, task_t)])
-    a = torch.tanh(mean) if eps is None else squash(mean, log_std, eps.to(dev))[0]
+    a = action(mean, log_std, None if eps is None else eps.to(dev))
     return a[0].cpu().numpy()
 
 
@@ -169,11 +161,13 @@ def _one_thread(actor):
 
 
 def evaluate_units(actor, specs: Sequence[DomainSpec], units: Sequence[Unit], envs: dict,
-                   sched: EvalSchedule, global_offsets: Sequence[int]) -> EvalResult:
+                   sched: EvalSchedule, global_offsets: Sequence[int] | None = None) -> EvalResult:
     """Run ``units`` with ``actor`` on ``envs`` (``(domain index, task index)`` -> env; see the
-    module docstring for what makes the result independent of where it runs)."""
+    module docstring for what makes the result independent of where it runs). Noise is drawn
+    per global task index (``global_offsets``, default `salctl.specs.task_offsets`)."""
+    offsets = task_offsets(specs) if global_offsets is None else global_offsets
     with _one_thread(actor):
-        return _evaluate(actor, specs, units, envs, sched, global_offsets)
+        return _evaluate(actor, specs, units, envs, sched, offsets)
 
 
 def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
@@ -267,7 +261,6 @@ def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int, nice: int) 
                       torch.Generator().manual_seed(0))
         actor.eval()
         envs = open_envs(recipe.specs, units, seed)
-        offsets = np.cumsum([0, *(s.n_tasks for s in recipe.specs)]).tolist()
     except Exception as e:
         report_failure(conn, e)
         for env in envs.values():
@@ -277,7 +270,7 @@ def _worker(conn, recipe: ActorRecipe, units: list[Unit], seed: int, nice: int) 
     def handle(cmd, arg) -> EvalResult:
         weights, sched = arg
         actor.load_state_dict({k: torch.from_numpy(v) for k, v in weights.items()})
-        return evaluate_units(actor, recipe.specs, units, envs, sched, offsets)
+        return evaluate_units(actor, recipe.specs, units, envs, sched)
 
     try:
         serve(conn, handle)
@@ -318,6 +311,10 @@ class ParallelEvaluator:
         self._pool.send("eval", (frozen, sched))
         self.pending = sched
 
+    def start(self, actor, sched: EvalSchedule, cpu_copy=None) -> None:
+        """`submit` ``actor``'s weights (``cpu_copy`` is the inline evaluator's)."""
+        self.submit(actor.state_dict(), sched)
+
     def collect(self) -> EvalResult:
         """Wait for the submitted evaluation and return its merged result."""
         if self.pending is None:
@@ -331,3 +328,47 @@ class ParallelEvaluator:
     def close(self) -> None:
         self._pool.close()
         self.pending = None
+
+
+class InlineEvaluator:
+    """Evaluation here, on environments of its own (one per task, built as the training
+    envs are): `ParallelEvaluator`'s interface, `start` returning once the evaluation is done."""
+
+    def __init__(self, specs: Sequence[DomainSpec], seed: int):
+        self.specs = list(specs)
+        self._envs = open_envs(self.specs, task_units(self.specs, 1), seed)
+        self._result: EvalResult | None = None
+
+    def start(self, actor, sched: EvalSchedule, cpu_copy=None) -> None:
+        """Evaluate ``actor`` as ``sched`` says; off the CPU, a CPU copy of it (``cpu_copy``
+        when given) acts, as the parallel evaluator's workers do: the same records whichever
+        evaluator runs."""
+        if next(actor.parameters()).device.type != "cpu":
+            import copy
+
+            actor = cpu_copy or copy.deepcopy(actor).cpu().requires_grad_(False)
+        self._result = evaluate_units(actor, self.specs, task_units(self.specs, sched.episodes),
+                                      self._envs, sched)
+
+    def collect(self) -> EvalResult:
+        res, self._result = self._result, None
+        return res
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs = {}
+
+
+def open_evaluator(plan) -> InlineEvaluator | ParallelEvaluator:
+    """The evaluator ``plan``'s ``train.evaluator`` names. Its environments take the training
+    envs' construction seed (Meta-World: the same 50 goals per task); every evaluation episode
+    is reset with a seed of its own."""
+    import os
+
+    cfg, t = plan.config, plan.config.train
+    if t.evaluator == "parallel":
+        recipe = ActorRecipe(tuple(plan.domains), plan.num_ids, cfg.arch, cfg.net)
+        return ParallelEvaluator(recipe, t.eval_episodes, cfg.seed,
+                                 t.eval_workers or os.cpu_count() or 1, background=t.eval_overlap)
+    return InlineEvaluator(plan.domains, cfg.seed)

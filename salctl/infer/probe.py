@@ -8,32 +8,35 @@ correspondence between the domains that a real pair of domains does not have.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from salctl.acting import action
 from salctl.config import RunConfig
 from salctl.errors import SalctlError
-from salctl.evaluation import open_envs, seed_of, task_units
-from salctl.plan import DomainSpec, plan_run
+from salctl.evaluation import open_envs, task_units
+from salctl.plan import plan_run
+from salctl.seeds import seed_of
+from salctl.specs import DomainSpec
 
 
-def load_actor(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int]):
-    """The actor of the newest checkpoint in ``run_dir`` on the CPU, and the run's domains."""
-    from salctl.networks import Actor
-    from salctl.training import checkpoints
+def load_actor(run_dir: Path, cfg: RunConfig, alignment_ids: Mapping[str, int],
+               notice: Callable[[str], None] | None = None):
+    """The actor of the run's newest usable checkpoint (`salctl.checkpoints.CheckpointManager`'s
+    fallback policy) on the CPU, the run's domains, and the checkpoint's file name."""
+    from salctl.checkpoints import CheckpointManager
+    from salctl.networks import actor_from_state
 
-    ckpts = checkpoints(Path(run_dir))
-    if not ckpts:
-        raise SalctlError(f"{run_dir}: the run has no checkpoint to probe (train at least one epoch)")
     plan = plan_run(cfg, "cpu", alignment_ids)
-    actor = Actor(plan.domains, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(0))
-    state = torch.load(ckpts[-1], map_location="cpu", weights_only=False)
-    actor.load_state_dict(state["learner"]["actor"])
-    actor.requires_grad_(False)
-    return actor, list(plan.domains), ckpts[-1].name
+    found = CheckpointManager(Path(run_dir)).newest(
+        lambda path, state: actor_from_state(plan, state, f"checkpoint {path.name}"), notice=notice)
+    if found is None:
+        raise SalctlError(f"{run_dir}: the run has no readable checkpoint to probe (train at least one epoch)")
+    path, actor = found
+    return actor, list(plan.domains), path.name
 
 
 def rollouts(actor, specs: list[DomainSpec], d: int, ids: np.ndarray, episodes: int, seed: int,
@@ -56,7 +59,7 @@ def rollouts(actor, specs: list[DomainSpec], d: int, ids: np.ndarray, episodes: 
                     [(spec.name, torch.as_tensor(obs, dtype=torch.float32), ids_t)])
             if keep_trunk:
                 trunk.append(hs[0].numpy())
-            act = torch.tanh(out[0]).numpy()
+            act = action(*out).numpy()
             for k in range(n):
                 o, r, term, trunc, _ = envs[(d, k)].step(act[k])
                 ret[k] += r
