@@ -14,14 +14,21 @@ from typing import Any
 
 OBSERVER = "observer"
 """Field metadata key of an *observer*: a field that changes what a run shows (videos, a
-TensorBoard log) and nothing of what it computes. Observers are stored with the run and left
-out of its hash (`results_config`), so a run filmed and the same run unfilmed are one
-configuration, and adding an observer field leaves every stored hash as it was."""
+TensorBoard log) or where it ends (``train.stop_after_held``), and nothing of what any of its
+epochs computes. Observers are stored with the run and left out of its hash
+(`results_config`), so a run filmed and the same run unfilmed are one configuration, a run
+stopped early holds the first epochs of the same run trained to the end, and adding an
+observer field leaves every stored hash as it was."""
 
 MAX_SEED = 2**32 - 1
 """The largest seed salctl takes (a run's, t-SNE's, a random alignment's): 0 .. 2**32 - 1 is
 what every generator a seed reaches accepts, numpy's `RandomState` (scikit-learn's
 ``random_state``) the narrowest; a negative seed fails in numpy's `SeedSequence`."""
+
+
+PAPER_THRESHOLD = 0.9
+"""The success rate the paper's Tables 1, 4 and 5 count samples up to; ``train.stop_after_held``
+stops at it."""
 
 
 def _observer(default: Any) -> Any:
@@ -179,6 +186,12 @@ class TrainConfig:
     infer_threshold: float = 1.0
     """``--alignment auto``: z-score a cross-domain pair needs to share an ID
     (`salctl.infer.matching`)."""
+    stop_after_held: int = _observer(0)
+    """End the run once every task has been at 90% success or more (the paper's threshold) in
+    this many evaluations in a row (0: never; the run trains its ``epochs``). It stops as
+    completed, with the epochs it trained; recorded with the run, and out of its hash, since
+    the epochs it keeps are those the run trained to the end would have (an observer). With
+    ``eval_overlap`` the epoch training while the deciding evaluation ran is kept too."""
     video_every: int = _observer(0)
     """Film a clip of each domain every this many epochs and at the last (0: never): the
     epoch's policy acting deterministically on every task of the domain, one labelled tile

@@ -200,7 +200,10 @@ STUDIES: dict[str, Study] = {
             3, "ours: one seed of each task first, then 3 seeds of those that learn", "learning",
             scale_config={"cpu": {
                 "sac": {"batch_size": 128},
-                "train": {"epochs": 30, "steps_per_epoch": 5000, "buffer_capacity": 150_000},
+                # A learned task stops after two evaluations in a row at 90% (an observer:
+                # the epochs kept are those of the run trained to 150k steps).
+                "train": {"epochs": 30, "steps_per_epoch": 5000, "buffer_capacity": 150_000,
+                          "stop_after_held": 2},
             }},
         ),
     )

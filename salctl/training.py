@@ -44,7 +44,7 @@ from salctl import threads
 from salctl.buffers import ReplayBuffer
 from salctl.checkpoints import CHECKPOINT_KEEP, CheckpointManager, ChunkError, checkpoints
 from salctl.collectors import Collector, open_collector
-from salctl.config import RunConfig
+from salctl.config import PAPER_THRESHOLD, RunConfig
 from salctl.errors import SalctlError
 from salctl.evaluation import EvalSchedule, diagnostic_rates, open_evaluator
 from salctl.plan import RunPlan
@@ -95,6 +95,8 @@ class Trainer:
         self._rng = np.random.default_rng(seed_of(cfg.seed, 2))
         """Warm-up (uniform random) actions."""
         self.epoch = 0
+        self.held = 0
+        """Evaluations in a row, up to the latest recorded, with every task at 90% or more."""
         """Epochs finished."""
         self.env_steps = 0
         """Env steps per task so far (every task steps together)."""
@@ -160,6 +162,13 @@ class Trainer:
             self._threads_before = None
 
     @property
+    def held_out(self) -> bool:
+        """Whether ``train.stop_after_held`` ends the run here: every task has held 90% for
+        that many evaluations in a row."""
+        n = self.cfg.train.stop_after_held
+        return n > 0 and self.held >= n
+
+    @property
     def recorded_epoch(self) -> int:
         """Epochs whose records are complete: `epoch`, or one less while the last finished
         epoch's evaluation is still due. A caller resuming a run drops the records after it."""
@@ -185,6 +194,7 @@ class Trainer:
             "affinity": self.gradient_steps.affinity,
             "collector_workers": self.collector_workers,
             "torch_threads": self.torch_threads,
+            "held": self.held,
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -212,6 +222,7 @@ class Trainer:
         self._pending = state.get("pending")
         self.collector_workers = state.get("collector_workers")
         self.torch_threads = state.get("torch_threads")  # None before checkpoints kept it
+        self.held = int(state.get("held", 0))
         if "affinity" in state:
             self.gradient_steps.affinity.update(
                 {k: np.asarray(v).copy() for k, v in state["affinity"].items()})
@@ -247,7 +258,8 @@ class Trainer:
         on_progress: Callable[[Progress], None] | None = None,
         observers: Sequence = (),
     ) -> list[EpochRecord]:
-        """Train from the current epoch to ``train.epochs``; returns the records of this call.
+        """Train from the current epoch to ``train.epochs``, or until ``train.stop_after_held``
+        ends it (`held_out`); returns the records of this call.
 
         Each epoch trains, then its evaluation starts on the policy as it is (`_submit`). With
         the ``parallel`` evaluator and ``eval_overlap`` the epoch is checkpointed at once, with
@@ -264,7 +276,7 @@ class Trainer:
             self._open_envs()  # inside: a set-up that fails part-way is closed too
             if self._pending is not None:  # resumed with an evaluation due: the learner was
                 self._submit()             # restored as it was when that epoch ended
-            while self.epoch < t.epochs:
+            while self.epoch < t.epochs and not self.held_out:
                 part = self._train_epoch(on_progress)
                 if self._pending is not None:
                     records.append(finish())
@@ -420,6 +432,7 @@ class Trainer:
             stats={**part["stats"], **diagnostic_rates(res, t.eval_episodes)},
         )
         self._pending = None  # handed over: a checkpoint from here on owes no evaluation
+        self.held = self.held + 1 if all(x.success_rate >= PAPER_THRESHOLD for x in tasks) else 0
         if on_epoch is not None:
             on_epoch(rec)
         tm["database"] += clock() - t2

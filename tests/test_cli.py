@@ -185,6 +185,7 @@ def test_help_texts_say_the_paper_batch_and_the_tensorboard_extra(cli):
         (["train", "--seed", str(2**32)], "less than or equal to 4294967295"),
         (["train", "--epochs", "0"], "Invalid value for '--epochs'"),
         (["train", "--video-every", "-1"], "Invalid value for '--video-every'"),
+        (["train", "--stop-after-held", "-1"], "Invalid value for '--stop-after-held'"),
         (["train", "--no-such-option"], "No such option: --no-such-option"),
         (["study", "run", "table1", "--scale", "mini", "--seed", "-1"], "Invalid value for '--seed'"),
         (["study", "run", "table1", "--scale", "mini", "--seeds", "0"], "--seeds must be at least 1"),

@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -689,3 +690,44 @@ def test_a_checkpoint_written_before_a_config_field_existed_loads(tmp_path):
     other = Trainer(plan_run(toy_config(epochs=1), "cpu", ALIGN.ids), tmp_path / "a")
     with pytest.raises(SalctlError, match="another configuration"):
         other.load_state_dict(state)  # today's defaults are another configuration
+
+
+def _solved(monkeypatch, tasks: set[str]) -> None:
+    """The toy's ``tasks`` report success at every step; the others as the toy judges them."""
+    make = toy_domain.make_task_env
+
+    class Solved(gym.Wrapper):
+        def step(self, action):
+            obs, reward, term, trunc, info = self.env.step(action)
+            return obs, reward, term, trunc, {**info, "success": 1.0}
+
+    monkeypatch.setattr(toy_domain, "make_task_env",
+                        lambda task, seed, max_episode_steps: (
+                            Solved(make(task, seed, max_episode_steps)) if task in tasks
+                            else make(task, seed, max_episode_steps)))
+
+
+def test_a_run_whose_tasks_hold_90_percent_stops_after_that_many_evaluations(tmp_path, monkeypatch):
+    _solved(monkeypatch, set(toy_domain.TASKS))
+    trainer, records, _ = run(toy_config(epochs=5, stop_after_held=2), tmp_path, "a")
+    assert [r.epoch for r in records] == [1, 2] and trainer.epoch == 2
+    assert all(x.success_rate == 1.0 for r in records for x in r.tasks)
+    # The rule holds across a resume: the count is in the checkpoint.
+    trainer = Trainer(plan_run(toy_config(epochs=5, stop_after_held=2), "cpu", ALIGN.ids),
+                      tmp_path / "a")
+    trainer.resume()
+    assert trainer.held == 2 and trainer.held_out
+    assert trainer.run() == []
+
+
+def test_a_run_stops_early_only_when_every_task_holds(tmp_path, monkeypatch):
+    _solved(monkeypatch, {"left", "right"})  # "up" judged by the toy: out of reach in 5 steps
+    _, records, _ = run(toy_config(epochs=4, stop_after_held=1), tmp_path, "a")
+    assert [r.epoch for r in records] == [1, 2, 3, 4]
+    assert [x.success_rate for x in records[-1].tasks] == [1.0, 1.0, 0.0]
+
+
+def test_the_stopping_rule_is_recorded_and_leaves_the_hash():
+    stopped, full = toy_config(stop_after_held=2), toy_config()
+    assert stopped.config_hash() == full.config_hash()
+    assert RunConfig.from_dict(json.loads(stopped.to_json())).train.stop_after_held == 2

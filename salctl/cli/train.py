@@ -38,6 +38,7 @@ def train(
     allow_oversize: bool = OVERSIZE_OPTION,
     tensorboard: Path | None = TENSORBOARD_OPTION,
     video_every: int | None = typer.Option(None, "--video-every", min=0, help="Film a clip of each domain every N epochs and at the last, beside the checkpoints (train.video_every; 0: never). (default: the config's, 0)"),
+    stop_after_held: int | None = typer.Option(None, "--stop-after-held", min=0, help="End the run, completed, once every task has been at 90% success or more in N evaluations in a row (train.stop_after_held; 0: never). Recorded with the run and out of its hash: the epochs kept are those of the run trained to the end. (default: the config's, 0)"),
     json_out: bool = typer.Option(False, "--json", help="Print only {run_id, status, final} as JSON on stdout (with --dry-run: the estimate); progress goes to stderr."),
 ) -> None:
     """Train one SAL (or baseline) agent and write every epoch to the results database.
@@ -65,7 +66,7 @@ def train(
             epochs=epochs, tasks=parse_task_keys(tasks) if tasks else None,
         )
         # Observers (salctl.config.OBSERVER): stored with the run, so a resume keeps them.
-        watch = {"video_every": video_every,
+        watch = {"video_every": video_every, "stop_after_held": stop_after_held,
                  "tensorboard": None if tensorboard is None else str(tensorboard.resolve())}
         watch = {k: v for k, v in watch.items() if v is not None}
         if watch:

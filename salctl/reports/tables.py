@@ -214,8 +214,7 @@ def _success_table(sel: Selection, threshold: float) -> Table:
     return Table("success", title, list(sel.tasks), cols, headers, {}, {}, success, aggregates)
 
 
-PAPER_THRESHOLD = 0.9
-"""The success rate the paper's Tables 1, 4 and 5 count samples up to."""
+from salctl.config import PAPER_THRESHOLD  # noqa: E402  (re-exported: reports read it here)
 
 
 def check_threshold(threshold: float) -> float:
