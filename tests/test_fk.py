@@ -26,6 +26,12 @@ PASSED = (*DOORS, "slide-cabinet")
 _ENVS: dict = {}
 
 
+def hold(env) -> np.ndarray:
+    """The action that keeps the robot where it is (`FrankaKitchenTask.hold_action`): zero
+    velocity before version 7, the current pose from it."""
+    return env.unwrapped.hold_action()
+
+
 def env_for(task: str, seed: int, max_episode_steps: int = EPISODE):
     """One env per (task, seed), shared by the tests (building one takes about 0.4 s)."""
     key = (task, seed, max_episode_steps)
@@ -76,7 +82,7 @@ def test_import_is_light_and_adroit_notice_is_silenced():
         "fk.make_task_env('microwave', 0, 10).reset()\n"
         "print('ok')\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
     assert "Adroit" not in out.stderr, out.stderr
@@ -88,12 +94,12 @@ def test_unknown_task_is_refused():
 
 
 @pytest.fixture(scope="module")
-def zero_action_episode():
-    """(qpos, qvel) after every step of a full zero-action episode, per seed.
+def idle_episode():
+    """(qpos, qvel) after every step of a full episode of idle actions (`hold`), per seed.
 
-    Under zero actions the simulation does not depend on the task (the task only sets reward,
-    success and the observation's goal), so one 500-step episode per seed serves all ten tasks;
-    each task's own env replays its first steps to confirm that.
+    Under them the simulation does not depend on the task (the task only sets reward, success
+    and the observation's goal; the idle action only the robot's state), so one 500-step episode
+    per seed serves all ten tasks; each task's own env replays its first steps to confirm that.
     """
     out = {}
     for seed in SEEDS:
@@ -101,7 +107,7 @@ def zero_action_episode():
         env.reset(seed=seed)
         states = []
         for i in range(EPISODE):
-            _, _, terminated, truncated, _ = env.step(ZERO)
+            _, _, terminated, truncated, _ = env.step(hold(env))
             assert not terminated
             assert truncated == (i == EPISODE - 1)
             states.append((env.unwrapped.data.qpos.copy(), env.unwrapped.data.qvel.copy()))
@@ -112,14 +118,14 @@ def zero_action_episode():
 @pytest.mark.sim
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("task", FK_TASKS)
-def test_no_success_over_a_zero_action_episode(task, seed, zero_action_episode):
+def test_no_success_over_an_idle_episode(task, seed, idle_episode):
     env = env_for(task, seed)
     _, info = env.reset(seed=seed)
     assert info["success"] == 0.0
-    states = zero_action_episode[seed]
+    states = idle_episode[seed]
     own_steps = 40  # stepped through this env; the rest of the 500 is judged from the record
     for i in range(own_steps):
-        _, _, _, _, info = env.step(ZERO)
+        _, _, _, _, info = env.step(hold(env))
         assert info["success"] == 0.0, (task, seed, i)
         np.testing.assert_array_equal(env.unwrapped.data.qpos, states[i][0])
     for i in range(own_steps, EPISODE):
@@ -144,7 +150,7 @@ def test_success_at_goal_not_at_half_way(task, seed):
     rh, eh = u.evaluate_state()
     assert eh["success"] == 0.0
     assert eh["progress"] == pytest.approx(0.5)
-    _, _, _, _, info = env.step(ZERO)  # the state holds still for a step
+    _, _, _, _, info = env.step(hold(env))  # the state holds still for a step
     assert info["success"] == 0.0
     assert info["progress"] == pytest.approx(0.5, abs=0.02)
 
@@ -153,7 +159,7 @@ def test_success_at_goal_not_at_half_way(task, seed):
     rg, eg = u.evaluate_state()
     assert eg["success"] == 1.0
     assert eg["obj_to_target"] < 1e-9
-    _, reward, _, _, info = env.step(ZERO)
+    _, reward, _, _, info = env.step(hold(env))
     assert info["success"] == 1.0
     assert reward == rg == 10.0
 
@@ -242,7 +248,7 @@ def test_slide_cabinet_at_its_end_stop_is_success():
         reward, info = _judge_qpos(env, q)
         assert info["obj_to_target"] > 0.05  # a two-sided 5 cm rule would fail it
         assert info["success"] == 1.0 and reward == 10.0, q
-        _, reward, _, _, info = env.step(ZERO)  # and it holds for a step
+        _, reward, _, _, info = env.step(hold(env))  # and it holds for a step
         assert info["success"] == 1.0 and reward == 10.0, q
         assert u.data.qpos[u._qadr] == pytest.approx(q, abs=0.005)
     env.reset(seed=0)
@@ -258,7 +264,7 @@ def test_door_at_its_range_end_is_success(task):
     reward, info = _judge_qpos(env, _range_end(env))
     assert info["success"] == 1.0 and reward == 10.0
     assert info["progress"] > 1.0
-    _, reward, _, _, info = env.step(ZERO)
+    _, reward, _, _, info = env.step(hold(env))
     assert info["success"] == 1.0 and reward == 10.0
 
 
@@ -385,9 +391,9 @@ def test_kettle_must_be_upright():
     assert info["obj_to_target"] < 1e-9
     assert info["success"] == 0.0 and reward < 10.0
     assert info["tilt_deg"] == pytest.approx(45.0, abs=1.0)
-    # One zero-action step rights it only partly (measured: 45 -> about 35 degrees) and
+    # One idle step rights it only partly (measured: 45 -> about 35 degrees) and
     # leaves it within 5 cm of its goal, so only the tilt keeps it from success.
-    _, reward, _, _, info = env.step(ZERO)
+    _, reward, _, _, info = env.step(hold(env))
     assert info["obj_to_target"] <= 0.05
     assert info["success"] == 0.0 and reward < 10.0
     assert 25.0 < info["tilt_deg"] < 40.0

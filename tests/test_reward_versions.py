@@ -33,7 +33,7 @@ def test_a_config_file_chooses_a_version_and_a_wrong_one_is_one_line():
     assert cfg.reward_versions == {"fk": "1"}
     assert cfg.config_hash() != PRESETS["cpu"].config_hash()
     for value, message in [
-        ({"fk": "7"}, "k.yaml: unknown fk reward version '7'; valid versions: "
+        ({"fk": "99"}, "k.yaml: unknown fk reward version '99'; valid versions: "
                       + ", ".join(REWARD_VERSIONS)),
         ({"mw": "1"}, "k.yaml: unknown mw reward version '1'; valid versions: none"),
         ({"zz": "1"}, "k.yaml: reward_versions: unknown domain 'zz'"),
@@ -188,7 +188,7 @@ def test_version_7_takes_a_target_pose_and_holds_the_arm_there():
     try:
         u = env.unwrapped
         lo, hi = u.model.jnt_range[u._arm_joints].T
-        for value in (0.3, -0.5):
+        for value in (0.3, -0.1):
             env.reset(seed=0)
             for _ in range(60):
                 env.step(np.full(9, value, np.float32))
@@ -198,6 +198,13 @@ def test_version_7_takes_a_target_pose_and_holds_the_arm_there():
             for _ in range(20):
                 env.step(np.full(9, value, np.float32))
             assert abs(u.data.qpos[:7] - q).max() < 0.005
+        # The kitchen bounds the commanded position of joint 6 to [0, 3.8] inside its joint
+        # range [-1.66, 2.11]: below about -0.12 its action is a dead zone (docs/domains.md).
+        env.reset(seed=0)
+        for _ in range(60):
+            env.step(np.full(9, -0.5, np.float32))
+        assert u.data.qpos[5] == pytest.approx(0.0, abs=0.02)
+        assert abs(np.delete(u.data.qpos[:7] - (lo + hi) / 2 + 0.5 * (hi - lo) / 2, 5)).max() < 0.01
     finally:
         env.close()
     v4 = make_task_env("slide-cabinet", 0, 500, reward_version="4")

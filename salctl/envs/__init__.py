@@ -62,12 +62,13 @@ def make_env(
     )
 
 
-def scripted_policy(domain: str, task: str):
-    """The scripted solver of ``domain``/``task``: an object with ``get_action(obs)``.
+def scripted_policy(domain: str, task: str, reward_version: str | None = None):
+    """The scripted solver of ``domain``/``task``: an object with ``get_action(obs)``; for a
+    versioned domain, the solver of its ``reward_version`` (None: the current one).
 
     ``mw``: Meta-World's own scripted policy; ``fk``: `salctl.envs.scripted.KitchenSolver`.
     See `salctl.envs.scripted`.
     """
     from salctl.envs.scripted import scripted_policy as build
 
-    return build(domain, task)
+    return build(domain, task, reward_version)

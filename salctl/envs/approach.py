@@ -50,8 +50,7 @@ def trace(key: str, steps: int, seed: int, close_fingers: int = 0,
     domain, task = key.split("/", 1)
     kw = {} if reward_version is None else {"reward_version": reward_version}
     env = make_env(domain, task, seed=seed, max_episode_steps=steps, **kw)
-    policy = scripted_policy(domain, task, reward_version) if reward_version else \
-        scripted_policy(domain, task)
+    policy = scripted_policy(domain, task, reward_version)
     obs, _ = env.reset(seed=seed)
     rewards, first = [], None
     with warnings.catch_warnings():

@@ -817,6 +817,15 @@ class FrankaKitchenTask(gym.Env):
         # The tasks have no terminal state: episodes end only by the time limit.
         return obs, reward, False, self._steps >= self.max_episode_steps, info
 
+    def hold_action(self) -> np.ndarray:
+        """The action that keeps the robot where it is: from version 7 its current pose (each
+        joint's position in its range mapped to [-1, 1]), before it zero velocity (which from
+        version 6 holds the arm against gravity; before 6 it lets the arm sag)."""
+        if self._version < 7:
+            return np.zeros(9, np.float32)
+        q = np.asarray(self._robot._last_robot_qpos[:9], dtype=np.float64)
+        return np.clip((q - self._pose_mid) / self._pose_half, -1.0, 1.0).astype(np.float32)
+
     def set_task_progress(self, fraction: float) -> None:
         """See the module-level `set_task_progress`."""
         self._set_progress(self.data, float(fraction))
