@@ -105,8 +105,11 @@ door (the paper's "Top Left Hinge Cabinet", 125.9M; docs/domains.md)."""
 def _kitchen(task: str, reward: str | None = None) -> Procedure:
     """The single-domain learner on one kitchen task, on the current reward or ``reward``."""
     if reward is None:
-        return Procedure(task, "Single domain", "single", "unique", domains=("fk",),
-                         paper_column="single", tasks=(f"fk/{task}",))
+        from salctl.envs.registry import DOMAINS
+
+        return Procedure(task, f"Single domain, kitchen v{DOMAINS['fk'].reward_version}",
+                         "single", "unique", domains=("fk",), paper_column="single",
+                         tasks=(f"fk/{task}",))
     return Procedure(f"{task}-v{reward}", f"Single domain, kitchen v{reward}", "single", "unique",
                      domains=("fk",), tasks=(f"fk/{task}",),
                      config={"reward_versions": {"fk": reward}})

@@ -807,3 +807,40 @@ def test_coinciding_lines_all_stay_visible(tmp_path):
         handles = fig.legends[0].legend_handles
         assert len({(h.get_linestyle(), h.get_marker()) for h in handles}) == 5
     _close(figs)
+
+
+def test_a_learning_study_draws_the_current_version_and_each_tasks_versions_apart(
+        tmp_path, monkeypatch):
+    """``tasks`` holds the procedures on the current reward versions only; ``versions-TASK``
+    every version of a task trained on several, newest first."""
+    import salctl.reports.curves as curves
+    from salctl.envs.registry import current_reward_versions, first_reward_versions
+    from salctl.reports import learning
+    from salctl.reports.selection import select
+
+    now, first = current_reward_versions(), first_reward_versions()
+    assert now != first
+    path = str(tmp_path / "k.db")
+    with ResultsDB(path) as store:
+        old = _add_run(store, "single", "unique", "50-50", 0, 1.0, {MICRO: [0, 0, 0]},
+                       config={"reward_versions": first})
+        new = [_add_run(store, "single", "unique", "50-50", seed, 1.0, {MICRO: [0, 5, 9]},
+                        config={"reward_versions": now}) for seed in (0, 1)]
+        slide = _add_run(store, "single", "unique", "50-50", 0, 1.0,
+                         {"fk/slide-cabinet": [0, 9, 9]}, config={"reward_versions": now})
+    drawn = {}
+
+    def spy(sel, out, band="range", name="tasks"):
+        drawn[name] = sel
+        return [out / f"{name}.png"]
+
+    monkeypatch.setattr(curves, "plot_task_grid", spy)
+    paths = learning.figures(select(path), tmp_path)
+    assert [p.name for p in paths] == ["tasks.png", "versions-microwave.png"]
+    runs = lambda sel: {r.run_id for c in sel.columns for r in c.runs}  # noqa: E731
+    assert runs(drawn["tasks"]) == {*new, slide}
+    assert sorted(drawn["tasks"].tasks) == sorted([MICRO, "fk/slide-cabinet"])
+    versions = drawn["versions-microwave"]
+    assert runs(versions) == {old, *new} and versions.tasks == [MICRO]
+    assert set(versions.frame["task"]) == {MICRO}
+    assert [c.config["reward_versions"] for c in versions.columns] == [now, first]

@@ -375,7 +375,7 @@ def report(
         from salctl.reports import learning
 
         rows = learning.learning_rows(sel, threshold)
-        written = learning.write(rows, out, threshold) + plot_task_grid(sel, out, "range")
+        written = learning.write(rows, out, threshold) + learning.figures(sel, out)
         if json_out:
             print_json(json.loads(written[1].read_text()))
             return

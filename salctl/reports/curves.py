@@ -325,7 +325,7 @@ def task_grid(sel: Selection, band: str = "range"):
     top = PANEL_IN[1] * len(METRICS)
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(len(METRICS), len(tasks), squeeze=False, sharex="col",
-                                 figsize=(PANEL_IN[0] * len(tasks), top))
+                                 figsize=(PANEL_IN[0] * max(len(tasks), 2), top))
         counts: dict[str, list[int]] = {}
         per_task: dict[str, dict[str, list[int]]] = {}
         for j, task in enumerate(tasks):
@@ -366,10 +366,10 @@ def _save(fig, stem: Path, dpi: int) -> list[Path]:
     return paths
 
 
-def plot_task_grid(sel: Selection, out: Path, band: str = "range") -> list[Path]:
-    """Write `task_grid` as ``tasks.png`` and ``.pdf`` under ``out``; returns the paths."""
+def plot_task_grid(sel: Selection, out: Path, band: str = "range", name: str = "tasks") -> list[Path]:
+    """Write `task_grid` as ``NAME.png`` and ``.pdf`` under ``out``; returns the paths."""
     out.mkdir(parents=True, exist_ok=True)
-    return _save(task_grid(sel, band), out / "tasks", dpi=200)
+    return _save(task_grid(sel, band), out / name, dpi=200)
 
 
 def curve_figures(sel: Selection, band: str = "range", metric: str = "success_rate") -> list[tuple[str, object]]:

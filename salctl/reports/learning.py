@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LearningRow", "learning_rows", "render_md", "write"]
+__all__ = ["LearningRow", "figures", "learning_rows", "render_md", "write"]
 
 
 @dataclass(frozen=True)
@@ -147,3 +147,35 @@ def write(rows: list[LearningRow], out: Path, threshold: float = 0.9) -> list[Pa
     js.write_text(json.dumps({"threshold": threshold, "rows": [asdict(r) for r in rows]},
                              indent=2) + "\n")
     return [md, js]
+
+
+def _versions(config: dict[str, Any]) -> dict[str, str]:
+    """A procedure's reward versions (a configuration stored before they existed: each
+    domain's first)."""
+    from salctl.envs.registry import first_reward_versions
+
+    return config.get("reward_versions") or first_reward_versions()
+
+
+def figures(sel, out: Path, band: str = "range") -> list[Path]:
+    """The learning study's figures under ``out``: ``tasks`` (success above return per task,
+    over seeds) of the procedures on each domain's current reward version (of every procedure
+    when none is), and ``versions-TASK`` for each task trained on more than one version: every
+    procedure of that task, the old rewards beside the new."""
+    from salctl.envs.registry import current_reward_versions
+    from salctl.reports.curves import plot_task_grid
+    from salctl.reports.selection import subset
+
+    now = current_reward_versions()
+    current = subset(sel, lambda c: _versions(c.config) == now)
+    paths = plot_task_grid(current if current.columns else sel, out, band)
+    for task in sel.tasks:
+        cols = [c for c in sel.columns if task in c.tasks]
+        if len({json.dumps(_versions(c.config), sort_keys=True) for c in cols}) > 1:
+            name = f"versions-{task.split('/', 1)[1]}"
+            one = subset(sel, lambda c: True, [task])
+            # Newest version first: it takes the first (boldest) style of the figure.
+            one.columns.sort(key=lambda c: [-int(v) if v.isdigit() else 0
+                                            for _, v in sorted(_versions(c.config).items())])
+            paths += plot_task_grid(one, out, band, name)
+    return paths

@@ -28,7 +28,7 @@ names joined by ``+``, and last ``#1``, ``#2``, ..., until every label is unique
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -282,3 +282,27 @@ def select(
     rank = {d: i for i, d in enumerate(DOMAINS)}
     ordered = sorted(tasks, key=lambda t: rank.get(t.split("/", 1)[0], len(rank)))
     return Selection(db=db, columns=_columns(details), frame=frame, tasks=ordered)
+
+
+def subset(sel: Selection, keep: Callable[[Column], bool],
+           tasks: Iterable[str] | None = None) -> Selection:
+    """The columns of ``sel`` that ``keep`` takes, with their runs' rows, as a selection of
+    their own (one figure of a study's procedures, say); with ``tasks``, only the runs that
+    trained one of them, and only their rows."""
+    import dataclasses
+
+    wanted = None if tasks is None else set(tasks)
+    cols = []
+    for c in sel.columns:
+        if not keep(c):
+            continue
+        runs = [r for r in c.runs if wanted is None or wanted & set(r.tasks)]
+        if runs:
+            cols.append(dataclasses.replace(c, runs=runs))
+    ids = {r.run_id for c in cols for r in c.runs}
+    frame = sel.frame[sel.frame["run_id"].isin(ids)]
+    if wanted is not None:
+        frame = frame[frame["task"].isin(wanted)]
+    names = [t for t in sel.tasks if any(t in c.tasks for c in cols)
+             and (wanted is None or t in wanted)]
+    return Selection(db=sel.db, columns=cols, frame=frame, tasks=names)
