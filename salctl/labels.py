@@ -1,11 +1,13 @@
 """The paper's names for its procedures, in one place (paper Tables 1, 4 and 5).
 
-A column of the single-domain baseline is "Single domain" (Tables 4 and 5; "Single env" in
-Table 1). SAL at equal shares is "FK&MW(50/50)" (Tables 4 and 5: the domains' short names, the
-last registered first, and their equal shares; "SAL (MTA)" in Table 1, with the alignment's
-name), SAL under a ``high-<domain>`` ratio is "High" and that domain's short name ("High FK",
-"High MW"). The manual alignment is "MTA" ("manual task alignment", Table 1). Any other
-procedure is named "arch / alignment / ratio". Domain short names come from the registry
+A column of the single-domain baseline is "Single domain", SAL at equal shares is
+"FK&MW(50/50)" (the domains' short names, the last registered first, and their equal shares),
+SAL under a ``high-<domain>`` ratio is "High" and that domain's short name ("High FK",
+"High MW"): the names of the paper's Tables 4 and 5. The paper's Table 1 calls the first two
+"Single env" and "SAL (MTA)"; every report here, Table 1 included, uses one name per procedure,
+those of Tables 4 and 5, so that a column reads the same in every table, curve and study
+report. The manual alignment is "MTA" ("manual task alignment", Table 1). Any other procedure
+is named "arch / alignment / ratio". Domain short names come from the registry
 (`salctl.envs.registry.Domain.short`).
 
 The reports name their columns with these, and so does a run's TensorBoard log
@@ -22,8 +24,7 @@ from salctl.archs import ARCHS
 from salctl.envs.registry import DOMAINS
 from salctl.ratio import EQUAL
 
-__all__ = ["MANUAL", "METHOD", "alignment_short", "equal_name", "procedure_label", "run_label",
-           "table1_label"]
+__all__ = ["MANUAL", "METHOD", "alignment_short", "equal_name", "procedure_label", "run_label"]
 
 METHOD = "sal"
 """The paper's method (Figure 1): the architecture its names are for."""
@@ -31,8 +32,6 @@ MANUAL = "manual"
 """The paper's manual task alignment (section 4.4): Table 1's SAL column."""
 ALIGNMENT_NAMES = {MANUAL: "MTA"}
 SINGLE = "Single domain"
-SINGLE_TABLE1 = "Single env"
-SAL_TABLE1 = "SAL"
 
 
 def alignment_short(alignment: str) -> str:
@@ -75,22 +74,6 @@ def procedure_label(arch: str, alignment: str, ratio: str, domains: Sequence[str
             shown = show_alignment or alignment.startswith("auto")  # inferred: always named
             return f"{base} ({alignment_short(alignment)})" if shown else base
     return f"{arch} / {alignment_short(alignment)} / {ratio}"
-
-
-def table1_label(label: str, arch: str, alignment: str, ratio: str,
-                 domains: Sequence[str] = ()) -> str:
-    """Table 1's header of a column labelled ``label``: "Single env", "SAL (MTA)" for SAL at
-    equal shares (its alignment always named, once), High FK, High MW as in the other tables;
-    what the label adds after the name is kept."""
-    spec = ARCHS.get(arch)
-    if spec is not None and spec.single_domain and label.startswith(SINGLE):
-        return SINGLE_TABLE1 + label[len(SINGLE):]
-    if arch == METHOD and ratio == EQUAL:
-        name = equal_name(domains)
-        if label.startswith(name):
-            part = f" ({alignment_short(alignment)})"
-            return SAL_TABLE1 + part + label[len(name):].removeprefix(part)
-    return label
 
 
 def run_label(run: dict, show_alignment: bool = False) -> str:

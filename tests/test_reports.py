@@ -149,7 +149,7 @@ def test_json_long_form_exact(cli, db):
         "value": 0.75, "env_steps_k": pytest.approx(0.15),  # env steps 100 and 200
     }  # fmt: skip
     hashes = {(r["table"], r["procedure"]): r["config_hash"] for r in rows}
-    assert hashes["table1", "SAL (MTA)"] == hashes["success", SAL] == sal_hash
+    assert hashes["table1", SAL] == hashes["success", SAL] == sal_hash
     assert len({hashes["table4", p] for p in (SD, SAL, HFK)}) == 3
     t5 = _index(rows, "table5")
     assert t5[MICRO, SD]["value"] == 2.0 and t5[MICRO, SD]["seeds_reached"] == 2
@@ -157,9 +157,10 @@ def test_json_long_form_exact(cli, db):
     assert t5[MICRO, HFK]["value"] == 1.0
     assert [r["task"] for r in rows if r["table"] == "table5" and r["procedure"] == SD] == [MICRO, "total"]
     t1 = _index(rows, "table1")
-    assert {p for _, p in t1} == {"Single env", "SAL (MTA)", "High FK"}
-    assert t1["total", "Single env"]["value"] == 3.5
-    assert t1["total", "SAL (MTA)"]["value"] == pytest.approx(0.75 + 4 / 3)
+    # One name per procedure: Table 1's columns are named as in every other table.
+    assert {p for _, p in t1} == {SD, SAL, HFK} == {p for _, p in t4}
+    assert t1["total", SD]["value"] == 3.5
+    assert t1["total", SAL]["value"] == pytest.approx(0.75 + 4 / 3)
     assert t1["total", "High FK"]["value"] == 5.0
     # Final success (last epoch), with the IQM over the 3 x 3 (run, task) scores of SAL.
     s = _index(rows, "success")
@@ -177,7 +178,7 @@ def test_markdown_marks_what_beats_the_baseline(cli, db):
     assert res.code == 0, res.err
     md = res.out
     t1 = md[md.index("### table1"):md.index("### table4")]
-    assert "| Single env | SAL (MTA) | High FK |" in t1
+    assert f"| task | {SD} | {SAL} | {HFK} |" in t1
     # Samples (M) / env steps (k) of the task to 90%, over the seeds that reached it.
     assert f"| {REACH} | 1.5 / 0.15k (2/2) | **0.75** / 0.15k (2/3) | 3.0 / 0.3k (1/1) |" in t1
     assert f"| {PUSH} | - (0/2) | - (0/3) | 1.0 / 0.1k (1/1) |" in t1  # never reached: "-"
@@ -244,8 +245,8 @@ def test_two_sal_alignments_get_named(cli, tmp_path):
     assert t4[REACH, "FK&MW(50/50) (MTA)"]["value"] == 1.0
     assert t4[REACH, "FK&MW(50/50) (unique)"]["value"] == 2.0
     assert t4[REACH, "pad-max / unique / 50-50"]["value"] == 3.0
-    # Table 1 names the manual alignment once, as the paper does.
-    assert {p for _, p in _index(rows, "table1")} == {"SAL (MTA)"}
+    # Table 1 has the manual alignment's column, named as in Table 4.
+    assert {p for _, p in _index(rows, "table1")} == {"FK&MW(50/50) (MTA)"}
 
 
 # -- procedures: a column is a configuration ----------------------------------------------
@@ -343,8 +344,8 @@ def test_single_domain_runs_share_a_column(cli, tmp_path):
     assert {p for _, p in t5} == {SD, f"{SD}, train.epochs=5"}
     assert (t5[MICRO, SD]["value"], t5[MICRO, SD]["seeds"]) == (3.0, 1)
     assert t5[MICRO, f"{SD}, train.epochs=5"]["value"] == 1.0
-    assert t1["total", "Single env"]["value"] == 1.0 + 2.0 + 3.0
-    assert t1["total", "Single env"]["tasks"] == 3
+    assert t1["total", SD]["value"] == 1.0 + 2.0 + 3.0
+    assert t1["total", SD]["tasks"] == 3
     shared = {t4[REACH, SD]["config_hash"], t5[MICRO, SD]["config_hash"]}
     assert shared == {_hash_of(MINI, "single", "manual", "50-50")}
 

@@ -5,15 +5,12 @@ from salctl.labels import (
     ALIGNMENT_NAMES,
     MANUAL,
     METHOD,
-    SAL_TABLE1,
     SINGLE,
-    SINGLE_TABLE1,
     alignment_short,
     equal_name,
     procedure_label,
     run_label,
-    table1_label,
 )
 
-__all__ = ["ALIGNMENT_NAMES", "MANUAL", "METHOD", "SAL_TABLE1", "SINGLE", "SINGLE_TABLE1",
-           "alignment_short", "equal_name", "procedure_label", "run_label", "table1_label"]
+__all__ = ["ALIGNMENT_NAMES", "MANUAL", "METHOD", "SINGLE", "alignment_short", "equal_name",
+           "procedure_label", "run_label"]

@@ -12,8 +12,8 @@ column's configuration hash (`salctl.config.config_dict_hash`) is that of its sh
 configuration, the config without ``seed`` and ``tasks``.
 
 A column's label is the paper's name from its arch, alignment and ratio (`procedure_label`:
-"Single domain", "FK&MW(50/50)", "High FK", "High MW"; Table 1 writes "Single env" and
-"SAL (MTA)") when its configuration matches its preset (``PRESETS[config["preset"]]`` in
+"Single domain", "FK&MW(50/50)", "High FK", "High MW", in every table) when its
+configuration matches its preset (``PRESETS[config["preset"]]`` in
 `salctl.presets`, as that preset is now), otherwise that name followed by each field that
 differs from the preset, written ``section.field=value``, comma-separated and sorted by the
 dotted name: ``High FK, train.ratio_ramp=0.5`` or ``FK&MW(50/50), sac.batch_size=32,

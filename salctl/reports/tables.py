@@ -47,7 +47,7 @@ from typing import Any
 from salctl.archs import ARCHS
 from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
-from salctl.reports.names import MANUAL, METHOD, procedure_label, table1_label
+from salctl.reports.names import MANUAL, METHOD, procedure_label
 from salctl.reports.selection import Column, RunInfo, Selection, select
 
 __all__ = [
@@ -68,9 +68,6 @@ FORMATS = ("md", "csv", "latex", "json")
 def table_names() -> tuple[str, ...]:
     """Table 1, one table per registered domain (the paper's Tables 4 and 5), success."""
     return ("table1", *(d.table for d in DOMAINS.values()), "success")
-
-
-# -- Table 1's headers -----------------------------------------------------------------------
 
 
 # -- the tables ------------------------------------------------------------------------------
@@ -250,7 +247,7 @@ def build_tables(sel: Selection, threshold: float = PAPER_THRESHOLD) -> dict[str
     sal = sal or [c for c in sel.columns if c.arch == METHOD]
     cols = singles + sal
     if cols:
-        headers = [table1_label(c.label, c.arch, c.alignment, c.ratio, _domains(c)) for c in cols]
+        headers = [c.label for c in cols]  # one name per procedure in every table
         title = (
             f"Millions of each task's samples consumed by gradient updates up to the first "
             f"evaluation with success >= {pct}, then thousands of its env steps (n/N seeds); "
@@ -268,12 +265,6 @@ def build_tables(sel: Selection, threshold: float = PAPER_THRESHOLD) -> dict[str
 def _aggregate_rows() -> list[str]:
     """The success table's IQM rows: one per registered domain, then all tasks."""
     return [*(f"iqm:{d}" for d in DOMAINS), "iqm:all"]
-
-
-def _domains(col: Column) -> list[str]:
-    """The registered domains whose tasks ``col``'s runs trained, in registry order."""
-    trained = {t.split("/", 1)[0] for t in col.tasks}
-    return [d for d in DOMAINS if d in trained]
 
 
 # -- rendering -------------------------------------------------------------------------------
