@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -190,6 +191,19 @@ def test_markdown_marks_what_beats_the_baseline(cli, db):
     assert f"| task | {SD} | {SAL} | {HFK} |" in t4 and "**" not in t4
     assert "| total (the paper's sum) | 1.5 | 0.75 | 4.0 |" in t4
     assert "| IQM all |" in md and "0.62 [" in md
+
+
+def test_the_help_and_the_docstring_say_what_a_never_reached_task_shows(cli, db):
+    import salctl.reports.tables as tables
+
+    md = cli("report", "tables", "--db", db).out
+    assert f"| {PUSH} | - (0/2) |" in md  # no seed of single reached push
+    text = re.sub(r"[\s│]+", " ", cli("report", "tables", "--help").out)
+    assert "0 where none did" not in text
+    assert "- (0/N) where none did, - where the procedure did not train the task" in text
+    assert "tasks each column reached" in text and "every column reached" in text
+    doc = " ".join(tables.__doc__.split())
+    assert "0 when none did" not in doc and "the cell reads ``- (0/N)``" in doc
 
 
 def test_csv_parses_back(cli, db, tmp_path):

@@ -30,9 +30,12 @@ def tables(
     ratio: str | None = RATIO_OPTION,
     json_out: bool = json_option("Print the tables as JSON, as --format json does; with --out, write them as .json files and print their paths as a JSON list."),
 ) -> None:
-    """Millions of a task's samples updated until it first reaches the threshold (Tables 1, 4,
-    5: mean over the seeds that reached it, n/N, 0 where none did, total row) and the final
-    success per task with an IQM and its 95% stratified-bootstrap interval.
+    """Millions of a task's samples updated until it first reaches the threshold, then
+    thousands of its env steps (Tables 1, 4, 5): the mean over the seeds that reached it with
+    n/N, `- (0/N)` where none did, `-` where the procedure did not train the task; then the
+    paper's total (its sum, which counts 0 for a task never reached), the tasks each column
+    reached and the mean over the tasks every column reached. Also the final success per task
+    with an IQM and its 95% stratified-bootstrap interval.
 
     Only finished epochs are stored, so runs of any status count with the epochs they finished.
     """

@@ -12,9 +12,13 @@ with none is left out.
 A task's value under one run is the millions of that task's samples consumed by gradient
 updates (``samples_updated``, cumulative) at the first evaluation epoch with
 ``success_rate >= threshold``: the paper's C x GS x BS in its general form (paper appendix D;
-docs/protocol.md, "Evaluation cadence and the tables' C x GS x BS"). A cell is the mean over the runs that reached the
-threshold, shown with how many did (n/N); 0 when none did, as the paper writes it. A total row
-sums each column.
+docs/protocol.md, "Evaluation cadence and the tables' C x GS x BS"). A cell is the mean over the
+runs that reached the threshold, shown with how many did (n/N), then the task's env steps to it
+in thousands: ``1.1 / 16.7k (3/3)``. Where no run reached it the cell reads ``- (0/N)``, where
+the procedure did not train the task ``-``. A task never reached counts 0 in the paper's total,
+which sums each column (so it rewards learning less); below it every table says how many tasks
+each column reached and the mean over the tasks every column reached. JSON and CSV give a
+never-reached task's value as the paper's 0 with its 0/N.
 
 JSON (long form, for scripts) is one list of objects. Every row, in every table, names its
 column: ``procedure`` (the column's label), ``config_hash``, ``arch``, ``alignment`` and
