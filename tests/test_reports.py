@@ -212,10 +212,16 @@ def test_csv_parses_back(cli, db, tmp_path):
     assert res.code == 0, res.err
     assert res.out.split() == [str(out / f"{n}.csv") for n in ("table1", "table4", "table5", "success")]
     rows = list(csv.DictReader(io.StringIO((out / "table4.csv").read_text())))
-    assert [r["task"] for r in rows] == [REACH, PUSH, "total"]
+    common = "mean over the 1 task(s) all reached"
+    assert [r["task"] for r in rows] == [REACH, PUSH, "total", "tasks reached", common]
     assert float(rows[0][SAL]) == 0.75 and rows[0][f"{SAL} seeds"] == "2/3"
     assert float(rows[1][SD]) == 0.0 and rows[1][f"{SD} seeds"] == "0/2"
     assert float(rows[2][HFK]) == 4.0
+    # The honest totals beside the paper's sum, as in the markdown: tasks reached, and the
+    # mean over the tasks every column reached (reach: 1.5, 0.75, 3.0).
+    assert [(rows[3][h], rows[3][f"{h} seeds"]) for h in (SD, SAL, HFK)] == [
+        ("1", "1/2"), ("1", "1/2"), ("2", "2/2")]
+    assert [float(rows[4][h]) for h in (SD, SAL, HFK)] == [1.5, 0.75, 3.0]
     t5 = list(csv.DictReader(io.StringIO((out / "table5.csv").read_text())))
     assert float(t5[0][SAL]) == 4 / 3
     printed = cli("report", "tables", "--db", db, "--format", "csv").out

@@ -371,7 +371,10 @@ def _latex(table: Table) -> str:
 
 
 def _csv(table: Table) -> str:
-    """Machine-readable wide form: plain numbers, one value column and one n/N column each."""
+    """Machine-readable wide form: plain numbers, one value column and one n/N column each.
+    Below the tasks, the rows the other formats have: ``total`` (the paper's sum), ``tasks
+    reached`` (how many, then n/N of the tasks the column trained) and, when every column
+    reached some task, ``mean over the K task(s) all reached`` (millions of samples)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     if table.name == "success":
@@ -398,6 +401,11 @@ def _csv(table: Table) -> str:
             row += ["", ""] if c.value is None else [repr(c.value), f"{c.reached}/{c.seeds}"]
         w.writerow(row)
     w.writerow(["total", *[x for h in table.headers for x in (repr(table.totals[h][0]), "")]])
+    w.writerow(["tasks reached", *[x for h in table.headers
+                                   for x in (table.totals[h][2], f"{table.totals[h][2]}/{table.totals[h][1]}")]])
+    if table.common:
+        w.writerow([f"mean over the {len(table.common)} task(s) all reached",
+                    *[x for h in table.headers for x in (repr(table.common_mean[h][0]), "")]])
     return buf.getvalue()
 
 
