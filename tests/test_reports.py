@@ -387,11 +387,14 @@ def test_table_errors(cli, db, args, message):
 
 def test_empty_or_missing_database(cli, tmp_path):
     missing = tmp_path / "missing.db"
-    for cmd in ("tables", "curves"):
-        res = cli("report", cmd, "--db", str(missing), "--out", str(tmp_path / "o"))
-        assert res.code == 2
-        assert res.err.strip() == f"salctl: error: no runs in {missing}; train some with salctl train"
-    assert not missing.exists()  # reporting does not create a database
+    # The words of every command that reads a database (`salctl runs list` among them).
+    said = cli("runs", "list", "--db", str(missing))
+    assert said.code == 2 and said.err == f"salctl: error: no results database at {missing}\n"
+    for args in (["tables", "--out", str(tmp_path / "o")], ["curves", "--out", str(tmp_path / "o")],
+                 ["compare"]):
+        res = cli("report", *args, "--db", str(missing))
+        assert (res.code, res.out, res.err) == (2, "", said.err)
+    assert list(tmp_path.iterdir()) == []  # reporting creates neither a database nor --out
     empty = tmp_path / "empty.db"
     ResultsDB(str(empty)).close()
     res = cli("report", "tables", "--db", str(empty))

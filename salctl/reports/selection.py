@@ -30,7 +30,6 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from salctl.config import config_dict_hash, results_config
@@ -250,15 +249,14 @@ def select(
     """
     from salctl.db import ResultsDB
 
-    empty = f"no runs in {db}; train some with salctl train"
-    if "://" not in db and not Path(db).expanduser().exists():
-        raise SalctlError(empty)  # never create a stray empty database just to report on it
     run_ids = _split(runs) if isinstance(runs, str) else (list(runs) if runs is not None else None)
     filters = {"arch": _split(arch), "alignment": _split(alignment), "ratio": _split(ratio)}
+    # A read-only open refuses a missing file ("no results database at ...", as every command
+    # that reads says) and creates nothing.
     with ResultsDB(db, read_only=True) as store:
         every = store.list_runs()
         if not every:
-            raise SalctlError(empty)
+            raise SalctlError(f"no runs in {db}; train some with salctl train")
         known = {r["run_id"] for r in every}
         for rid in run_ids or ():
             if rid not in known:
