@@ -24,7 +24,8 @@ from salctl.archs import ARCHS
 from salctl.envs.registry import DOMAINS
 from salctl.ratio import EQUAL
 
-__all__ = ["MANUAL", "METHOD", "alignment_short", "equal_name", "procedure_label", "run_label"]
+__all__ = ["MANUAL", "METHOD", "alignment_short", "equal_name", "procedure_label", "run_label",
+           "shared_settings"]
 
 METHOD = "sal"
 """The paper's method (Figure 1): the architecture its names are for."""
@@ -88,3 +89,15 @@ def run_label(run: dict, show_alignment: bool = False) -> str:
     domains = [d for d in DOMAINS if d in trained]
     return procedure_label(run["arch"], alignment, run["ratio"], domains,
                            show_alignment=show_alignment)
+
+
+def shared_settings(labels: list[str]) -> tuple[list[str], str]:
+    """Column labels without the settings every one of them has (a label's ``, ``-separated
+    parts after its name), and those settings joined ("" if none): what a table, a legend or
+    a comparison says once above its columns instead of in each. One label keeps its
+    settings."""
+    parts = [label.split(", ") for label in labels]
+    common = set.intersection(*(set(p[1:]) for p in parts)) if len(parts) > 1 else set()
+    names = [", ".join(q for j, q in enumerate(p) if j == 0 or q not in common) for p in parts]
+    shared = ", ".join(q for q in parts[0][1:] if q in common) if parts else ""
+    return names, shared

@@ -137,7 +137,7 @@ def test_json_long_form_exact(cli, db):
     assert t4["total", HFK] | {} == {
         "table": "table4", "task": "total", "procedure": HFK, "config_hash": hfk_hash,
         "arch": "sal", "alignment": "manual", "ratio": "high-fk", "seeds": 1,
-        "seeds_reached": None, "value": 4.0, "tasks": 2, "tasks_reached": 2,
+        "seeds_reached": None, "value": 4.0, "tasks": 2, "tasks_reached": 2, "shared_settings": "",
         # The paper's sum adds 0 for a task never reached; the mean over the tasks every
         # column reached cannot reward learning less.
         "common_tasks": [REACH], "common_mean": 3.0, "common_mean_env_steps_k": 0.3,
@@ -148,6 +148,7 @@ def test_json_long_form_exact(cli, db):
         "table": "table4", "task": REACH, "procedure": SAL, "config_hash": sal_hash,
         "arch": "sal", "alignment": "manual", "ratio": "50-50", "seeds": 3, "seeds_reached": 2,
         "value": 0.75, "env_steps_k": pytest.approx(0.15),  # env steps 100 and 200
+        "shared_settings": "",
     }  # fmt: skip
     hashes = {(r["table"], r["procedure"]): r["config_hash"] for r in rows}
     assert hashes["table1", SAL] == hashes["success", SAL] == sal_hash
@@ -345,6 +346,62 @@ def test_labels_name_what_differs_from_the_preset(cli, tmp_path):
     for table in ("table1", "success"):
         labels = [r["procedure"] for r in rows if r["table"] == table and r["task"] == REACH]
         assert len(labels) == len(set(labels)) > 1
+
+
+def test_the_settings_every_column_shares_are_said_once_above_each_table(cli, tmp_path):
+    cfg = replace(MINI, sac=replace(MINI.sac, batch_size=MINI.sac.batch_size + 8),
+                  train=replace(MINI.train, eval_episodes=MINI.train.eval_episodes + 2))
+    shared = f"sac.batch_size={cfg.sac.batch_size}, train.eval_episodes={cfg.train.eval_episodes}"
+    path = str(tmp_path / "shared.db")
+    with ResultsDB(path) as store:
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {REACH: [9, 9, 9]}, config=cfg)
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {MICRO: [0, 9, 9]}, config=cfg)
+        _add_run(store, "sal", "manual", "50-50", 0, 0.5, {REACH: [0, 9, 9], MICRO: [9, 9, 9]},
+                 config=cfg)  # fmt: skip
+        for ramp in (0.5, 0.25):
+            _add_run(store, "sal", "manual", "high-fk", 0, 1.0, {REACH: [0, 0, 9], MICRO: [9, 9, 9]},
+                     config=replace(cfg, train=replace(cfg.train, ratio_ramp=ramp)))  # fmt: skip
+    half, quarter = f"{HFK}, train.ratio_ramp=0.5", f"{HFK}, train.ratio_ramp=0.25"
+    header = f"| task | {SD} | {SAL} | {half} | {quarter} |"
+    md = cli("report", "tables", "--db", path).out
+    lines = md.splitlines()
+    # Said once above each of the four tables, and in no header or cell.
+    assert md.count(f"All procedures: {shared}.") == 4
+    assert lines.count(header) == 4 and not any("batch_size" in ln for ln in lines if ln[:1] == "|")
+    assert "### table1" in lines and max(len(ln) for ln in lines if ln[:1] != "|") <= 80
+    # JSON keeps each column's whole label and says the shared part beside it.
+    rows = _long(cli, path)
+    assert {r["shared_settings"] for r in rows} == {shared}
+    assert {r["procedure"] for r in rows} == {f"{SD}, {shared}", f"{SAL}, {shared}",
+                                              f"{HFK}, {shared}, train.ratio_ramp=0.5",
+                                              f"{HFK}, {shared}, train.ratio_ramp=0.25"}
+    # CSV: a comment line above the header; LaTeX: the caption.
+    out = tmp_path / "out"
+    assert cli("report", "tables", "--db", path, "--format", "csv", "--out", str(out)).code == 0
+    first, body = (out / "table4.csv").read_text().split("\n", 1)
+    assert first == f"# All procedures: {shared}"
+    t4 = list(csv.DictReader(io.StringIO(body)))
+    assert list(t4[0]) == ["task", SD, f"{SD} seeds", SAL, f"{SAL} seeds", half, f"{half} seeds",
+                           quarter, f"{quarter} seeds"]  # fmt: skip
+    assert (t4[0]["task"], float(t4[0][SAL])) == (REACH, 1.0)
+    assert cli("report", "tables", "--db", path, "--format", "latex", "--out", str(out)).code == 0
+    tex = (out / "table1.tex").read_text()
+    caption = next(ln for ln in tex.splitlines() if ln.startswith(r"\caption{"))
+    assert caption.endswith(r"All procedures: sac.batch\_size=" f"{cfg.sac.batch_size}, "
+                            r"train.eval\_episodes=" f"{cfg.train.eval_episodes}.}}")
+    assert r"Task & Single domain & FK\&MW(50/50) & High FK, train.ratio\_ramp=0.5 & " in tex
+    assert tex.count("batch") == 1
+
+
+def test_a_caption_wraps_at_80_columns_and_no_line_starts_a_markdown_block():
+    from salctl.reports.tables import _prose
+
+    text = f"{'a' * 40} {'b' * 37} - where none did; success >= 90%"
+    assert _prose(text, 79).splitlines() == [f"{'a' * 40}",
+                                             f"{'b' * 37} - where none did; success >= 90%"]
+    for width in range(10, 90):
+        lines = _prose(text + " of every " * 5 + "> 1. # + * |", width).splitlines()
+        assert not any(re.match(r"([-+*>#|]|\d+[.)]) ", ln) for ln in lines)
 
 
 def test_single_domain_runs_share_a_column(cli, tmp_path):

@@ -35,7 +35,8 @@ def tables(
     n/N, `- (0/N)` where none did, `-` where the procedure did not train the task; then the
     paper's total (its sum, which counts 0 for a task never reached), the tasks each column
     reached and the mean over the tasks every column reached. Also the final success per task
-    with an IQM and its 95% stratified-bootstrap interval.
+    with an IQM and its 95% stratified-bootstrap interval. The settings every column of a
+    table shares are said once above it, not in each header.
 
     Only finished epochs are stored, so runs of any status count with the epochs they finished.
     """
@@ -112,9 +113,9 @@ def compare(
     import dataclasses
 
     from salctl.errors import SalctlError
-    from salctl.reports.curves import shared_settings
     from salctl.reports.findings import compare as compare_runs
     from salctl.reports.findings import render_compare_md
+    from salctl.reports.names import shared_settings
     from salctl.reports.tables import select
 
     sel = select(db, runs=runs, arch=arch, alignment=alignment, ratio=ratio)

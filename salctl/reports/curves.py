@@ -28,6 +28,7 @@ import numpy as np
 
 from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
+from salctl.reports.names import shared_settings
 from salctl.reports.tables import Column, Selection
 
 __all__ = ["BANDS", "METRICS", "Curve", "curve_figures", "curves", "plot_curves", "plot_task_grid",
@@ -131,16 +132,6 @@ def _steps_label(x: float, _pos: int) -> str:
         if abs(x) >= scale:
             return f"{x / scale:g}{unit}"
     return f"{x:g}"
-
-
-def shared_settings(labels: list[str]) -> tuple[list[str], str]:
-    """Column labels without the settings every one of them has (a label's ``, ``-separated
-    parts after its name), and those settings joined ("" if none)."""
-    parts = [label.split(", ") for label in labels]
-    common = set.intersection(*(set(p[1:]) for p in parts)) if len(parts) > 1 else set()
-    names = [", ".join(q for j, q in enumerate(p) if j == 0 or q not in common) for p in parts]
-    shared = ", ".join(q for q in parts[0][1:] if q in common) if parts else ""
-    return names, shared
 
 
 def legend_labels(labels: list[str]) -> tuple[list[str], str]:

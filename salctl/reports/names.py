@@ -10,7 +10,8 @@ from salctl.labels import (
     equal_name,
     procedure_label,
     run_label,
+    shared_settings,
 )
 
 __all__ = ["ALIGNMENT_NAMES", "MANUAL", "METHOD", "SINGLE", "alignment_short", "equal_name",
-           "procedure_label", "run_label"]
+           "procedure_label", "run_label", "shared_settings"]

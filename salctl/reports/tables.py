@@ -5,7 +5,10 @@ whose stored configurations differ in any field but ``seed`` are different proce
 runs that differ only in a task set that does not overlap (the single-domain baseline is trained
 once per domain), which share a column, each task's value coming from the runs that trained it.
 A column is labelled with the paper's name, followed by the fields that differ from its preset
-(``High FK, train.ratio_ramp=0.5``); `salctl.reports.selection` has the rules. Only finished
+(``High FK, train.ratio_ramp=0.5``); `salctl.reports.selection` has the rules. The settings
+every column of a table has (``sac.batch_size=256`` in each label of a CPU study) are said once
+above it, on an ``All procedures: ...`` line (in a CSV file a ``#`` line before the header, in
+LaTeX the caption), and its headers keep what tells the columns apart. Only finished
 epochs are in the database, so runs of any status count, with the epochs they finished; a run
 with none is left out.
 
@@ -21,8 +24,9 @@ each column reached and the mean over the tasks every column reached. JSON and C
 never-reached task's value as the paper's 0 with its 0/N.
 
 JSON (long form, for scripts) is one list of objects. Every row, in every table, names its
-column: ``procedure`` (the column's label), ``config_hash``, ``arch``, ``alignment`` and
-``ratio``. ``config_hash`` is the hash of the configuration the column's runs share, the stored
+column: ``procedure`` (the column's whole label), ``config_hash``, ``arch``, ``alignment`` and
+``ratio``, and says ``shared_settings``, the settings every column of its table shares ("" if
+none). ``config_hash`` is the hash of the configuration the column's runs share, the stored
 config without ``seed`` and ``tasks``, hashed as `salctl.config.RunConfig.config_hash` hashes a
 config (`salctl.config.config_dict_hash`: 16 hex digits): the same in every row and table of one
 column, and different for columns whose configurations differ (two columns share it only when
@@ -44,6 +48,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -51,7 +56,7 @@ from typing import Any
 from salctl.archs import ARCHS
 from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
-from salctl.reports.names import MANUAL, METHOD, procedure_label
+from salctl.reports.names import MANUAL, METHOD, procedure_label, shared_settings
 from salctl.reports.selection import Column, RunInfo, Selection, select
 
 __all__ = [
@@ -273,6 +278,40 @@ def _aggregate_rows() -> list[str]:
 
 # -- rendering -------------------------------------------------------------------------------
 
+PROSE_WIDTH = 80
+"""Characters per line of a markdown table's caption and shared settings (the table's rows are
+as wide as their cells)."""
+_MD_BLOCK = re.compile(r"([-+*>#|]|\d+[.)])$")
+"""A word that, first on a line, would start a list item, quote, heading or table row."""
+
+
+def columns(table: Table) -> tuple[list[str], str]:
+    """The table's column headers as md, LaTeX and CSV show them, without the settings every
+    column shares (`salctl.labels.shared_settings`), and those settings ("" if none), which
+    are said once above the table."""
+    return shared_settings(table.headers)
+
+
+def _prose(text: str, width: int = PROSE_WIDTH) -> str:
+    """``text`` as markdown lines of at most ``width`` characters where its words allow, no line
+    starting with a word that markdown would read as a block (``- where none did``)."""
+    lines: list[list[str]] = [[]]
+    for word in text.split():
+        if lines[-1] and len(" ".join([*lines[-1], word])) > width:
+            lines.append([])
+        lines[-1].append(word)
+    out = lines[:1]
+    for line in lines[1:]:
+        prev = out[-1]
+        while line and _MD_BLOCK.match(line[0]):
+            if len(prev) > 1 and not _MD_BLOCK.match(prev[-1]):
+                line.insert(0, prev.pop())  # the word before comes down with it
+            else:
+                prev.append(line.pop(0))  # or it goes up, past the width
+        if line:
+            out.append(line)
+    return "\n".join(" ".join(line) for line in out)
+
 
 def millions(v: float | None) -> str:
     """1 decimal as the paper (2.133M per epoch); small CPU-run values keep 3 digits."""
@@ -329,8 +368,11 @@ def _display_rows(table: Table, bold: tuple[str, str]) -> list[list[str]]:
 
 def _md(table: Table) -> str:
     rows = _display_rows(table, ("**", "**"))
-    header = ["task", *table.headers]
-    lines = [f"### {table.name}: {table.title}", ""]
+    names, shared = columns(table)
+    header = ["task", *names]
+    lines = [f"### {table.name}", "", _prose(f"{table.title}."), ""]
+    if shared:
+        lines += [_prose(f"All procedures: {shared}."), ""]
     lines.append("| " + " | ".join(header) + " |")
     lines.append("|" + "|".join(["---"] + ["---:"] * len(table.headers)) + "|")
     lines += ["| " + " | ".join(r) + " |" for r in rows]
@@ -346,6 +388,8 @@ def _tex(s: str) -> str:
 
 def _latex(table: Table) -> str:
     rows = _display_rows(table, ("\x00", "\x01"))
+    names, shared = columns(table)
+    caption = f"{table.title}." + (f" All procedures: {shared}." if shared else "")
 
     def cell(s: str) -> str:
         return _tex(s).replace("\x00", r"\textbf{").replace("\x01", "}")
@@ -354,11 +398,11 @@ def _latex(table: Table) -> str:
         r"\begin{table}[t]",
         r"\centering",
         r"\small",
-        f"\\caption{{{_tex(table.title)}.}}",
+        f"\\caption{{{_tex(caption)}}}",
         f"\\label{{tab:{table.name}}}",
         r"\begin{tabular}{l" + "r" * len(table.headers) + "}",
         r"\toprule",
-        " & ".join(["Task", *[_tex(h) for h in table.headers]]) + r" \\",
+        " & ".join(["Task", *[_tex(h) for h in names]]) + r" \\",
         r"\midrule",
     ]
     n_body = len(table.tasks)
@@ -377,8 +421,11 @@ def _csv(table: Table) -> str:
     reached some task, ``mean over the K task(s) all reached`` (millions of samples)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
+    names, shared = columns(table)
+    if shared:
+        buf.write(f"# All procedures: {shared}\n")
     if table.name == "success":
-        w.writerow(["task", *[f"{h} {k}" for h in table.headers for k in ("mean", "min", "max", "seeds")]])
+        w.writerow(["task", *[f"{h} {k}" for h in names for k in ("mean", "min", "max", "seeds")]])
         for task in table.tasks:
             row: list[Any] = [task]
             for h in table.headers:
@@ -393,7 +440,7 @@ def _csv(table: Table) -> str:
                     row += ["", "", "", ""] if a is None else [repr(a["value"]), repr(a["ci_low"]), repr(a["ci_high"]), a["seeds"]]
                 w.writerow(row)
         return buf.getvalue()
-    w.writerow(["task", *[x for h in table.headers for x in (h, f"{h} seeds")]])
+    w.writerow(["task", *[x for h in names for x in (h, f"{h} seeds")]])
     for task in table.tasks:
         row = [task]
         for h in table.headers:
@@ -412,9 +459,11 @@ def _csv(table: Table) -> str:
 def long_form(table: Table) -> list[dict[str, Any]]:
     """The table as JSON-ready objects (module docstring)."""
     rows: list[dict[str, Any]] = []
+    shared = columns(table)[1]
     for col, head in zip(table.columns, table.headers, strict=True):
         base = {"table": table.name, "procedure": head, "config_hash": col.config_hash,
-                "arch": col.arch, "alignment": col.alignment, "ratio": col.ratio}
+                "arch": col.arch, "alignment": col.alignment, "ratio": col.ratio,
+                "shared_settings": shared}
         if table.name == "success":
             for task in table.tasks:
                 s = table.success.get((task, head))
