@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -136,7 +137,7 @@ def test_json_long_form_exact(cli, db):
     assert t4["total", HFK] | {} == {
         "table": "table4", "task": "total", "procedure": HFK, "config_hash": hfk_hash,
         "arch": "sal", "alignment": "manual", "ratio": "high-fk", "seeds": 1,
-        "seeds_reached": None, "value": 4.0, "tasks": 2, "tasks_reached": 2,
+        "seeds_reached": None, "value": 4.0, "tasks": 2, "tasks_reached": 2, "shared_settings": "",
         # The paper's sum adds 0 for a task never reached; the mean over the tasks every
         # column reached cannot reward learning less.
         "common_tasks": [REACH], "common_mean": 3.0, "common_mean_env_steps_k": 0.3,
@@ -147,9 +148,10 @@ def test_json_long_form_exact(cli, db):
         "table": "table4", "task": REACH, "procedure": SAL, "config_hash": sal_hash,
         "arch": "sal", "alignment": "manual", "ratio": "50-50", "seeds": 3, "seeds_reached": 2,
         "value": 0.75, "env_steps_k": pytest.approx(0.15),  # env steps 100 and 200
+        "shared_settings": "",
     }  # fmt: skip
     hashes = {(r["table"], r["procedure"]): r["config_hash"] for r in rows}
-    assert hashes["table1", "SAL (MTA)"] == hashes["success", SAL] == sal_hash
+    assert hashes["table1", SAL] == hashes["success", SAL] == sal_hash
     assert len({hashes["table4", p] for p in (SD, SAL, HFK)}) == 3
     t5 = _index(rows, "table5")
     assert t5[MICRO, SD]["value"] == 2.0 and t5[MICRO, SD]["seeds_reached"] == 2
@@ -157,9 +159,10 @@ def test_json_long_form_exact(cli, db):
     assert t5[MICRO, HFK]["value"] == 1.0
     assert [r["task"] for r in rows if r["table"] == "table5" and r["procedure"] == SD] == [MICRO, "total"]
     t1 = _index(rows, "table1")
-    assert {p for _, p in t1} == {"Single env", "SAL (MTA)", "High FK"}
-    assert t1["total", "Single env"]["value"] == 3.5
-    assert t1["total", "SAL (MTA)"]["value"] == pytest.approx(0.75 + 4 / 3)
+    # One name per procedure: Table 1's columns are named as in every other table.
+    assert {p for _, p in t1} == {SD, SAL, HFK} == {p for _, p in t4}
+    assert t1["total", SD]["value"] == 3.5
+    assert t1["total", SAL]["value"] == pytest.approx(0.75 + 4 / 3)
     assert t1["total", "High FK"]["value"] == 5.0
     # Final success (last epoch), with the IQM over the 3 x 3 (run, task) scores of SAL.
     s = _index(rows, "success")
@@ -177,7 +180,7 @@ def test_markdown_marks_what_beats_the_baseline(cli, db):
     assert res.code == 0, res.err
     md = res.out
     t1 = md[md.index("### table1"):md.index("### table4")]
-    assert "| Single env | SAL (MTA) | High FK |" in t1
+    assert f"| task | {SD} | {SAL} | {HFK} |" in t1
     # Samples (M) / env steps (k) of the task to 90%, over the seeds that reached it.
     assert f"| {REACH} | 1.5 / 0.15k (2/2) | **0.75** / 0.15k (2/3) | 3.0 / 0.3k (1/1) |" in t1
     assert f"| {PUSH} | - (0/2) | - (0/3) | 1.0 / 0.1k (1/1) |" in t1  # never reached: "-"
@@ -191,16 +194,35 @@ def test_markdown_marks_what_beats_the_baseline(cli, db):
     assert "| IQM all |" in md and "0.62 [" in md
 
 
+def test_the_help_and_the_docstring_say_what_a_never_reached_task_shows(cli, db):
+    import salctl.reports.tables as tables
+
+    md = cli("report", "tables", "--db", db).out
+    assert f"| {PUSH} | - (0/2) |" in md  # no seed of single reached push
+    text = re.sub(r"[\s│]+", " ", cli("report", "tables", "--help").out)
+    assert "0 where none did" not in text
+    assert "- (0/N) where none did, - where the procedure did not train the task" in text
+    assert "tasks each column reached" in text and "every column reached" in text
+    doc = " ".join(tables.__doc__.split())
+    assert "0 when none did" not in doc and "the cell reads ``- (0/N)``" in doc
+
+
 def test_csv_parses_back(cli, db, tmp_path):
     out = tmp_path / "csv"
     res = cli("report", "tables", "--db", db, "--format", "csv", "--out", str(out))
     assert res.code == 0, res.err
     assert res.out.split() == [str(out / f"{n}.csv") for n in ("table1", "table4", "table5", "success")]
     rows = list(csv.DictReader(io.StringIO((out / "table4.csv").read_text())))
-    assert [r["task"] for r in rows] == [REACH, PUSH, "total"]
+    common = "mean over the 1 task(s) all reached"
+    assert [r["task"] for r in rows] == [REACH, PUSH, "total", "tasks reached", common]
     assert float(rows[0][SAL]) == 0.75 and rows[0][f"{SAL} seeds"] == "2/3"
     assert float(rows[1][SD]) == 0.0 and rows[1][f"{SD} seeds"] == "0/2"
     assert float(rows[2][HFK]) == 4.0
+    # The honest totals beside the paper's sum, as in the markdown: tasks reached, and the
+    # mean over the tasks every column reached (reach: 1.5, 0.75, 3.0).
+    assert [(rows[3][h], rows[3][f"{h} seeds"]) for h in (SD, SAL, HFK)] == [
+        ("1", "1/2"), ("1", "1/2"), ("2", "2/2")]
+    assert [float(rows[4][h]) for h in (SD, SAL, HFK)] == [1.5, 0.75, 3.0]
     t5 = list(csv.DictReader(io.StringIO((out / "table5.csv").read_text())))
     assert float(t5[0][SAL]) == 4 / 3
     printed = cli("report", "tables", "--db", db, "--format", "csv").out
@@ -244,8 +266,8 @@ def test_two_sal_alignments_get_named(cli, tmp_path):
     assert t4[REACH, "FK&MW(50/50) (MTA)"]["value"] == 1.0
     assert t4[REACH, "FK&MW(50/50) (unique)"]["value"] == 2.0
     assert t4[REACH, "pad-max / unique / 50-50"]["value"] == 3.0
-    # Table 1 names the manual alignment once, as the paper does.
-    assert {p for _, p in _index(rows, "table1")} == {"SAL (MTA)"}
+    # Table 1 has the manual alignment's column, named as in Table 4.
+    assert {p for _, p in _index(rows, "table1")} == {"FK&MW(50/50) (MTA)"}
 
 
 # -- procedures: a column is a configuration ----------------------------------------------
@@ -326,6 +348,62 @@ def test_labels_name_what_differs_from_the_preset(cli, tmp_path):
         assert len(labels) == len(set(labels)) > 1
 
 
+def test_the_settings_every_column_shares_are_said_once_above_each_table(cli, tmp_path):
+    cfg = replace(MINI, sac=replace(MINI.sac, batch_size=MINI.sac.batch_size + 8),
+                  train=replace(MINI.train, eval_episodes=MINI.train.eval_episodes + 2))
+    shared = f"sac.batch_size={cfg.sac.batch_size}, train.eval_episodes={cfg.train.eval_episodes}"
+    path = str(tmp_path / "shared.db")
+    with ResultsDB(path) as store:
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {REACH: [9, 9, 9]}, config=cfg)
+        _add_run(store, "single", "manual", "50-50", 0, 1.0, {MICRO: [0, 9, 9]}, config=cfg)
+        _add_run(store, "sal", "manual", "50-50", 0, 0.5, {REACH: [0, 9, 9], MICRO: [9, 9, 9]},
+                 config=cfg)  # fmt: skip
+        for ramp in (0.5, 0.25):
+            _add_run(store, "sal", "manual", "high-fk", 0, 1.0, {REACH: [0, 0, 9], MICRO: [9, 9, 9]},
+                     config=replace(cfg, train=replace(cfg.train, ratio_ramp=ramp)))  # fmt: skip
+    half, quarter = f"{HFK}, train.ratio_ramp=0.5", f"{HFK}, train.ratio_ramp=0.25"
+    header = f"| task | {SD} | {SAL} | {half} | {quarter} |"
+    md = cli("report", "tables", "--db", path).out
+    lines = md.splitlines()
+    # Said once above each of the four tables, and in no header or cell.
+    assert md.count(f"All procedures: {shared}.") == 4
+    assert lines.count(header) == 4 and not any("batch_size" in ln for ln in lines if ln[:1] == "|")
+    assert "### table1" in lines and max(len(ln) for ln in lines if ln[:1] != "|") <= 80
+    # JSON keeps each column's whole label and says the shared part beside it.
+    rows = _long(cli, path)
+    assert {r["shared_settings"] for r in rows} == {shared}
+    assert {r["procedure"] for r in rows} == {f"{SD}, {shared}", f"{SAL}, {shared}",
+                                              f"{HFK}, {shared}, train.ratio_ramp=0.5",
+                                              f"{HFK}, {shared}, train.ratio_ramp=0.25"}
+    # CSV: a comment line above the header; LaTeX: the caption.
+    out = tmp_path / "out"
+    assert cli("report", "tables", "--db", path, "--format", "csv", "--out", str(out)).code == 0
+    first, body = (out / "table4.csv").read_text().split("\n", 1)
+    assert first == f"# All procedures: {shared}"
+    t4 = list(csv.DictReader(io.StringIO(body)))
+    assert list(t4[0]) == ["task", SD, f"{SD} seeds", SAL, f"{SAL} seeds", half, f"{half} seeds",
+                           quarter, f"{quarter} seeds"]  # fmt: skip
+    assert (t4[0]["task"], float(t4[0][SAL])) == (REACH, 1.0)
+    assert cli("report", "tables", "--db", path, "--format", "latex", "--out", str(out)).code == 0
+    tex = (out / "table1.tex").read_text()
+    caption = next(ln for ln in tex.splitlines() if ln.startswith(r"\caption{"))
+    assert caption.endswith(r"All procedures: sac.batch\_size=" f"{cfg.sac.batch_size}, "
+                            r"train.eval\_episodes=" f"{cfg.train.eval_episodes}.}}")
+    assert r"Task & Single domain & FK\&MW(50/50) & High FK, train.ratio\_ramp=0.5 & " in tex
+    assert tex.count("batch") == 1
+
+
+def test_a_caption_wraps_at_80_columns_and_no_line_starts_a_markdown_block():
+    from salctl.reports.tables import _prose
+
+    text = f"{'a' * 40} {'b' * 37} - where none did; success >= 90%"
+    assert _prose(text, 79).splitlines() == [f"{'a' * 40}",
+                                             f"{'b' * 37} - where none did; success >= 90%"]
+    for width in range(10, 90):
+        lines = _prose(text + " of every " * 5 + "> 1. # + * |", width).splitlines()
+        assert not any(re.match(r"([-+*>#|]|\d+[.)]) ", ln) for ln in lines)
+
+
 def test_single_domain_runs_share_a_column(cli, tmp_path):
     path = str(tmp_path / "single.db")
     longer = replace(MINI, train=replace(MINI.train, epochs=5))
@@ -343,8 +421,8 @@ def test_single_domain_runs_share_a_column(cli, tmp_path):
     assert {p for _, p in t5} == {SD, f"{SD}, train.epochs=5"}
     assert (t5[MICRO, SD]["value"], t5[MICRO, SD]["seeds"]) == (3.0, 1)
     assert t5[MICRO, f"{SD}, train.epochs=5"]["value"] == 1.0
-    assert t1["total", "Single env"]["value"] == 1.0 + 2.0 + 3.0
-    assert t1["total", "Single env"]["tasks"] == 3
+    assert t1["total", SD]["value"] == 1.0 + 2.0 + 3.0
+    assert t1["total", SD]["tasks"] == 3
     shared = {t4[REACH, SD]["config_hash"], t5[MICRO, SD]["config_hash"]}
     assert shared == {_hash_of(MINI, "single", "manual", "50-50")}
 
@@ -366,11 +444,14 @@ def test_table_errors(cli, db, args, message):
 
 def test_empty_or_missing_database(cli, tmp_path):
     missing = tmp_path / "missing.db"
-    for cmd in ("tables", "curves"):
-        res = cli("report", cmd, "--db", str(missing), "--out", str(tmp_path / "o"))
-        assert res.code == 2
-        assert res.err.strip() == f"salctl: error: no runs in {missing}; train some with salctl train"
-    assert not missing.exists()  # reporting does not create a database
+    # The words of every command that reads a database (`salctl runs list` among them).
+    said = cli("runs", "list", "--db", str(missing))
+    assert said.code == 2 and said.err == f"salctl: error: no results database at {missing}\n"
+    for args in (["tables", "--out", str(tmp_path / "o")], ["curves", "--out", str(tmp_path / "o")],
+                 ["compare"]):
+        res = cli("report", *args, "--db", str(missing))
+        assert (res.code, res.out, res.err) == (2, "", said.err)
+    assert list(tmp_path.iterdir()) == []  # reporting creates neither a database nor --out
     empty = tmp_path / "empty.db"
     ResultsDB(str(empty)).close()
     res = cli("report", "tables", "--db", str(empty))
