@@ -242,21 +242,29 @@ def test_the_cache_key_is_what_the_times_depend_on():
     assert len(set(paths)) == len(paths) and not set(paths) & same
 
 
+@pytest.mark.parametrize("actor_update", ["per-domain", "joint"])
 @pytest.mark.parametrize("arch", ["sal", "pad-heads", "pad-max", "trans-max", "single"])
-def test_the_learner_state_is_computed_as_a_stepped_learner_holds_it(arch):
-    """`learner_state_bytes` counts the Adam moments without a step: the bytes a learner's
-    state holds after gradient steps."""
+def test_the_learner_state_is_computed_as_a_stepped_learner_holds_it(arch, actor_update):
+    """`learner_state_bytes` counts the Adam moments without a step, and
+    `salctl.sizes.learner_state_bytes` without a learner: the bytes a learner's state holds
+    after gradient steps."""
+    import dataclasses
+
     import numpy as np
     import torch
 
+    from salctl import sizes
     from salctl.estimate import learner_state_bytes, random_batches
     from salctl.sac import MultiTaskSAC
 
     tasks = ("mw/reach-v3",) if arch == "single" else ("mw/reach-v3", "mw/push-v3", "fk/microwave")
-    plan = plan_run(make_config(PRESETS["mini"], tasks=tasks, arch=arch), "cpu")
-    cfg = plan.config
+    cfg = make_config(PRESETS["mini"], tasks=tasks, arch=arch)
+    cfg = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, actor_update=actor_update))
+    plan = plan_run(cfg, "cpu")
     learner = MultiTaskSAC(plan.domains, plan.num_ids, cfg.arch, cfg.net, cfg.sac, "cpu", 0)
     computed = learner_state_bytes(learner)
+    assert sizes.learner_state_bytes(plan.domains, plan.num_ids, cfg.arch, cfg.net,
+                                     cfg.sac) == computed
     batches = random_batches(plan, np.random.default_rng(0))
     for _ in range(2):
         learner.update(batches)

@@ -231,3 +231,55 @@ def test_pad_hidden_makes_a_padded_actor_as_deep_as_sal():
     assert depth("pad-heads", NET) == depth("sal", NET) - len(NET.translation_hidden)
     deep = dataclasses.replace(NET, pad_hidden=NET.translation_hidden)
     assert depth("pad-heads", deep) == depth("sal", NET)
+
+
+# Two sizes of every layer kind: the shared tiny one, and one with the optional layers swapped
+# (a padded actor's own layers, no trunk or head hidden layers, a deeper critic).
+COUNTED_NETS = [NET, NetConfig(translation_hidden=(), latent_dim=7, trunk_hidden=(),
+                               pad_hidden=(11, 6), head_hidden=(), critic_hidden=(5, 9, 3))]
+
+
+@pytest.mark.parametrize("net", COUNTED_NETS, ids=["tiny", "other-layers"])
+@pytest.mark.parametrize("arch", list(ARCHS))
+def test_computed_sizes_are_the_built_networks(arch, net):
+    """`salctl.sizes` counts what the networks hold, part by part, tensor by tensor (the dry
+    run counts from it and builds nothing)."""
+    from salctl import sizes
+
+    for domains in ([(MW,), (FK,)] if ARCHS[arch].single_domain else [(MW, FK), (FK,)]):
+        actor = Actor(domains, NUM_IDS, arch, net, torch.Generator().manual_seed(0))
+        parts = sizes.actor_tensors(domains, NUM_IDS, arch, net)
+        built = {f"translation/{k}": m for k, m in (actor.translation or {}).items()}
+        built["trunk"] = actor.trunk
+        built.update({f"head/{k}": m for k, m in (actor.heads or {}).items()})
+        if actor.shared_head is not None:
+            built["head"] = actor.shared_head
+        assert parts == {k: [p.numel() for p in m.parameters()] for k, m in built.items()}
+        assert sizes.actor_parameters(domains, NUM_IDS, arch, net) == sum(
+            p.numel() for p in actor.parameters())
+        critics = [TwinQ(d.obs_dim + NUM_IDS + d.action_dim, net.critic_hidden, d.n_tasks,
+                         torch.Generator().manual_seed(0)) for d in domains]
+        assert sizes.critic_tensors(domains, NUM_IDS, net) == [
+            p.numel() for q in critics for p in q.parameters()]
+        assert sizes.critic_parameters(domains, NUM_IDS, net) == sum(
+            p.numel() for q in critics for p in q.parameters())
+
+
+@pytest.mark.parametrize("preset", ["mini", "paper"])
+@pytest.mark.parametrize("arch", list(ARCHS))
+def test_computed_sizes_are_the_learners_at_the_presets(arch, preset):
+    """The same at the presets' widths, on the run's own domains and alignment, against the
+    learner a run builds."""
+    from salctl import sizes
+    from salctl.plan import plan_run
+    from salctl.presets import PRESETS, make_config
+    from salctl.sac import MultiTaskSAC
+
+    tasks = ("mw/reach-v3", "mw/push-v3") if arch == "single" else None
+    plan = plan_run(make_config(PRESETS[preset], tasks=tasks, arch=arch), "cpu")
+    cfg = plan.config
+    learner = MultiTaskSAC(plan.domains, plan.num_ids, arch, cfg.net, cfg.sac, "cpu", 0)
+    assert sizes.actor_parameters(plan.domains, plan.num_ids, arch, cfg.net) == sum(
+        p.numel() for p in learner.actor.parameters())
+    assert sizes.critic_parameters(plan.domains, plan.num_ids, cfg.net) == sum(
+        p.numel() for p in learner.critics.parameters())
