@@ -10,7 +10,9 @@ run's tasks), the ratio, and the device asked for.
 Planning imports neither torch nor gymnasium: architecture, vector-mode, actor-update and
 evaluation names are checked against the light tables here, in `salctl.archs` and in the
 registry. Whether a CUDA device exists is a question for torch: `check_device` asks it only
-when a CUDA device is named, and `RunPlan.torch_device` resolves ``auto`` when training starts.
+when a CUDA device is named, and `RunPlan.torch_device` resolves ``auto`` when training starts
+(or a dry run plans). Neither imports torch to hear no from a torch built without GPU support
+(`cuda_available`).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from salctl.specs import DomainSpec
 
 __all__ = [
     "DEVICES", "EVAL_GOALS", "DomainSpec", "RunPlan", "check_device", "check_memory",
-    "machine_memory", "plan_run", "transition_bytes",
+    "cuda_available", "machine_memory", "plan_run", "transition_bytes",
 ]
 
 DEVICES = ("auto", "cpu", "cuda")
@@ -63,13 +65,49 @@ class RunPlan:
 
     def torch_device(self) -> str:
         """The device to train on: ``auto`` becomes ``cuda`` when a GPU is visible, else
-        ``cpu``. Imports torch."""
-        import torch
-
+        ``cpu``. Imports torch, unless it is built without GPU support (`cuda_available`)."""
         if self.device == "auto":
-            return "cuda" if torch.cuda.is_available() else "cpu"
+            return "cuda" if cuda_available() else "cpu"
         check_device(self.device)
         return self.device
+
+
+def _torch_build_has_gpu() -> bool:
+    """False where the installed torch's ``torch/version.py`` says it is built for neither
+    CUDA nor ROCm (``cuda`` and ``hip`` both None), read without importing torch (seconds of
+    CPU); True where it is built for one or the file does not say (torch is asked then)."""
+    import ast
+    import importlib.util
+    from pathlib import Path
+
+    try:
+        spec = importlib.util.find_spec("torch")
+        where = spec.submodule_search_locations if spec is not None else None
+        if not where:
+            return True
+        tree = ast.parse((Path(next(iter(where))) / "version.py").read_text())
+    except (ImportError, ValueError, OSError, SyntaxError, StopIteration):
+        return True
+    built = {}
+    for node in tree.body:
+        target = (node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1
+                  else node.target if isinstance(node, ast.AnnAssign) else None)
+        if isinstance(target, ast.Name) and target.id in ("cuda", "hip"):
+            built[target.id] = node.value
+    return not (set(built) == {"cuda", "hip"} and all(
+        isinstance(v, ast.Constant) and v.value is None for v in built.values()))
+
+
+def cuda_available() -> bool:
+    """``torch.cuda.is_available()``, without importing torch where it is not loaded yet and
+    is built without GPU support (it sees no GPU then, whatever the machine has)."""
+    import sys
+
+    if "torch" not in sys.modules and not _torch_build_has_gpu():
+        return False
+    import torch
+
+    return torch.cuda.is_available()
 
 
 def transition_bytes(obs_dim: int, action_dim: int) -> int:
@@ -102,14 +140,11 @@ def check_memory(plan: RunPlan, allow_oversize: bool = False) -> None:
 
 def check_device(device: str) -> None:
     """Refuse an unknown device name, or a CUDA device where none is visible (torch is
-    imported only then)."""
+    imported only then, and only where it is built for a GPU: `cuda_available`)."""
     if device not in DEVICES and not device.startswith("cuda:"):
         raise SalctlError(f"unknown device {device!r}; valid: {', '.join(DEVICES)}")
-    if device.startswith("cuda"):
-        import torch
-
-        if not torch.cuda.is_available():
-            raise SalctlError(f"device {device!r} asked for, but no CUDA GPU is visible")
+    if device.startswith("cuda") and not cuda_available():
+        raise SalctlError(f"device {device!r} asked for, but no CUDA GPU is visible")
 
 
 def episode_length(train, domain: str) -> int:

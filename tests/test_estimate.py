@@ -277,6 +277,32 @@ def test_the_learner_state_is_computed_as_a_stepped_learner_holds_it(arch, actor
     assert computed == held
 
 
+@pytest.mark.parametrize("version, gpu", [
+    ("cuda: Optional[str] = None\nhip: Optional[str] = None\n", False),
+    ("cuda = None\nhip = None\n", False),
+    ("cuda: Optional[str] = '12.4'\nhip: Optional[str] = None\n", True),
+    ("cuda = None\nhip = '6.2.4'\n", True),
+    ("cuda = None\n", True),  # says nothing of ROCm: torch is asked
+    ("not python (", True),
+    (None, True),  # no version.py
+])
+def test_a_torch_built_without_gpu_support_is_not_imported_to_say_so(tmp_path, monkeypatch,
+                                                                      version, gpu):
+    import importlib.machinery
+    import importlib.util
+
+    from salctl import plan
+
+    pkg = tmp_path / "torch"
+    pkg.mkdir()
+    if version is not None:
+        (pkg / "version.py").write_text(version)
+    spec = importlib.machinery.ModuleSpec("torch", None, is_package=True)
+    spec.submodule_search_locations = [str(pkg)]
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: spec)
+    assert plan._torch_build_has_gpu() is gpu
+
+
 def test_a_study_plan_reuses_the_cache_and_plans_without_times(cli, tmp_path, monkeypatch):
     monkeypatch.setenv("COLUMNS", "1000")
     calls = _fake_measure(monkeypatch)
