@@ -1,9 +1,10 @@
 """What a planned run will need, measured before it starts (``salctl train --dry-run``).
 
-Sizes are computed: parameter counts of the actor and critics (built as the run would build
-them), the replay buffers' bytes when full, the checkpoint disk at most (the replay chunk files
-of the two kept checkpoints, `salctl.checkpoints.disk_rows_bound`, plus two learner states,
-Adam moments included) and the evaluation episodes. Times come from a few
+Sizes are computed, with nothing built: parameter counts of the actor and critics (from the
+layer sizes the run's networks will have, `salctl.sizes`), the replay buffers' bytes when
+full, the checkpoint disk at most (the replay chunk files of the two kept checkpoints,
+`salctl.checkpoints.disk_rows_bound`, plus two learner states, Adam moments included) and the
+evaluation episodes. Times come from a few
 seconds of calibration on this machine: vector steps of every domain's tasks with random
 actions, acting on them, and gradient steps of the run's learner at its batch on random data.
 The wall-time estimate is their sum over the run's schedule: every vector step steps all domains
@@ -105,9 +106,11 @@ def measure(plan: RunPlan, learner, budget_s: float) -> dict:
 
 
 def learner_state_bytes(learner) -> int:
-    """Bytes of the learner's checkpointed state once it has stepped: the actor, the critics
-    and their targets, and the Adam moments of every parameter its optimizers hold (two
-    tensors of the parameter's size, and a step counter) -- computed, so it needs no step."""
+    """Bytes of the checkpointed state of ``learner`` (a built `salctl.sac.MultiTaskSAC`) once
+    it has stepped: the actor, the critics and their targets, and the Adam moments of every
+    parameter its optimizers hold (two tensors of the parameter's size, and a step counter)
+    -- computed, so it needs no step. The estimate computes the same from the configuration
+    alone (`salctl.sizes.learner_state_bytes`); the tests hold the two equal."""
     import torch
 
     state = learner.state_dict()
@@ -123,39 +126,54 @@ def learner_state_bytes(learner) -> int:
 
 
 def estimate(plan: RunPlan, budget_s: float = 1.0, *, calibrate: bool = True,
-             recalibrate: bool = False) -> dict:
+             recalibrate: bool = False, threads: int | None = None) -> dict:
     """The dry run's figures for ``plan`` (see the module docstring); ``budget_s`` is the
     calibration time spent on each of env steps and gradient steps, where they are measured.
     The times come from the calibration cache when it has them and ``recalibrate`` is off;
     with ``calibrate`` off nothing is measured and ``calibration`` and ``wall_time_s`` are
     None. The learner is calibrated with the threads the run's learner will take
-    (`salctl.threads`)."""
-    import torch
+    (`salctl.threads`), at most ``threads`` (None: torch's thread count, asked only where the
+    rule gives more than one).
 
+    The sizes are computed from the configuration (`salctl.sizes`), so a plan without
+    calibration, or with its times in the cache, imports no torch where the device is the CPU
+    (or ``auto`` with a torch built without GPU support): only a measurement builds the
+    learner."""
     from salctl import calibration as cache
-    from salctl import threads
-    from salctl.sac import MultiTaskSAC
+    from salctl import sizes
+    from salctl import threads as rule
 
     cfg, t = plan.config, plan.config.train
     device = plan.torch_device()
-    before = torch.get_num_threads()
-    n_threads = threads.pick(threads.simulator_pools(t), ceiling=before)
-    torch.set_num_threads(n_threads)
-    try:
-        learner = MultiTaskSAC(plan.domains, plan.num_ids, cfg.arch, cfg.net, cfg.sac, device,
-                               cfg.seed)
-        measured = None
-        if calibrate:
-            key = cache.key(plan, device, n_threads)
-            measured = None if recalibrate else cache.load(key)
-            if measured is None:
-                load = threads.load_1min()
+    measured = None
+    if calibrate:
+        n_threads = rule.pick(rule.simulator_pools(t))
+        if n_threads > 1:  # a ceiling only lowers a count above one
+            if threads is None:
+                import torch
+
+                threads = torch.get_num_threads()
+            n_threads = max(1, min(n_threads, int(threads)))
+        key = cache.key(plan, device, n_threads)
+        measured = None if recalibrate else cache.load(key)
+        if measured is None:
+            import torch
+
+            from salctl.sac import MultiTaskSAC
+
+            before = torch.get_num_threads()
+            torch.set_num_threads(n_threads)
+            try:
+                learner = MultiTaskSAC(plan.domains, plan.num_ids, cfg.arch, cfg.net, cfg.sac,
+                                       device, cfg.seed)
+                load = rule.load_1min()
                 measured = cache.store(key, measure(plan, learner, budget_s), load, budget_s)
-    finally:
-        torch.set_num_threads(before)
-    actor = sum(p.numel() for p in learner.actor.parameters())
-    critics = sum(p.numel() for p in learner.critics.parameters())
-    state_bytes = learner_state_bytes(learner)
+            finally:
+                torch.set_num_threads(before)
+    actor = sizes.actor_parameters(plan.domains, plan.num_ids, cfg.arch, cfg.net)
+    critics = sizes.critic_parameters(plan.domains, plan.num_ids, cfg.net)
+    state_bytes = sizes.learner_state_bytes(plan.domains, plan.num_ids, cfg.arch, cfg.net,
+                                            cfg.sac)
 
     from salctl.ratio import batch_counts
 

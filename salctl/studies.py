@@ -412,29 +412,23 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
     every time is None (``recalibrate``: measured again, whatever the cache holds)."""
     import os
 
-    import torch
-
     from salctl.estimate import estimate
 
     cores = os.cpu_count() or 1
     threads = max(1, cores // max(1, workers))
-    before = torch.get_num_threads()
-    torch.set_num_threads(threads)
     procs = []
-    try:
-        for proc in study.procedures:
-            planned = plan_procedure(study, scale, proc, [0])[0]
-            est = estimate(planned, budget_s, calibrate=calibrate, recalibrate=recalibrate)
-            total = None if est["wall_time_s"] is None else est["wall_time_s"]["total"]
-            procs.append({"procedure": proc.key, "label": proc.label, "runs": seeds,
-                          "tasks": est["tasks"], "gradient_steps": est["gradient_steps"],
-                          "evaluations": est["evaluations"],
-                          "samples_per_task_epoch": est["samples_per_task_epoch"],
-                          "wall_time_s": total, "estimate": est})
-            if on_procedure is not None:
-                on_procedure(proc.key)
-    finally:
-        torch.set_num_threads(before)
+    for proc in study.procedures:
+        planned = plan_procedure(study, scale, proc, [0])[0]
+        est = estimate(planned, budget_s, calibrate=calibrate, recalibrate=recalibrate,
+                       threads=threads)
+        total = None if est["wall_time_s"] is None else est["wall_time_s"]["total"]
+        procs.append({"procedure": proc.key, "label": proc.label, "runs": seeds,
+                      "tasks": est["tasks"], "gradient_steps": est["gradient_steps"],
+                      "evaluations": est["evaluations"],
+                      "samples_per_task_epoch": est["samples_per_task_epoch"],
+                      "wall_time_s": total, "estimate": est})
+        if on_procedure is not None:
+            on_procedure(proc.key)
     out = {
         "study": study.name, "scale": scale.name, "seeds": seeds, "workers": workers,
         "cores": cores, "threads_per_run": threads, "runs": len(procs) * seeds,

@@ -277,6 +277,49 @@ def test_the_learner_state_is_computed_as_a_stepped_learner_holds_it(arch, actor
     assert computed == held
 
 
+_NO_TORCH = """
+import json, sys
+from salctl import calibration
+from salctl.estimate import estimate
+from salctl.plan import plan_run
+from salctl.presets import PRESETS, make_config
+from salctl.studies import estimate_study, get_scale, get_study
+
+plan = plan_run(make_config(PRESETS["mini"]), "cpu")
+sizes = estimate(plan, calibrate=False)
+study = estimate_study(get_study("table1"), get_scale("cpu"), 3, 2, calibrate=False)
+# A calibration in the cache (stored here: measuring would build the learner).
+calibration.store(calibration.key(plan, "cpu", 1), {
+    "domains": {d.name: {"vector_step_s": 0.002, "act_s": 0.001} for d in plan.domains},
+    "update_s": 0.004}, None, 1.0)
+cached = estimate(plan, threads=1)
+print(json.dumps({"torch": sorted(m for m in sys.modules if m.split(".")[0] == "torch"),
+                  "sizes": sizes, "study": study["gradient_steps"],
+                  "source": cached["calibration"]["source"]}))
+"""
+
+
+def test_a_plan_without_calibration_or_from_the_cache_imports_no_torch(tmp_path):
+    """Sizes are computed, not built: ``estimate(calibrate=False)``, a study plan without
+    times and a dry run whose times are in the cache load no torch, in a fresh interpreter."""
+    import os
+    import subprocess
+    import sys
+
+    from salctl import sizes
+
+    env = dict(os.environ, SALCTL_CACHE_DIR=str(tmp_path / "cache"))
+    res = subprocess.run([sys.executable, "-c", _NO_TORCH], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout)
+    assert got["torch"] == [] and got["source"] == "cache" and got["study"] > 0
+    plan = plan_run(make_config(PRESETS["mini"]), "cpu")
+    cfg = plan.config
+    assert got["sizes"]["actor_parameters"] == sizes.actor_parameters(
+        plan.domains, plan.num_ids, cfg.arch, cfg.net) > 0
+
+
 @pytest.mark.parametrize("version, gpu", [
     ("cuda: Optional[str] = None\nhip: Optional[str] = None\n", False),
     ("cuda = None\nhip = None\n", False),
