@@ -47,11 +47,8 @@ def train(
 
     The learner takes one torch thread beside simulator workers (a parallel or decoupled collector, a parallel evaluator), otherwise the free cores (the cores less those the 1-minute load average says are busy), at most OMP_NUM_THREADS; a resumed run keeps the count it started with.
     """
-    from salctl.cli._progress import TrainProgress, say_interrupted
-    from salctl.db import ResultsDB
     from salctl.envs.registry import parse_task_keys
     from salctl.errors import SalctlError
-    from salctl.launch import create_run, default_runs_dir, execute_run
     from salctl.plan import check_device, check_memory, plan_run
     from salctl.presets import load_config, make_config
 
@@ -88,6 +85,11 @@ def train(
         check_memory(plan, allow_oversize)
     elif dry_run:
         raise SalctlError("--dry-run plans a new run; it does not take --resume")
+    # Only a run loads the database and the training machinery (a dry run answers without).
+    from salctl.cli._progress import TrainProgress, say_interrupted
+    from salctl.db import ResultsDB
+    from salctl.launch import create_run, default_runs_dir, execute_run
+
     with ResultsDB(db) as store:
         if plan is not None:
             run_id = create_run(store, plan, runs_dir or default_runs_dir(db))
