@@ -242,21 +242,29 @@ def test_the_cache_key_is_what_the_times_depend_on():
     assert len(set(paths)) == len(paths) and not set(paths) & same
 
 
+@pytest.mark.parametrize("actor_update", ["per-domain", "joint"])
 @pytest.mark.parametrize("arch", ["sal", "pad-heads", "pad-max", "trans-max", "single"])
-def test_the_learner_state_is_computed_as_a_stepped_learner_holds_it(arch):
-    """`learner_state_bytes` counts the Adam moments without a step: the bytes a learner's
-    state holds after gradient steps."""
+def test_the_learner_state_is_computed_as_a_stepped_learner_holds_it(arch, actor_update):
+    """`learner_state_bytes` counts the Adam moments without a step, and
+    `salctl.sizes.learner_state_bytes` without a learner: the bytes a learner's state holds
+    after gradient steps."""
+    import dataclasses
+
     import numpy as np
     import torch
 
+    from salctl import sizes
     from salctl.estimate import learner_state_bytes, random_batches
     from salctl.sac import MultiTaskSAC
 
     tasks = ("mw/reach-v3",) if arch == "single" else ("mw/reach-v3", "mw/push-v3", "fk/microwave")
-    plan = plan_run(make_config(PRESETS["mini"], tasks=tasks, arch=arch), "cpu")
-    cfg = plan.config
+    cfg = make_config(PRESETS["mini"], tasks=tasks, arch=arch)
+    cfg = dataclasses.replace(cfg, sac=dataclasses.replace(cfg.sac, actor_update=actor_update))
+    plan = plan_run(cfg, "cpu")
     learner = MultiTaskSAC(plan.domains, plan.num_ids, cfg.arch, cfg.net, cfg.sac, "cpu", 0)
     computed = learner_state_bytes(learner)
+    assert sizes.learner_state_bytes(plan.domains, plan.num_ids, cfg.arch, cfg.net,
+                                     cfg.sac) == computed
     batches = random_batches(plan, np.random.default_rng(0))
     for _ in range(2):
         learner.update(batches)
@@ -267,6 +275,75 @@ def test_the_learner_state_is_computed_as_a_stepped_learner_holds_it(arch):
                 for opt in (*learner.actor_opts.values(), learner.critic_opt, learner.alpha_opt)
                 for s in opt.state.values() for v in s.values() if torch.is_tensor(v))
     assert computed == held
+
+
+_NO_TORCH = """
+import json, sys
+from salctl import calibration
+from salctl.estimate import estimate
+from salctl.plan import plan_run
+from salctl.presets import PRESETS, make_config
+from salctl.studies import estimate_study, get_scale, get_study
+
+plan = plan_run(make_config(PRESETS["mini"]), "cpu")
+sizes = estimate(plan, calibrate=False)
+study = estimate_study(get_study("table1"), get_scale("cpu"), 3, 2, calibrate=False)
+# A calibration in the cache (stored here: measuring would build the learner).
+calibration.store(calibration.key(plan, "cpu", 1), {
+    "domains": {d.name: {"vector_step_s": 0.002, "act_s": 0.001} for d in plan.domains},
+    "update_s": 0.004}, None, 1.0)
+cached = estimate(plan, threads=1)
+print(json.dumps({"torch": sorted(m for m in sys.modules if m.split(".")[0] == "torch"),
+                  "sizes": sizes, "study": study["gradient_steps"],
+                  "source": cached["calibration"]["source"]}))
+"""
+
+
+def test_a_plan_without_calibration_or_from_the_cache_imports_no_torch(tmp_path):
+    """Sizes are computed, not built: ``estimate(calibrate=False)``, a study plan without
+    times and a dry run whose times are in the cache load no torch, in a fresh interpreter."""
+    import os
+    import subprocess
+    import sys
+
+    from salctl import sizes
+
+    env = dict(os.environ, SALCTL_CACHE_DIR=str(tmp_path / "cache"))
+    res = subprocess.run([sys.executable, "-c", _NO_TORCH], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout)
+    assert got["torch"] == [] and got["source"] == "cache" and got["study"] > 0
+    plan = plan_run(make_config(PRESETS["mini"]), "cpu")
+    cfg = plan.config
+    assert got["sizes"]["actor_parameters"] == sizes.actor_parameters(
+        plan.domains, plan.num_ids, cfg.arch, cfg.net) > 0
+
+
+@pytest.mark.parametrize("version, gpu", [
+    ("cuda: Optional[str] = None\nhip: Optional[str] = None\n", False),
+    ("cuda = None\nhip = None\n", False),
+    ("cuda: Optional[str] = '12.4'\nhip: Optional[str] = None\n", True),
+    ("cuda = None\nhip = '6.2.4'\n", True),
+    ("cuda = None\n", True),  # says nothing of ROCm: torch is asked
+    ("not python (", True),
+    (None, True),  # no version.py
+])
+def test_a_torch_built_without_gpu_support_is_not_imported_to_say_so(tmp_path, monkeypatch,
+                                                                      version, gpu):
+    import importlib.machinery
+    import importlib.util
+
+    from salctl import plan
+
+    pkg = tmp_path / "torch"
+    pkg.mkdir()
+    if version is not None:
+        (pkg / "version.py").write_text(version)
+    spec = importlib.machinery.ModuleSpec("torch", None, is_package=True)
+    spec.submodule_search_locations = [str(pkg)]
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name: spec)
+    assert plan._torch_build_has_gpu() is gpu
 
 
 def test_a_study_plan_reuses_the_cache_and_plans_without_times(cli, tmp_path, monkeypatch):
