@@ -25,7 +25,7 @@ PAIR = "mw/reach-v3,fk/microwave"
 
 
 def test_observer_fields_are_stored_but_leave_the_hash_as_it_was():
-    assert OBSERVERS["train"] == {"video_every", "video_steps", "tensorboard"}
+    assert OBSERVERS["train"] == {"video_every", "video_steps", "tensorboard", "stop_after_held"}
     base = RunConfig(tasks=("mw/reach-v3",))
     watched = dataclasses.replace(
         base, train=dataclasses.replace(base.train, video_every=3, video_steps=7, tensorboard="/tb"))

@@ -126,9 +126,9 @@ def test_a_run_keeps_the_threads_it_started_with(tmp_path, monkeypatch):
             def close(self):
                 pass
 
-        import salctl.training
+        import salctl.evaluation
 
-        monkeypatch.setattr(salctl.training, "ParallelEvaluator", NoWorkers)
+        monkeypatch.setattr(salctl.evaluation, "ParallelEvaluator", NoWorkers)
         par = Trainer(plan_run(toy_config(evaluator="parallel"), "cpu", ALIGN.ids), tmp_path / "par")
         try:
             par._open_envs()  # evaluation workers beside the learner: one thread
