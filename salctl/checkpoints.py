@@ -38,7 +38,9 @@ as long as it is kept to fall back on. The run directory then holds, per task, a
 ``capacity + 2 * steps_per_epoch`` rows (`disk_rows_bound`), one epoch more for the moment
 between writing a chunk and pruning.
 
-A second copy: with ``$SALCTL_REPLAY_COPIES=2`` every chunk is also written under
+A second copy: with two copies (``ChunkStore(copies=2)``: a run's recorded replay copies,
+`salctl.settings.Settings.replay_copies`, ``$SALCTL_REPLAY_COPIES=2`` when the run was
+created) every chunk is also written under
 ``replay-copy/`` (twice the replay's disk), and a chunk that fails its checks is read from its
 copy. The two kept checkpoints share all but their newest chunks, so only a copy lets a run
 survive a damaged shared chunk; with one copy (the default) such a run has no readable
@@ -72,21 +74,13 @@ log = logging.getLogger(__name__)
 __all__ = [
     "CHECKPOINT_KEEP", "CHUNK_DIR", "COPY_DIR", "CheckpointManager", "ChunkError", "ChunkStore",
     "Damaged", "check_digest", "checkpoints", "digest_path", "disk_rows_bound", "fsync_dir",
-    "read_checkpoint", "read_manifest", "replay_copies", "write_digest",
+    "read_checkpoint", "read_manifest", "write_digest",
 ]
 
 CHUNK_DIR = "replay"
 """The run directory's folder of chunk files."""
 COPY_DIR = "replay-copy"
-"""Where the second copy of each chunk goes, with ``$SALCTL_REPLAY_COPIES=2``."""
-
-
-def replay_copies() -> int:
-    """Copies of each chunk file written (``$SALCTL_REPLAY_COPIES``: 1, the default, or 2)."""
-    value = os.environ.get("SALCTL_REPLAY_COPIES", "1")
-    if value not in ("1", "2"):
-        raise SalctlError(f"SALCTL_REPLAY_COPIES is {value!r}; it takes 1 or 2")
-    return int(value)
+"""Where the second copy of each chunk goes, with two copies."""
 
 MAGIC = b"SALCTL-REPLAY-CHUNK 1\n"
 MANIFEST_VERSION = 1
@@ -254,9 +248,13 @@ def _check_cover(domain: str, records: list[dict], state: dict) -> None:
 
 
 class ChunkStore:
-    """A run directory's replay chunk files, and the manifest of the buffers in memory."""
+    """A run directory's replay chunk files, and the manifest of the buffers in memory.
+    ``copies``: chunk files written per chunk, 1 or 2 (the second under `COPY_DIR`)."""
 
-    def __init__(self, run_dir: Path):
+    def __init__(self, run_dir: Path, copies: int = 1):
+        if copies not in (1, 2):
+            raise SalctlError(f"replay copies is {copies!r}; it takes 1 or 2")
+        self.copies = copies
         self.dir = Path(run_dir) / CHUNK_DIR
         self.copy_dir = Path(run_dir) / COPY_DIR
         self.chunks: dict[str, list[dict]] = {}
@@ -285,7 +283,7 @@ class ChunkStore:
         drop the chunks all of whose rows are overwritten from the manifest (their files stay
         until `collect`). Returns the new chunks' records."""
         self.dir.mkdir(parents=True, exist_ok=True)
-        copies = replay_copies()
+        copies = self.copies
         if copies == 2:
             self.copy_dir.mkdir(exist_ok=True)
         seq = self._next_seq()
@@ -487,12 +485,15 @@ class CheckpointManager:
     The policy: the newest checkpoint is used unless it is damaged (`Damaged`: cut short or
     altered) or a replay chunk it lists is (`ChunkError`, for a reader that restores the
     replay); then the one before it, said through ``notice``. An intact checkpoint that fails
-    to load for another reason stops the reader in one line (`read_checkpoint`)."""
+    to load for another reason stops the reader in one line (`read_checkpoint`).
 
-    def __init__(self, run_dir: Path, keep: int = CHECKPOINT_KEEP):
+    ``copies``: the replay chunk files `write` writes per chunk (`ChunkStore`; the run's
+    recorded replay copies). A reader reads a chunk's copy when there is one, whatever it is."""
+
+    def __init__(self, run_dir: Path, keep: int = CHECKPOINT_KEEP, copies: int = 1):
         self.run_dir = Path(run_dir)
         self.keep = keep
-        self.store = ChunkStore(self.run_dir)
+        self.store = ChunkStore(self.run_dir, copies=copies)
         """The run directory's replay chunk files (module docstring)."""
 
     def paths(self) -> list[Path]:

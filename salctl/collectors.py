@@ -178,11 +178,12 @@ class ActingCollector(_Cores, Collector):
     ``land(t)`` publishes the policy of step t+1 (the learner's weights after step t's
     gradient steps), `end` takes the last step's."""
 
-    def __init__(self, recipe, learner, seed: int, workers: int, steps: int):
+    def __init__(self, recipe, learner, seed: int, workers: int, steps: int,
+                 stall_s: float | None = None):
         from salctl.decoupled import DecoupledCollector
 
         self._learner, self._steps = learner, steps
-        self._pool = DecoupledCollector(recipe, learner.actor, seed, workers)
+        self._pool = DecoupledCollector(recipe, learner.actor, seed, workers, stall_s=stall_s)
         self.workers = self._pool.workers
         self._share_cores(self.workers)
 
@@ -215,10 +216,12 @@ class ActingCollector(_Cores, Collector):
         self._restore_cores()
 
 
-def open_collector(plan, learner, act: Act, workers: int | None = None) -> Collector:
+def open_collector(plan, learner, act: Act, workers: int | None = None,
+                   stall_s: float | None = None) -> Collector:
     """The collector ``plan``'s ``train.collector`` names, for ``learner``, acting with ``act``
     where the loop acts. ``workers``: the decoupled collector's worker count a checkpoint
-    recorded (else ``train.workers``, 0 being one per core)."""
+    recorded (else ``train.workers``, 0 being one per core). ``stall_s``: how long a decoupled
+    worker may hand in no step (`salctl.decoupled.DecoupledCollector`; the run's settings)."""
     from salctl.evaluation import ActorRecipe
 
     cfg, t = plan.config, plan.config.train
@@ -229,5 +232,5 @@ def open_collector(plan, learner, act: Act, workers: int | None = None) -> Colle
     if t.collector == "decoupled":
         recipe = ActorRecipe(tuple(specs), plan.num_ids, cfg.arch, cfg.net)
         return ActingCollector(recipe, learner, cfg.seed, workers or t.workers or cores,
-                               t.steps_per_epoch)
+                               t.steps_per_epoch, stall_s=stall_s)
     return InlineCollector(specs, cfg.seed, t.vector, act)

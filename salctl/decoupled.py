@@ -28,7 +28,6 @@ in, so a checkpoint after an epoch resumes exactly.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from multiprocessing import shared_memory
 
@@ -45,10 +44,12 @@ SLOTS = 2
 """Weight and data slots (see the module docstring for why two suffice)."""
 POLL_S = 0.5
 """How long either side waits on a semaphore before it looks whether the other is still there."""
-STALL_S = float(os.environ.get("SALCTL_STALL_S", "600"))
+STALL_S = 600.0
 """A living worker that hands in no step for this long (counted in ``POLL_S`` waits, so a
 suspended machine does not count) is taken as hung: the run fails naming it, its finished
-epochs kept, and resumes from its last checkpoint. ``$SALCTL_STALL_S`` sets it."""
+epochs kept, and resumes from its last checkpoint. The default of ``stall_s``; a run's comes
+from its settings (`salctl.settings.Settings.stall_s`, ``$SALCTL_STALL_S`` at the command
+line)."""
 
 
 class _Gone(Exception):
@@ -197,10 +198,14 @@ def _worker(conn, recipe, names, weight_name: str, n_params: int, expected: list
 
 class DecoupledCollector:
     """The run's tasks (``recipe.specs``) acted and stepped in ``workers`` processes; see the
-    module docstring. Per epoch: `start`, then per step `publish` and `take`, then `finish`."""
+    module docstring. Per epoch: `start`, then per step `publish` and `take`, then `finish`.
+    A worker that hands in no step for ``stall_s`` seconds (default `STALL_S`) fails the epoch."""
 
-    def __init__(self, recipe, actor: torch.nn.Module, seed: int, workers: int):
+    def __init__(self, recipe, actor: torch.nn.Module, seed: int, workers: int,
+                 stall_s: float | None = None):
         import multiprocessing as mp
+
+        self.stall_s = STALL_S if stall_s is None else float(stall_s)
 
         self.specs = list(recipe.specs)
         shares = deal_tasks([s.name for s in self.specs], [s.n_tasks for s in self.specs], workers)
@@ -254,7 +259,7 @@ class DecoupledCollector:
             while not s.acquire(timeout=POLL_S):
                 self._pool.check()
                 waited += POLL_S
-                if waited >= STALL_S:
+                if waited >= self.stall_s:
                     self._pool.fail(f"collector worker {w} (pid {self._pool.pid(w)}) handed in "
                                     f"no transition of step {step} for {waited:.0f} s")
         slot = step % SLOTS

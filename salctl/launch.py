@@ -6,6 +6,9 @@ alignment IDs,
 resumes it from its newest readable checkpoint, trains it while the database records each
 epoch (the loop's callback), and ends it completed, or failed with its error. `salctl train` and
 `salctl worker` both go through these two functions.
+
+Settings (`salctl.settings.Settings`): both take the command line's as ``settings``; a caller
+that passes none gets the defaults, ``Settings()``, not the environment's.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from salctl.config import RunConfig
 from salctl.db import DatabaseBusy, ResultsDB, new_run_id
 from salctl.errors import SalctlError
 from salctl.plan import RunPlan, check_device, check_memory, plan_run
+from salctl.settings import Settings
 from salctl.status import RunStatus
 
 
@@ -105,13 +109,15 @@ class RunTaken(SalctlError):
 
 DB_PATIENCE_S = 600.0
 """Seconds a run goes on retrying a write the database refused as locked by another writer
-(each try waits the busy timeout first), before it fails; ``$SALCTL_DB_PATIENCE_S`` overrides."""
+(each try waits the busy timeout first), before it fails: the default of ``patience_s``
+(`execute_run` passes `Settings.db_patience_s`, ``$SALCTL_DB_PATIENCE_S``)."""
 
 
-def patiently(write: Callable[[], object], what: str, notice: Callable[[str], None]) -> object:
+def patiently(write: Callable[[], object], what: str, notice: Callable[[str], None],
+              patience_s: float = DB_PATIENCE_S) -> object:
     """``write()``, tried again while another writer holds the database past its busy timeout
-    (`salctl.db.DatabaseBusy`: nothing was written), for up to `DB_PATIENCE_S` seconds."""
-    patience = float(os.environ.get("SALCTL_DB_PATIENCE_S", DB_PATIENCE_S))
+    (`salctl.db.DatabaseBusy`: nothing was written), for up to ``patience_s`` seconds."""
+    patience = float(patience_s)
     deadline = time.monotonic() + patience
     wait = 1.0
     while True:
@@ -137,22 +143,27 @@ def execute_run(
     on_progress: Callable | None = None,
     on_notice: Callable[[str], None] | None = None,
     tensorboard: str | None = None,
+    settings: Settings | None = None,
 ) -> dict:
     """Claim ``run_id``, train it to its planned epochs, and return ``{"run_id", "status",
     "final"}``. A failure marks the run failed (finished epochs stay) and re-raises. A run
     with recorded epochs but no readable checkpoint is refused, its rows kept, unless
     ``restart``: then it is trained again from its first epoch. ``tensorboard`` (else the
-    run's ``train.tensorboard``) is a folder the run also logs to (`salctl.tensorboard`)."""
+    run's ``train.tensorboard``) is a folder the run also logs to (`salctl.tensorboard`).
+    ``settings`` (default `Settings()`): how long to wait on a locked database and a stalled
+    worker, how to render, the replay copies to write."""
     from salctl.observers import run_observers
     from salctl.training import Trainer
 
+    settings = settings or Settings()
     notice = on_notice or (lambda _msg: None)
     row = db.get_run(run_id)
+    patient = functools.partial(patiently, patience_s=settings.db_patience_s)
     if row["status"] == RunStatus.COMPLETED:
         raise RunTaken(f"run {run_id} is already completed")
-    claimed = patiently(lambda: db.claim_run(run_id, worker_name(), stale_after_s=stale_after_s,
-                                             force=force, retry_failed=True),
-                        f"run {run_id}: its claim", notice)
+    claimed = patient(lambda: db.claim_run(run_id, worker_name(), stale_after_s=stale_after_s,
+                                           force=force, retry_failed=True),
+                      f"run {run_id}: its claim", notice)
     if not claimed:
         if db.get_run(run_id)["status"] == RunStatus.COMPLETED:  # finished since the read above
             raise RunTaken(f"run {run_id} is already completed")
@@ -168,12 +179,13 @@ def execute_run(
         if cfg.train.video_every:
             from salctl.render import headless_gl
 
-            headless_gl()  # before the environments import MuJoCo, which fixes its backend
+            headless_gl(backend=settings.mujoco_gl)  # before MuJoCo is imported: it fixes it
         ids = row["alignment_ids"]
         if cfg.alignment == AUTO and not db.artifacts(run_id, "alignment"):
-            ids = infer_ids(db, run_id, cfg, device or row["device"], Path(row["run_dir"]), notice)
+            ids = infer_ids(db, run_id, cfg, device or row["device"], Path(row["run_dir"]), notice,
+                            settings)
         plan = plan_run(cfg, device or row["device"], alignment_ids=ids)
-        trainer = Trainer(plan, Path(row["run_dir"]))
+        trainer = Trainer(plan, Path(row["run_dir"]), settings=settings)
         ckpt = trainer.resume(notice)
         if ckpt is not None:
             notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")
@@ -185,8 +197,8 @@ def execute_run(
                 f"checkpoint; nothing was changed. `salctl runs resume {run_id} --restart` "
                 "deletes those epochs and trains it again from the start"
             )
-        removed = patiently(lambda: db.delete_epochs_after(run_id, trainer.recorded_epoch),
-                            f"run {run_id}: the epochs after its checkpoint", notice)
+        removed = patient(lambda: db.delete_epochs_after(run_id, trainer.recorded_epoch),
+                          f"run {run_id}: the epochs after its checkpoint", notice)
         if removed:
             notice(f"removed {removed} epoch(s) of run {run_id} written after its last checkpoint")
         view = None
@@ -199,11 +211,11 @@ def execute_run(
 
         # Re-adding an artifact replaces its row, and rows of removed epochs went with them.
         def on_artifact(epoch: int, kind: str, path: Path, meta: dict) -> None:
-            patiently(lambda: db.add_artifact(run_id, epoch, kind, str(path), meta),
-                      f"run {run_id}: epoch {epoch}'s {kind}", notice)
+            patient(lambda: db.add_artifact(run_id, epoch, kind, str(path), meta),
+                    f"run {run_id}: epoch {epoch}'s {kind}", notice)
 
         def on_epoch(rec) -> None:
-            patiently(lambda: db.record_epoch(run_id, rec), f"run {run_id}: epoch {rec.epoch}", notice)
+            patient(lambda: db.record_epoch(run_id, rec), f"run {run_id}: epoch {rec.epoch}", notice)
             if view is not None:  # the database first: it is the record, TensorBoard a view
                 view.epoch(rec)
 
@@ -224,28 +236,30 @@ def execute_run(
             msg = "interrupted"
         error = msg or type(e).__name__
         with contextlib.suppress(DatabaseBusy):  # then it goes stale, and is claimed again
-            patiently(lambda: db.finish_run(run_id, RunStatus.FAILED, error=error), f"run {run_id}", notice)
+            patient(lambda: db.finish_run(run_id, RunStatus.FAILED, error=error), f"run {run_id}", notice)
         if not isinstance(e, SalctlError | KeyboardInterrupt):
             notice("".join(traceback.format_exception(e)).rstrip())
         raise
     stack.close()
-    patiently(lambda: db.finish_run(run_id, RunStatus.COMPLETED), f"run {run_id}", notice)
+    patient(lambda: db.finish_run(run_id, RunStatus.COMPLETED), f"run {run_id}", notice)
     return summary(db, run_id)
 
 
 def infer_ids(db: ResultsDB, run_id: str, cfg: RunConfig, device: str, run_dir: Path,
-              notice: Callable[[str], None]) -> dict[str, int]:
+              notice: Callable[[str], None], settings: Settings | None = None) -> dict[str, int]:
     """``--alignment auto``: calibrate, infer, and record the IDs on the run and the alignment
     file as its ``alignment`` artifact (`salctl.infer.auto`). Deterministic, so a crash between
     the two records only repeats the inference."""
     from salctl.infer.auto import calibrate
 
-    ids, res, path = calibrate(cfg, device, run_dir, run_id, notice)
-    patiently(lambda: db.set_alignment_ids(run_id, ids), f"run {run_id}: its inferred IDs", notice)
+    settings = settings or Settings()
+    patient = functools.partial(patiently, patience_s=settings.db_patience_s)
+    ids, res, path = calibrate(cfg, device, run_dir, run_id, notice, settings=settings)
+    patient(lambda: db.set_alignment_ids(run_id, ids), f"run {run_id}: its inferred IDs", notice)
     pairs = [[p.a, p.b] for p in res.pairs]
     meta = {"method": cfg.train.infer_method, "pairs": pairs, "threshold": cfg.train.infer_threshold}
-    patiently(lambda: db.add_artifact(run_id, None, "alignment", str(path), meta),
-              f"run {run_id}: its inferred alignment", notice)
+    patient(lambda: db.add_artifact(run_id, None, "alignment", str(path), meta),
+            f"run {run_id}: its inferred alignment", notice)
     notice(f"run {run_id}: inferred alignment ({cfg.train.infer_method}): "
            + ("; ".join("~".join(p) for p in pairs) or "no pair above the threshold"))
     return ids

@@ -27,6 +27,11 @@ adds nothing. Both backends start the same unit, ``salctl worker RUN_ID --db URL
 process: a worker that dies (even by SIGKILL) loses at most its current epoch, and the next
 sweep or ``salctl runs resume`` picks its run up from its last checkpoint once its heartbeat
 is stale.
+
+Settings: the sweep's (`salctl.settings.Settings`, read once by its command line) are handed
+to every worker on its command line
+(``salctl worker --settings JSON``), so a worker, on this machine or a Ray node, runs with the
+sweep's settings rather than whatever its own environment holds.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ import yaml
 from salctl import yamlio
 from salctl.errors import SalctlError
 from salctl.plan import RunPlan
+from salctl.settings import Settings
 
 SPEC_KEYS = ("config", "arch", "alignment", "ratio", "seed", "tasks", "epochs")
 """Keys a sweep spec may have, in the order the grid is expanded."""
@@ -182,12 +188,15 @@ def runnable(db, run_ids: Sequence[str], stale_after_s: float, retry_failed: boo
 
 
 def worker_argv(run_id: str, db_url: str, device: str, stale_after_s: float, python: str | None = None,
-                tensorboard: str | None = None) -> list[str]:
-    """The command line of one worker: ``python -m salctl worker RUN_ID --db URL ...``."""
+                tensorboard: str | None = None, settings: Settings | None = None) -> list[str]:
+    """The command line of one worker: ``python -m salctl worker RUN_ID --db URL ...``, with
+    ``--settings JSON`` when ``settings`` are given (the worker then takes them, not its
+    environment's)."""
     return [
         python or sys.executable, "-m", "salctl", "worker", run_id, "--db", db_url,
         "--device", device, "--stale-after", str(stale_after_s),
         *(["--tensorboard", tensorboard] if tensorboard else []),
+        *(["--settings", settings.to_json()] if settings is not None else []),
     ]
 
 
@@ -207,9 +216,10 @@ WORKER_TAKEN = 3
 def run_local(
     run_ids: Sequence[str], db_url: str, *, workers: int, device: str, stale_after_s: float,
     on_tick: Callable[[dict[str, int | None]], None] | None = None, tensorboard: str | None = None,
+    settings: Settings | None = None,
 ) -> list[WorkerResult]:
     """Run each worker in its own process, at most ``workers`` at a time (each logging to
-    TensorBoard under ``tensorboard`` when given).
+    TensorBoard under ``tensorboard`` when given, each with ``settings``, `worker_argv`).
 
     Torch threads are split over the workers (``OMP_NUM_THREADS``); with CUDA GPUs visible, the
     workers are spread over them round-robin (``CUDA_VISIBLE_DEVICES``).
@@ -229,7 +239,8 @@ def run_local(
             # A file, not a pipe: a chatty worker must never block on a full pipe.
             log = tempfile.TemporaryFile("w+")  # noqa: SIM115 (closed when the worker ends)
             proc = subprocess.Popen(
-                worker_argv(run_id, db_url, device, stale_after_s, tensorboard=tensorboard), env=env,
+                worker_argv(run_id, db_url, device, stale_after_s, tensorboard=tensorboard,
+                            settings=settings), env=env,
                 stdout=subprocess.DEVNULL, stderr=log, text=True,
             )
             live[run_id] = (proc, slot, log)
@@ -275,9 +286,11 @@ def run_ray(
     run_ids: Sequence[str], db_url: str, *, address: str | None, device: str, stale_after_s: float,
     cpus_per_run: float, gpus_per_run: float,
     on_tick: Callable[[dict[str, int | None]], None] | None = None, tensorboard: str | None = None,
+    settings: Settings | None = None,
 ) -> list[WorkerResult]:
     """Each worker is a Ray task on the cluster at ``address`` (a local Ray when None), with its
-    CPU and GPU needs declared; the task runs the same ``salctl worker`` unit as a subprocess.
+    CPU and GPU needs declared; the task runs the same ``salctl worker`` unit as a subprocess,
+    with ``settings`` on its command line (`worker_argv`).
 
     On a cluster every node needs salctl installed and the database reachable (PostgreSQL).
     """
@@ -290,7 +303,8 @@ def run_ray(
         ray.init(address=address, log_to_driver=False, configure_logging=False)
     try:
         task = ray.remote(_ray_worker).options(num_cpus=cpus_per_run, num_gpus=gpus_per_run)
-        refs = {task.remote(r, db_url, device, stale_after_s, int(max(1, cpus_per_run)), tensorboard): r
+        refs = {task.remote(r, db_url, device, stale_after_s, int(max(1, cpus_per_run)), tensorboard,
+                            settings): r
                 for r in run_ids}
         codes: dict[str, int | None] = dict.fromkeys(run_ids)
         pending = list(refs)
@@ -319,12 +333,14 @@ def normal_priority() -> None:
 
 
 def _ray_worker(run_id: str, db_url: str, device: str, stale_after_s: float, threads: int,
-                tensorboard: str | None = None) -> tuple[int, str]:
+                tensorboard: str | None = None,
+                settings: Settings | None = None) -> tuple[int, str]:
     """Body of a Ray task: one ``salctl worker`` process on whatever node Ray chose."""
     n = worker_threads(threads)
     env = dict(os.environ, OMP_NUM_THREADS=n, MKL_NUM_THREADS=n)
     proc = subprocess.run(
-        worker_argv(run_id, db_url, device, stale_after_s, tensorboard=tensorboard), env=env,
+        worker_argv(run_id, db_url, device, stale_after_s, tensorboard=tensorboard,
+                    settings=settings), env=env,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, check=False,
         preexec_fn=normal_priority,
     )

@@ -51,6 +51,7 @@ from salctl.plan import RunPlan
 from salctl.records import EpochEnd, EpochRecord, Progress, TaskEpoch
 from salctl.sac import MultiTaskSAC
 from salctl.seeds import seed_of
+from salctl.settings import Settings
 from salctl.updates import GradientSteps, TrainingDiverged
 
 __all__ = ["CHECKPOINT_KEEP", "PHASES", "Progress", "Trainer", "TrainingDiverged", "checkpoints"]
@@ -70,9 +71,12 @@ class Trainer:
     `salctl.plan.RunPlan` (the loop checks nothing itself).
 
     ``run_dir`` receives the checkpoints (``checkpoint-EEEE.pt``) and what the observers write.
+    ``settings`` (default `Settings()`): the replay copies written and the collector workers'
+    stall limit.
     """
 
-    def __init__(self, plan: RunPlan, run_dir: Path):
+    def __init__(self, plan: RunPlan, run_dir: Path, settings: Settings | None = None):
+        self.settings = settings or Settings()
         self.plan = plan
         self.cfg = cfg = plan.config
         self.device = plan.torch_device()
@@ -91,7 +95,7 @@ class Trainer:
             )
             for i, s in enumerate(self.specs)
         }
-        self.checkpoints = CheckpointManager(self.run_dir)
+        self.checkpoints = CheckpointManager(self.run_dir, copies=self.settings.replay_copies)
         self._rng = np.random.default_rng(seed_of(cfg.seed, 2))
         """Warm-up (uniform random) actions."""
         self.epoch = 0
@@ -145,7 +149,8 @@ class Trainer:
             self.torch_threads = threads.pick(threads.simulator_pools(t),
                                               ceiling=self._threads_before)
         torch.set_num_threads(self.torch_threads)
-        self._collector = open_collector(self.plan, self.learner, self._act, self.collector_workers)
+        self._collector = open_collector(self.plan, self.learner, self._act, self.collector_workers,
+                                         stall_s=self.settings.stall_s)
         if t.collector == "decoupled":
             self.collector_workers = self._collector.workers
         self._evaluator = open_evaluator(self.plan)

@@ -244,7 +244,7 @@ class _StoppedTrainer:
 
     epoch = recorded_epoch = env_steps = 0
 
-    def __init__(self, plan, run_dir):
+    def __init__(self, plan, run_dir, settings=None):
         self.tasks = list(plan.task_keys)
 
     def resume(self, notice):

@@ -569,13 +569,12 @@ def _hold_write_lock(path: Path, seconds: float) -> threading.Thread:
     return t
 
 
-def test_locked_past_busy_timeout_is_retried_then_fails_in_one_line(tmp_path, monkeypatch):
+def test_locked_past_busy_timeout_is_retried_then_fails_in_one_line(tmp_path):
     from salctl.db import DatabaseBusy
     from salctl.launch import patiently
 
-    monkeypatch.setenv("SALCTL_BUSY_TIMEOUT_S", "0.2")
     path = tmp_path / "r.db"
-    with ResultsDB(path) as db:
+    with ResultsDB(path, busy_timeout_s=0.2) as db:
         run_id = _create(db)
         # Held three times the busy timeout: a plain write fails, as DatabaseBusy...
         holder = _hold_write_lock(path, 1.0)
@@ -588,10 +587,10 @@ def test_locked_past_busy_timeout_is_retried_then_fails_in_one_line(tmp_path, mo
         assert [e["epoch"] for e in db.run_epochs(run_id)] == [1]
         assert notices and "locked by another writer" in notices[0]
         # Past its patience it gives up in one line, having written nothing.
-        monkeypatch.setenv("SALCTL_DB_PATIENCE_S", "0.5")
         holder = _hold_write_lock(path, 3.0)
         with pytest.raises(DatabaseBusy) as err:
-            patiently(lambda: db.record_epoch(run_id, _record(2)), "epoch 2", notices.append)
+            patiently(lambda: db.record_epoch(run_id, _record(2)), "epoch 2", notices.append,
+                      patience_s=0.5)
         holder.join()
         assert "\n" not in str(err.value) and "still locked" in str(err.value)
         assert [e["epoch"] for e in db.run_epochs(run_id)] == [1]
@@ -602,8 +601,6 @@ def test_a_run_claimed_while_another_writer_holds_the_lock_waits_for_it(tmp_path
     starts is waited out, not a failed run."""
     from salctl import launch, training
 
-    monkeypatch.setenv("SALCTL_BUSY_TIMEOUT_S", "0.2")
-
     class Claimed(Exception):
         pass
 
@@ -612,7 +609,7 @@ def test_a_run_claimed_while_another_writer_holds_the_lock_waits_for_it(tmp_path
 
     monkeypatch.setattr(training, "Trainer", stop)
     path = tmp_path / "r.db"
-    with ResultsDB(path) as db:
+    with ResultsDB(path, busy_timeout_s=0.2) as db:
         run_id = _create(db)
         holder = _hold_write_lock(path, 1.0)
         notices: list[str] = []

@@ -25,7 +25,7 @@ FAST = ("mw/reach-v3", "mw/push-v3")
 """Two quick simulators, where the test is about the plumbing."""
 
 
-def _setup(workers: int, tasks=TASKS):
+def _setup(workers: int, tasks=TASKS, **kw):
     from salctl.decoupled import DecoupledCollector
 
     cfg = make_config(PRESETS["mini"], tasks=tasks)
@@ -34,7 +34,7 @@ def _setup(workers: int, tasks=TASKS):
     specs = tuple(plan.domains)
     actor = Actor(specs, plan.num_ids, cfg.arch, cfg.net, torch.Generator().manual_seed(1))
     recipe = ActorRecipe(specs, plan.num_ids, cfg.arch, cfg.net)
-    return specs, actor, DecoupledCollector(recipe, actor, seed=3, workers=workers)
+    return specs, actor, DecoupledCollector(recipe, actor, seed=3, workers=workers, **kw)
 
 
 @pytest.mark.sim
@@ -155,11 +155,8 @@ def test_a_worker_stopped_for_two_seconds_is_waited_for(monkeypatch):
 
 
 @pytest.mark.sim
-def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name(monkeypatch):
-    from salctl import decoupled
-
-    monkeypatch.setattr(decoupled, "STALL_S", 1.0)
-    _, _, coll = _setup(workers=2, tasks=FAST)
+def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name():
+    _, _, coll = _setup(workers=2, tasks=FAST, stall_s=1.0)
     pid = coll._pool.pid(0)
     try:
         coll.start(1, 50, 0, {"mw": 1, "fk": 2}, tag=0)

@@ -49,8 +49,8 @@ def toy_config(**train) -> RunConfig:
 ALIGN = Alignment("toy", "mem", {"toy/left": 0, "toy/right": 1, "toy/up": 1})
 
 
-def run(cfg, tmp_path, name, **kw):
-    trainer = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / name)
+def run(cfg, tmp_path, name, settings=None, **kw):
+    trainer = Trainer(plan_run(cfg, "cpu", ALIGN.ids), tmp_path / name, settings=settings)
     trainer.resume()
     records, artifacts = [], []
     trainer.run(on_epoch=records.append, on_artifact=lambda *a: artifacts.append(a),
@@ -299,14 +299,15 @@ def test_a_damaged_newest_chunk_falls_back_to_the_previous_checkpoint(
 
 @pytest.mark.parametrize("copies", ["1", "2"])
 def test_a_damaged_chunk_both_checkpoints_share_is_read_from_its_copy_when_there_is_one(
-    tmp_path, tmp_path_factory, monkeypatch, copies
+    tmp_path, tmp_path_factory, copies
 ):
     from salctl.checkpoints import COPY_DIR
+    from salctl.settings import Settings
 
-    monkeypatch.setenv("SALCTL_REPLAY_COPIES", copies)
+    settings = Settings(replay_copies=int(copies))
     cfg = toy_config(**WRAP, buffer_capacity=7)
     full, full_recs = reference(tmp_path_factory, 7)
-    run(cfg, tmp_path, "a")
+    run(cfg, tmp_path, "a", settings)
     run_dir = tmp_path / "a"
     older, newest = (read_manifest(ck)["domains"]["toy"] for ck in checkpoints(run_dir))
     shared = sorted({r["file"] for r in older} & {r["file"] for r in newest})
@@ -314,7 +315,7 @@ def test_a_damaged_chunk_both_checkpoints_share_is_read_from_its_copy_when_there
     chunk = run_dir / CHUNK_DIR / shared[0]
     data = chunk.read_bytes()
     chunk.write_bytes(data[:-7] + bytes([data[-7] ^ 1]) + data[-6:])
-    again = Trainer(plan_run(cfg, "cpu", ALIGN.ids), run_dir)
+    again = Trainer(plan_run(cfg, "cpu", ALIGN.ids), run_dir, settings=settings)
     if copies == "1":  # no checkpoint left to read: the caller refuses without --restart
         assert again.resume() is None
         assert not (run_dir / COPY_DIR).exists()

@@ -2,16 +2,22 @@
 
 Each noun is a sub-app in its own module; heavy imports (torch, MuJoCo, SQLAlchemy, pandas)
 happen inside the commands, so ``salctl --help`` starts instantly.
+
+The environment's settings (``SALCTL_*``, ``MUJOCO_GL``: `salctl.settings`) are read here, once,
+before any command runs: a bad value is one line and exit status 2, whatever the command. The
+commands take them from the context (`salctl.cli._options.settings_of`) and pass them down.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
 
 from salctl.cli import alignment, envs, render, report, runs, study, sweep, train, tsne
 from salctl.errors import SalctlError
+from salctl.settings import Settings
 
 app = typer.Typer(rich_markup_mode="markdown",
     name="salctl",
@@ -21,6 +27,14 @@ app = typer.Typer(rich_markup_mode="markdown",
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+@app.callback()
+def _read_settings(ctx: typer.Context) -> None:
+    # Once per command line, before the command's options: --db's default is SALCTL_DB's.
+    ctx.obj = Settings.from_env(os.environ)
+
+
 app.command("envs")(envs.envs)
 app.add_typer(alignment.app, name="alignment")
 app.command("train")(train.train)

@@ -11,10 +11,23 @@ from typing import Any
 import typer
 
 from salctl.config import MAX_SEED
+from salctl.settings import Settings
+
+
+def settings_of(ctx: typer.Context) -> Settings:
+    """The settings this command line read from the environment once, before the command ran
+    (`salctl.cli`'s callback); read here when the command was invoked without it."""
+    obj = ctx.find_root().obj
+    return obj if isinstance(obj, Settings) else Settings.from_env()
+
+
+def _db_default(ctx: typer.Context, value: str | None) -> str:
+    return settings_of(ctx).db if value is None else value
+
 
 DB_OPTION = typer.Option(
-    "results.db", "--db", envvar="SALCTL_DB",
-    help="Results database: a SQLite path or any SQLAlchemy URL (also $SALCTL_DB).",
+    None, "--db", callback=_db_default, show_default="results.db, or $SALCTL_DB",
+    help="Results database: a SQLite path or any SQLAlchemy URL.",
 )
 
 STALE_OPTION = typer.Option(

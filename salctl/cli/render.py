@@ -6,12 +6,13 @@ from pathlib import Path
 
 import typer
 
-from salctl.cli._options import DB_OPTION, seed_option
+from salctl.cli._options import DB_OPTION, seed_option, settings_of
 from salctl.cli._out import console, print_json
 from salctl.errors import SalctlError
 
 
 def render(
+    ctx: typer.Context,
     run_id: str | None = typer.Argument(None, help="Run id, or a prefix only it starts with (see `salctl runs list`); or --scripted."),
     out: Path = typer.Option(..., "--out", help="Output video: FILE.mp4 (needs imageio-ffmpeg) or FILE.gif."),
     scripted: str | None = typer.Option(None, "--scripted", help="Comma-separated task keys to film with their scripted solvers instead of a run, e.g. fk/microwave."),
@@ -39,7 +40,7 @@ def render(
         err.print(msg, highlight=False)
 
     common = dict(episodes=episodes, steps=steps, every=every, size=tile, fps=fps, cols=cols,
-                  notice=notice)
+                  notice=notice, gl=settings_of(ctx).mujoco_gl)
     if scripted is not None:
         if run_id is not None:
             raise SalctlError("pass a run id or --scripted KEYS, not both")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from salctl.cli._options import DB_OPTION, DEVICE_OPTION, STALE_OPTION
+from salctl.cli._options import DB_OPTION, DEVICE_OPTION, STALE_OPTION, settings_of
 from salctl.cli._out import console, print_json
 from salctl.status import RunStatus
 
@@ -281,6 +281,7 @@ def show(
 
 @app.command("resume")
 def resume(
+    ctx: typer.Context,
     run_id: str = typer.Argument(..., help="The run to resume: its id, or a prefix only it starts with (see `salctl runs list`)."),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
@@ -295,13 +296,14 @@ def resume(
     from salctl.launch import execute_run
     from salctl.runids import resolve_run_id
 
-    with ResultsDB(db) as store:
+    settings = settings_of(ctx)
+    with ResultsDB(db, busy_timeout_s=settings.busy_timeout_s) as store:
         run_id = resolve_run_id(store, run_id, db)
         try:
             with TrainProgress(run_id) as progress:
                 result = execute_run(store, run_id, device=device, stale_after_s=stale_after,
                                      force=force, restart=restart, on_progress=progress.update,
-                                     on_notice=progress.notice)
+                                     on_notice=progress.notice, settings=settings)
         except KeyboardInterrupt:
             say_interrupted(store, run_id, db)
             raise typer.Exit(130) from None

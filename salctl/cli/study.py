@@ -24,6 +24,7 @@ from salctl.cli._options import (
     device_option,
     runs_dir_option,
     seed_option,
+    settings_of,
 )
 from salctl.cli._out import console, print_json
 
@@ -169,6 +170,7 @@ def plan(
 
 @app.command("run")
 def run(
+    ctx: typer.Context,
     name: str = NAME_ARG,
     scale: str = SCALE_OPTION,
     seeds: int | None = SEEDS_OPTION,
@@ -214,7 +216,7 @@ def run(
     run_sweep(plans, source, db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
-              json_out=json_out, tensorboard=tensorboard)
+              json_out=json_out, tensorboard=tensorboard, settings=settings_of(ctx))
 
 
 def _open_study(name: str, scale: str | None, db: str):

@@ -24,11 +24,14 @@ from salctl.cli._options import (
     device_option,
     json_option,
     runs_dir_option,
+    settings_of,
 )
 from salctl.cli._out import console, print_json
+from salctl.settings import Settings
 
 
 def sweep(
+    ctx: typer.Context,
     spec: Path = typer.Argument(..., help="YAML spec: values (one or a list) for config, arch, alignment, ratio, seed, tasks, epochs; several grids under grids:."),
     db: str = DB_OPTION,
     backend: str = BACKEND_OPTION,
@@ -52,23 +55,26 @@ def sweep(
     run_sweep(plans, str(spec), db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
-              json_out=json_out, tensorboard=tensorboard)
+              json_out=json_out, tensorboard=tensorboard, settings=settings_of(ctx))
 
 
 def run_sweep(
     plans, source: str, db: str, *, backend: str, workers: int, address: str | None,
     cpus_per_run: float, gpus_per_run: float, device: str, runs_dir: Path | None,
     stale_after: float, retry_failed: bool, json_out: bool, tensorboard: Path | None = None,
+    settings: Settings | None = None,
 ) -> None:
     """Create the planned runs not in ``db`` yet and run every unfinished one on ``backend``,
     with a live table on stderr; exit 1 when a worker failed. `salctl sweep` and `salctl study
-    run` both end here."""
+    run` both end here. ``settings`` (`salctl.settings.Settings`, default the defaults): every
+    worker's (`salctl.sweep`)."""
     from salctl import sweep as sw
     from salctl.db import ResultsDB
     from salctl.launch import default_runs_dir
     from salctl.status import RunStatus
 
-    with ResultsDB(db) as store:
+    settings = settings or Settings()
+    with ResultsDB(db, busy_timeout_s=settings.busy_timeout_s) as store:
         run_ids, created = sw.ensure_runs(store, plans, runs_dir or default_runs_dir(db))
         todo = sw.runnable(store, run_ids, stale_after, retry_failed)
         err = console(stderr=True)
@@ -79,11 +85,12 @@ def run_sweep(
         with table:
             if backend == "local":
                 results = sw.run_local(todo, db, workers=workers, device=device,
-                                       stale_after_s=stale_after, on_tick=table.tick, tensorboard=board)
+                                       stale_after_s=stale_after, on_tick=table.tick, tensorboard=board,
+                                       settings=settings)
             else:
                 results = sw.run_ray(todo, db, address=address, device=device, stale_after_s=stale_after,
                                      cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, on_tick=table.tick,
-                                     tensorboard=board)
+                                     tensorboard=board, settings=settings)
         rows = {r["run_id"]: r for r in store.list_runs(run_ids=run_ids)}
     codes = {r.run_id: r.exit_code for r in results}
     outcome = [
@@ -145,6 +152,7 @@ class LiveTable:
 
 
 def worker(
+    ctx: typer.Context,
     run_id: str = typer.Argument(..., help="The run to execute: its id, or a prefix only it starts with."),
     db: str = DB_OPTION,
     device: str = DEVICE_OPTION,
@@ -152,6 +160,10 @@ def worker(
     force: bool = typer.Option(False, "--force", help="Take the run even if its heartbeat is fresh."),
     tensorboard: Path | None = TENSORBOARD_OPTION,
     json_out: bool = json_option("Print {run_id, status, final} as JSON on stdout."),
+    settings_json: str | None = typer.Option(
+        None, "--settings", hidden=True,
+        help="The sweep's settings as JSON (variable -> value), in place of this environment's.",
+    ),
 ) -> None:
     """Claim one run, resume it from its last checkpoint, and train it to the end (one process)."""
     from salctl.db import ResultsDB
@@ -159,12 +171,15 @@ def worker(
     from salctl.runids import resolve_run_id
     from salctl.sweep import WORKER_TAKEN
 
-    with ResultsDB(db) as store:
+    # A sweep's worker runs with the sweep's settings, whatever this process's environment holds.
+    settings = settings_of(ctx) if settings_json is None else Settings.from_json(settings_json)
+    with ResultsDB(db, busy_timeout_s=settings.busy_timeout_s) as store:
         run_id = resolve_run_id(store, run_id, db)
         try:
             result = execute_run(store, run_id, device=device, stale_after_s=stale_after, force=force,
                                  on_notice=lambda m: print(m, file=sys.stderr),
-                                 tensorboard=None if tensorboard is None else str(tensorboard))
+                                 tensorboard=None if tensorboard is None else str(tensorboard),
+                                 settings=settings)
         except RunTaken as e:  # not a failure: another worker has it, or it is done
             print(f"salctl: {e}", file=sys.stderr)
             raise typer.Exit(WORKER_TAKEN) from None

@@ -16,11 +16,13 @@ from salctl.cli._options import (
     TENSORBOARD_OPTION,
     runs_dir_option,
     seed_option,
+    settings_of,
 )
 from salctl.cli._out import print_json
 
 
 def train(
+    ctx: typer.Context,
     alignment: str | None = typer.Option(None, "--alignment", help="Task-ID alignment: unique, manual, random-0..4, a YAML path, or auto (inferred from a calibration run with unique IDs: train.infer_method, infer_epochs, infer_threshold). (default: the config's; manual, or unique for --arch single)"),
     ratio: str | None = typer.Option(None, "--ratio", help="Data ratio schedule: 50-50, high-fk or high-mw (paper 4.5). (default: 50-50)"),
     arch: str | None = typer.Option(None, "--arch", help="Architecture: sal, pad-heads, pad-max, trans-max or single. (default: sal)"),
@@ -56,6 +58,7 @@ def train(
         raise SalctlError(f"{'--recalibrate' if recalibrate else '--no-calibrate'} goes with --dry-run")
     if recalibrate and no_calibrate:
         raise SalctlError("--recalibrate measures the times and --no-calibrate measures none: pass one")
+    settings = settings_of(ctx)
     plan = None
     if resume is None:
         cfg = make_config(
@@ -90,7 +93,7 @@ def train(
     from salctl.db import ResultsDB
     from salctl.launch import create_run, default_runs_dir, execute_run
 
-    with ResultsDB(db) as store:
+    with ResultsDB(db, busy_timeout_s=settings.busy_timeout_s) as store:
         if plan is not None:
             run_id = create_run(store, plan, runs_dir or default_runs_dir(db))
         else:
@@ -105,6 +108,7 @@ def train(
                     store, run_id, device=device if resume is None or device != "auto" else None,
                     stale_after_s=60.0, on_progress=progress.update, on_notice=progress.notice,
                     tensorboard=None if resume is None or tensorboard is None else str(tensorboard),
+                    settings=settings,
                 )
         except KeyboardInterrupt:
             say_interrupted(store, run_id, db)

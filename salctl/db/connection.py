@@ -17,7 +17,7 @@ seen by it, and could only disturb it by checkpointing into the file mid-read.)
 
 from __future__ import annotations
 
-import os
+import functools
 import urllib.parse
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -31,12 +31,9 @@ from salctl.db.schema import runs as _runs
 from salctl.errors import SalctlError
 
 BUSY_TIMEOUT_S = 30.0
-"""How long an SQLite writer waits for another writer's lock before giving up
-(``$SALCTL_BUSY_TIMEOUT_S`` overrides it)."""
-
-
-def busy_timeout_s() -> float:
-    return float(os.environ.get("SALCTL_BUSY_TIMEOUT_S", BUSY_TIMEOUT_S))
+"""How long an SQLite writer waits for another writer's lock before giving up: the default of
+``busy_timeout_s`` (the command line passes `salctl.settings.Settings.busy_timeout_s`,
+``$SALCTL_BUSY_TIMEOUT_S``)."""
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 # Engine execution option that makes SQLite open the transaction with BEGIN IMMEDIATE: a writer
@@ -70,11 +67,14 @@ class Connection:
 
     With ``read_only`` nothing is ever written or created (see the module docstring): a missing
     SQLite file or an empty database is a one-line `SalctlError`, and writes fail.
+    ``busy_timeout_s``: how long an SQLite connection waits for another writer's lock.
     """
 
-    def __init__(self, url: str, *, read_only: bool = False) -> None:
+    def __init__(self, url: str, *, read_only: bool = False,
+                 busy_timeout_s: float = BUSY_TIMEOUT_S) -> None:
         self._given = str(url)
         self._read_only = bool(read_only)
+        self._busy_timeout_s = float(busy_timeout_s)
         self._sqlite_file: Path | None = None
         self._db_dir: Path | None = None
         self._root = self._make_engine(self._given)
@@ -128,9 +128,10 @@ class Connection:
             if self._read_only:
                 url = _read_only_url(self._sqlite_file)
         engine = sa.create_engine(
-            url, connect_args={"timeout": busy_timeout_s(), "check_same_thread": False}
+            url, connect_args={"timeout": self._busy_timeout_s, "check_same_thread": False}
         )
-        sa.event.listen(engine, "connect", _sqlite_on_connect)
+        sa.event.listen(engine, "connect",
+                        functools.partial(_sqlite_on_connect, self._busy_timeout_s))
         sa.event.listen(engine, "begin", _sqlite_on_begin)
         return engine
 
@@ -247,13 +248,13 @@ def _read_only_url(path: Path) -> sa.URL:
     return sa.URL.create("sqlite", database="file:" + urllib.parse.quote(str(path)), query=query)
 
 
-def _sqlite_on_connect(dbapi_connection: Any, _record: Any) -> None:
+def _sqlite_on_connect(busy_timeout_s: float, dbapi_connection: Any, _record: Any) -> None:
     # Autocommit at the driver level, with transactions begun explicitly in _sqlite_on_begin
     # (SQLAlchemy's recipe for pysqlite): the driver's own implicit BEGIN would neither cover
     # DDL nor take the write lock up front.
     dbapi_connection.isolation_level = None
     cur = dbapi_connection.cursor()
-    cur.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s() * 1000)}")
+    cur.execute(f"PRAGMA busy_timeout = {int(busy_timeout_s * 1000)}")
     cur.execute("PRAGMA foreign_keys = ON")
     cur.close()
 

@@ -22,6 +22,7 @@ from salctl.config import RunConfig
 from salctl.infer import Inferred
 from salctl.infer.matching import ids_from_groups, match, pairs_of
 from salctl.infer.methods import evidence
+from salctl.settings import Settings
 
 CALIBRATION_DIR = "calibration"
 ALIGNMENT_FILE = "alignment-auto.yaml"
@@ -47,9 +48,10 @@ def _stored(run_dir: Path) -> list[dict]:
 
 
 def calibrate(cfg: RunConfig, device: str, run_dir: Path, run_id: str,
-              notice: Callable[[str], None] = lambda _m: None) -> tuple[dict[str, int], Inferred, Path]:
+              notice: Callable[[str], None] = lambda _m: None,
+              settings: Settings | None = None) -> tuple[dict[str, int], Inferred, Path]:
     """Train (or resume) the calibration, infer the alignment, write its file; returns the run
-    tasks' IDs, the inference and the file."""
+    tasks' IDs, the inference and the file. ``settings``: the run's (`salctl.launch`)."""
     from salctl.observers import run_observers
     from salctl.plan import plan_run
     from salctl.training import Trainer
@@ -57,7 +59,7 @@ def calibrate(cfg: RunConfig, device: str, run_dir: Path, run_id: str,
     calib = calibration_config(cfg)
     cdir = Path(run_dir) / CALIBRATION_DIR
     plan = plan_run(calib, device)
-    trainer = Trainer(plan, cdir)
+    trainer = Trainer(plan, cdir, settings=settings)
     if trainer.resume(notice) is not None and trainer.epoch < calib.train.epochs:
         notice(f"resuming the calibration of run {run_id} at epoch {trainer.epoch}")
     if trainer.recorded_epoch < calib.train.epochs:

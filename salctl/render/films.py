@@ -83,10 +83,12 @@ def render_scripted(
     keys: str | Sequence[str], out: Path, *, episodes: int = 1, steps: int | None = None,
     every: int = 1, size: tuple[int, int] = DEFAULT_SIZE, fps: float = DEFAULT_FPS,
     cols: int | None = None, seed: int = 0, notice: Callable[[str], None] | None = None,
+    gl: str | None = None,
 ) -> RenderResult:
     """Film the scripted solver of each task of ``keys`` (`salctl.envs.scripted_policy`) for
     ``episodes`` episodes of ``steps`` steps (default the domain's episode length), episode
-    ``e`` reset with seed ``seed + e``, and write them to ``out`` as one grid."""
+    ``e`` reset with seed ``seed + e``, and write them to ``out`` as one grid. ``gl``: the
+    OpenGL backend (`headless_gl`'s ``backend``)."""
     from salctl.envs.registry import get_domain, parse_task_keys
 
     out = check_output(out)
@@ -95,7 +97,7 @@ def render_scripted(
     if not ordered:
         raise SalctlError("--scripted needs task keys, e.g. --scripted fk/microwave")
     parse_task_keys(",".join(ordered))  # one line naming the valid domains or tasks
-    headless_gl()
+    headless_gl(backend=gl)
     from salctl.envs import make_env, scripted_policy
     from salctl.envs.scripted import run_episode
 
@@ -266,10 +268,12 @@ def render_run(
     tasks: str | Sequence[str] | None = None, episodes: int = 1, steps: int | None = None,
     every: int = 1, size: tuple[int, int] = DEFAULT_SIZE, fps: float = DEFAULT_FPS,
     cols: int | None = None, notice: Callable[[str], None] | None = None,
+    gl: str | None = None,
 ) -> RenderResult:
     """Film evaluation episodes ``0 .. episodes - 1`` of ``epoch`` of run ``run_id`` for each of
     ``tasks`` (default all the run's tasks) and write them to ``out`` as one grid (the module
-    docstring says what is acted and how)."""
+    docstring says what is acted and how). ``gl``: the OpenGL backend (`headless_gl`'s
+    ``backend``)."""
     from salctl.config import RunConfig
     from salctl.envs.registry import parse_task_keys
     from salctl.plan import plan_run
@@ -292,7 +296,7 @@ def render_run(
             f"{', '.join(plan.task_keys)} (pass --tasks with some of them)"
         )
     actor, n = _policy(run_id, Path(row["run_dir"]), epoch, row["status"], plan, notice)
-    headless_gl()
+    headless_gl(backend=gl)
 
     specs = list(plan.domains)
     cfg = plan.config

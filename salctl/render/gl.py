@@ -32,17 +32,22 @@ def _probe(backend: str) -> str | None:
     return lines[-1] if lines else f"exit status {done.returncode}"
 
 
-def headless_gl(probe: Callable[[str], str | None] = _probe) -> str:
+def headless_gl(probe: Callable[[str], str | None] = _probe, backend: str | None = None) -> str:
     """The OpenGL backend MuJoCo renders with in this process.
 
-    ``$MUJOCO_GL`` when set. Otherwise, when MuJoCo is not imported yet, the first backend of
-    `GL_BACKENDS` that ``probe`` finds working is written to ``$MUJOCO_GL`` (so MuJoCo, imported
-    later, uses it); none working is one `SalctlError` line. When MuJoCo was imported with
-    ``$MUJOCO_GL`` unset, its backend is already fixed (GLFW, which needs a display): that is
-    returned, and a renderer that fails says how to choose another.
+    ``backend`` when given (the command line's `salctl.settings.Settings.mujoco_gl`), written
+    to ``$MUJOCO_GL`` for MuJoCo, imported later, and the worker processes; else ``$MUJOCO_GL``
+    when set (MuJoCo's own variable, which it reads whatever salctl does). Otherwise, when
+    MuJoCo is not imported yet, the first backend of `GL_BACKENDS` that ``probe`` finds working
+    is written to ``$MUJOCO_GL`` (so MuJoCo, imported later, uses it); none working is one
+    `SalctlError` line. When MuJoCo was imported with ``$MUJOCO_GL`` unset, its backend is
+    already fixed (GLFW, which needs a display): that is returned, and a renderer that fails
+    says how to choose another.
     """
-    given = os.environ.get("MUJOCO_GL", "").strip().lower()
+    given = (backend or os.environ.get("MUJOCO_GL", "")).strip().lower()
     if given:
+        if backend and "mujoco" not in sys.modules:
+            os.environ["MUJOCO_GL"] = given
         return given
     if "mujoco" in sys.modules:
         return "glfw"
