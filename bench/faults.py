@@ -104,16 +104,19 @@ class Bench:
         path.write_text(yaml.safe_dump({**self.config, "seed": seed}))
         return path
 
-    def new_run(self, seed: int, where: Path) -> tuple[Path, str]:
-        """A fresh database in ``where`` with one pending run of seed ``seed``."""
+    def new_run(self, seed: int, where: Path, replay_copies: int = 1) -> tuple[Path, str]:
+        """A fresh database in ``where`` with one pending run of seed ``seed``, created to keep
+        ``replay_copies`` copies of its replay chunks (recorded with it: every worker keeps them)."""
         from salctl.db import ResultsDB
         from salctl.launch import create_run
         from salctl.presets import config_from_mapping
+        from salctl.settings import Settings
 
         db_path = where / "results.db"
         cfg = config_from_mapping({**self.config, "seed": seed}, "faults")
         with ResultsDB(str(db_path)) as db:
-            run_id = create_run(db, cfg, where / "runs", device="cpu")
+            run_id = create_run(db, cfg, where / "runs", device="cpu",
+                                settings=Settings(replay_copies=replay_copies))
         return db_path, run_id
 
     def rows(self, db_path: Path, run_id: str) -> list[dict]:
@@ -294,11 +297,11 @@ def stop_worker(b, t, rng, where):
     _score(b, t, db, run_id, b.rows(db, run_id))
 
 
-def _killed_with_checkpoint(b, t, rng, where, at_least: int = 1, extra_env: dict | None = None):
+def _killed_with_checkpoint(b, t, rng, where, at_least: int = 1, replay_copies: int = 1):
     """A run killed at a random moment after ``at_least`` checkpoints were written."""
-    db, run_id = b.new_run(t.seed, where)
+    db, run_id = b.new_run(t.seed, where, replay_copies)
     run_dir = Path(b.run_info(db, run_id)["run_dir"])
-    p = b.worker(db, run_id, extra_env)
+    p = b.worker(db, run_id)
     wait_for(lambda: len(list(run_dir.glob("checkpoint-*.pt"))) >= at_least, 600)
     time.sleep(rng.uniform(0.0, 0.3) * b.clean_s)
     kill_group(p)
@@ -347,10 +350,10 @@ def alter_chunk(b, t, rng, where):
 
 
 def alter_shared_chunk(b, t, rng, where):
-    """A byte of a chunk both kept checkpoints list, in a run that keeps a copy of each chunk
-    (``SALCTL_REPLAY_COPIES=2``): the resume reads the copy."""
-    db, run_id, run_dir = _killed_with_checkpoint(b, t, rng, where, at_least=2,
-                                                  extra_env={"SALCTL_REPLAY_COPIES": "2"})
+    """A byte of a chunk both kept checkpoints list, in a run created to keep a copy of each
+    chunk (as ``SALCTL_REPLAY_COPIES=2`` creates one; the run records it): the resume reads the
+    copy."""
+    db, run_id, run_dir = _killed_with_checkpoint(b, t, rng, where, at_least=2, replay_copies=2)
     older, newest = _kept_chunks(run_dir)
     _alter_one_chunk(b, t, rng, db, run_id, run_dir, older & newest,
                      "the kept checkpoints shared no chunk")

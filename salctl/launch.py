@@ -8,7 +8,9 @@ epoch (the loop's callback), and ends it completed, or failed with its error. `s
 `salctl worker` both go through these two functions.
 
 Settings (`salctl.settings.Settings`): both take the command line's as ``settings``; a caller
-that passes none gets the defaults, ``Settings()``, not the environment's.
+that passes none gets the defaults, ``Settings()``, not the environment's. A run records the
+settings that change what it writes (its replay copies) when it is created, and every
+execution of it writes as recorded.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ def default_runs_dir(db_url: str) -> Path:
 def create_run(
     db: ResultsDB, run: RunConfig | RunPlan, runs_dir: Path, device: str | None = None,
     *, allow_oversize: bool = False, if_absent: bool = False, run_id: str | None = None,
+    settings: Settings | None = None,
 ) -> str:
     """Add a pending run row for ``run``: a plan (`salctl.plan.plan_run`, whose device is
     used), or a config, planned here on ``device``. Nothing is written unless it plans and,
@@ -50,7 +53,9 @@ def create_run(
     ``if_absent``, the id of a run of the same configuration is returned when there is one
     (`ResultsDB.create_run`). The run's directory is ``runs_dir/RUN_ID``, which the database
     stores relative to its own folder when it lies below it (`salctl.db.paths`), so a study
-    travels with its runs; `ResultsDB.get_run` gives it back resolved for this machine."""
+    travels with its runs; `ResultsDB.get_run` gives it back resolved for this machine.
+    What ``settings`` (default `Settings()`) change of the run's records, its replay copies,
+    is recorded with its versions (`Settings.recorded`), outside its configuration and hash."""
     if isinstance(run, RunPlan):
         plan = run  # checked where it was planned, its device included (`salctl.sweep.plan`)
     else:
@@ -65,7 +70,7 @@ def create_run(
         alignment_ids=dict(plan.alignment_ids),
         run_dir=str(run_dir),
         device=plan.device,
-        versions=versions(),
+        versions={**versions(), **(settings or Settings()).recorded()},
         epochs_planned=cfg.train.epochs,
         run_id=run_id,
         if_absent=if_absent,
@@ -151,13 +156,15 @@ def execute_run(
     ``restart``: then it is trained again from its first epoch. ``tensorboard`` (else the
     run's ``train.tensorboard``) is a folder the run also logs to (`salctl.tensorboard`).
     ``settings`` (default `Settings()`): how long to wait on a locked database and a stalled
-    worker, how to render, the replay copies to write."""
+    worker, how to render; the run's replay copies are the ones it recorded at its creation
+    (this process's for a run stored before runs recorded them)."""
     from salctl.observers import run_observers
     from salctl.training import Trainer
 
-    settings = settings or Settings()
+    given = settings or Settings()
     notice = on_notice or (lambda _msg: None)
     row = db.get_run(run_id)
+    settings = given.for_run(row["versions"])
     patient = functools.partial(patiently, patience_s=settings.db_patience_s)
     if row["status"] == RunStatus.COMPLETED:
         raise RunTaken(f"run {run_id} is already completed")
@@ -171,6 +178,10 @@ def execute_run(
             f"run {run_id} is {row['status']} by {row.get('worker') or 'another worker'}; "
             "wait for its heartbeat to go stale or pass --force"
         )
+    if settings.replay_copies != given.replay_copies:
+        n = settings.replay_copies
+        notice(f"run {run_id} writes the {n} replay cop{'y' if n == 1 else 'ies'} recorded at its "
+               f"creation (SALCTL_REPLAY_COPIES={given.replay_copies} applies to new runs)")
     stack = contextlib.ExitStack()  # what the run opened besides the trainer: its TensorBoard log
     try:
         # The IDs recorded at creation, not the file: a worker on another machine, or after the

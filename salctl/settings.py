@@ -13,6 +13,14 @@ A library caller that passes no settings gets `Settings()`, the defaults, whatev
 environment says: its environment is not read behind its back. One that wants the
 environment's calls ``Settings.from_env()`` at its own entry point and passes the result.
 
+Records. `replay_copies` changes what a run writes to its directory, so it is stored with the
+run when the run is created (`recorded`: in the run's recorded versions, ``versions_json``, a
+JSON field outside the run's configuration and its hash, so a run's hash, and every stored
+study's match with its runs, is the same with any settings) and every later execution of the
+run, a resume or a sweep's worker on another machine, writes as recorded
+(`recorded_replay_copies`). The other settings change how long salctl waits and how it renders,
+never a record.
+
 Only the standard library is imported here: the command line reads the settings before
 ``--help`` could be slowed by anything heavy.
 """
@@ -29,7 +37,7 @@ from typing import Any
 
 from salctl.errors import SalctlError
 
-__all__ = ["MUJOCO_GL_VALUES", "VARIABLES", "Settings"]
+__all__ = ["MUJOCO_GL_VALUES", "VARIABLES", "Settings", "recorded_replay_copies"]
 
 MUJOCO_GL_VALUES = ("egl", "osmesa", "glfw", "glx", "wgl", "cgl",
                     "enable", "enabled", "on", "true", "1", "disable", "disabled", "off", "false", "0")
@@ -82,7 +90,9 @@ class Settings:
     fails naming it, resumable (`salctl.decoupled.DecoupledCollector`)."""
     replay_copies: int = _setting("SALCTL_REPLAY_COPIES", _copies, "1 or 2", 1)
     """Copies of each replay chunk a new run writes (2: also under ``replay-copy/``, twice the
-    replay's disk, so a damaged shared chunk is read from its copy; `salctl.checkpoints`)."""
+    replay's disk, so a damaged shared chunk is read from its copy; `salctl.checkpoints`).
+    Recorded with the run at its creation and kept by every later execution (module
+    docstring)."""
     db_patience_s: float = _setting("SALCTL_DB_PATIENCE_S", _seconds(0.0, strict=False),
                                     "a number of seconds, 0 or more", 600.0)
     """Seconds a run goes on retrying a write the database refused as locked by another writer
@@ -152,6 +162,25 @@ class Settings:
             raise SalctlError(f"--settings: unknown variable {unknown[0]}; "
                               f"known: {', '.join(VARIABLES)}")
         return cls.from_env(data)
+
+    def recorded(self) -> dict[str, str]:
+        """What a new run records of these settings (module docstring), as entries of its
+        recorded versions: ``{"replay_copies": "1"}``."""
+        return {"replay_copies": str(self.replay_copies)}
+
+    def for_run(self, versions: Mapping[str, Any]) -> Settings:
+        """These settings with what the run of recorded ``versions`` (`ResultsDB.get_run`'s
+        ``versions``) recorded at its creation put back in place of this process's: the run
+        writes as it always has. A run recorded before runs recorded settings takes these."""
+        copies = recorded_replay_copies(versions)
+        return self if copies is None else dataclasses.replace(self, replay_copies=copies)
+
+
+def recorded_replay_copies(versions: Mapping[str, Any] | None) -> int | None:
+    """The replay copies a run recorded at its creation (`Settings.recorded`); None for a run
+    stored before runs recorded them."""
+    value = (versions or {}).get("replay_copies")
+    return None if value is None else int(value)
 
 
 def _parse(f: dataclasses.Field, text: str, name: str) -> Any:

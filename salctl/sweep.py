@@ -28,8 +28,8 @@ process: a worker that dies (even by SIGKILL) loses at most its current epoch, a
 sweep or ``salctl runs resume`` picks its run up from its last checkpoint once its heartbeat
 is stale.
 
-Settings: the sweep's (`salctl.settings.Settings`, read once by its command line) are handed
-to every worker on its command line
+Settings: the sweep's (`salctl.settings.Settings`, read once by its command line) are recorded
+with the runs it creates and handed to every worker on its command line
 (``salctl worker --settings JSON``), so a worker, on this machine or a Ray node, runs with the
 sweep's settings rather than whatever its own environment holds.
 """
@@ -158,9 +158,11 @@ def plan(
     return plans
 
 
-def ensure_runs(db, plans: Sequence[RunPlan], runs_dir: Path) -> tuple[list[str], int]:
-    """Run ids of ``plans``, creating pending runs for the ones not yet in ``db``; returns the
-    ids and how many were created."""
+def ensure_runs(db, plans: Sequence[RunPlan], runs_dir: Path,
+                settings: Settings | None = None) -> tuple[list[str], int]:
+    """Run ids of ``plans``, creating pending runs for the ones not yet in ``db`` (recording
+    what ``settings`` change of their records, `salctl.launch.create_run`); returns the ids and
+    how many were created."""
     from salctl.db import new_run_id
     from salctl.launch import create_run
 
@@ -172,7 +174,7 @@ def ensure_runs(db, plans: Sequence[RunPlan], runs_dir: Path) -> tuple[list[str]
             continue
         # Checked again under the write lock: another sweep may have created it meanwhile.
         new = new_run_id()
-        run_id = create_run(db, p, runs_dir, if_absent=True, run_id=new)
+        run_id = create_run(db, p, runs_dir, if_absent=True, run_id=new, settings=settings)
         created += run_id == new
         ids.append(run_id)
     return ids, created

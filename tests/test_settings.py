@@ -1,5 +1,6 @@
 """The environment's settings (salctl/settings.py): read once, at the command line, checked in
-one line, and handed down to what uses them."""
+one line, handed down to what uses them, and the one that changes a run's records (its replay
+copies) stored with the run."""
 
 from __future__ import annotations
 
@@ -13,13 +14,16 @@ import threading
 from pathlib import Path
 
 import pytest
+import toy_domain
 
 import salctl.decoupled  # imported before any variable below is set: nothing is read at import
 from salctl.db import ResultsDB
+from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
 from salctl.settings import VARIABLES, Settings
 
 ROOT = Path(__file__).resolve().parents[1]
+TOY = "toy/left,toy/right,toy/up"
 
 
 @pytest.fixture
@@ -144,6 +148,66 @@ def test_salctl_stall_s_set_after_import_takes_effect_for_a_run_started_afterwar
     last = res.err.strip().splitlines()[-1]
     assert re.fullmatch(rf"salctl: error: collector worker failed: collector worker 0 \(pid "
                         rf"{stopped[0]}\) handed in no transition of step \d+ for 1 s", last), last
+
+
+@pytest.fixture
+def toy(monkeypatch):
+    monkeypatch.setitem(DOMAINS, "toy", toy_domain.DOMAIN)
+
+
+def test_replay_copies_are_recorded_with_the_run_and_shown_by_runs_show(cli, no_settings, toy,
+                                                                         tmp_path):
+    no_settings.setenv("SALCTL_REPLAY_COPIES", "2")
+    db = str(tmp_path / "r.db")
+    res = cli("train", "--config", "mini", "--tasks", TOY, "--alignment", "unique", "--db", db,
+              "--device", "cpu", "--json")
+    assert res.code == 0, res.err
+    run_id = json.loads(res.out)["run_id"]
+    with ResultsDB(db, read_only=True) as store:
+        run = store.get_run(run_id)
+    assert run["versions"]["replay_copies"] == "2"
+    run_dir = Path(run["run_dir"])
+    chunks = sorted(p.name for p in (run_dir / "replay").iterdir())
+    assert chunks and sorted(p.name for p in (run_dir / "replay-copy").iterdir()) == chunks
+
+    no_settings.delenv("SALCTL_REPLAY_COPIES")  # shown as recorded, whatever the reader's setting
+    shown = cli("runs", "show", run_id, "--db", db)
+    assert shown.code == 0, shown.err
+    assert "replay copies: 2 (each chunk also under replay-copy/)" in shown.out
+    assert json.loads(cli("runs", "show", run_id, "--db", db, "--json").out)["replay_copies"] == 2
+    # A run of the default records it too; one stored before runs recorded it says so.
+    res = cli("train", "--config", "mini", "--tasks", TOY, "--alignment", "unique", "--seed", "1",
+              "--db", db, "--device", "cpu", "--json")
+    other = json.loads(res.out)["run_id"]
+    assert "replay copies: 1\n" in cli("runs", "show", other, "--db", db).out
+    import sqlite3
+
+    with sqlite3.connect(db) as conn:
+        conn.execute("UPDATE runs SET versions_json = '{}' WHERE run_id = ?", (other,))
+    conn.close()
+    assert "replay copies: not recorded" in cli("runs", "show", other, "--db", db).out
+    assert json.loads(cli("runs", "show", other, "--db", db, "--json").out)["replay_copies"] is None
+
+
+def test_a_run_writes_the_replay_copies_it_was_created_with_and_keeps_its_hash(toy, tmp_path):
+    from salctl.launch import create_run, execute_run
+    from salctl.presets import PRESETS, make_config
+
+    cfg = make_config(PRESETS["mini"], tasks=tuple(TOY.split(",")), alignment="unique", epochs=1)
+    with ResultsDB(str(tmp_path / "r.db")) as db:
+        two = create_run(db, cfg, tmp_path / "runs", "cpu", settings=Settings(replay_copies=2))
+        # The copies are no part of the configuration: the same config is the same run.
+        assert create_run(db, cfg, tmp_path / "runs", "cpu", if_absent=True) == two
+        assert db.get_run(two)["config_hash"] == cfg.config_hash()
+        notices: list[str] = []
+        execute_run(db, two, settings=Settings(), on_notice=notices.append)  # a default resumer
+        assert (tmp_path / "runs" / two / "replay-copy").is_dir()
+        assert any("writes the 2 replay copies recorded at its creation" in n for n in notices)
+
+        one = create_run(db, make_config(cfg, seed=1), tmp_path / "runs", "cpu")
+        execute_run(db, one, settings=Settings(replay_copies=2))
+        assert not (tmp_path / "runs" / one / "replay-copy").exists()
+        assert (tmp_path / "runs" / one / "replay").is_dir()
 
 
 def test_a_sweeps_workers_get_its_settings_on_their_command_line(cli, no_settings, tmp_path,

@@ -224,22 +224,25 @@ def show(
 ) -> None:
     """A run's configuration and, per epoch, env steps, gradient steps and success per task,
     then the files it wrote besides its checkpoints: clips (``train.video_every``), t-SNE
-    latents, affinity sums, an inferred alignment."""
+    latents, affinity sums, an inferred alignment. The replay copies it writes were recorded
+    at its creation ($SALCTL_REPLAY_COPIES)."""
     from salctl.db import ResultsDB
     from salctl.runids import resolve_run_id
+    from salctl.settings import recorded_replay_copies
 
     with ResultsDB(db, read_only=True) as store:
         run_id = resolve_run_id(store, run_id, db)
         run = store.get_run(run_id)
         epochs = store.run_epochs(run_id)
         files = store.artifacts(run_id)
+    copies = recorded_replay_copies(run["versions"])
     if json_out:
         print_json(
             {
                 "run_id": run["run_id"], "arch": run["arch"], "alignment": run["alignment"],
                 "ratio": run["ratio"], "seed": run["seed"], "status": run["status"],
                 "preset": run["preset"], "error": run["error"], "run_dir": run["run_dir"],
-                "config": run["config"], "epochs": epochs,
+                "config": run["config"], "replay_copies": copies, "epochs": epochs,
                 "artifacts": [{k: a[k] for k in ("epoch", "kind", "path", "meta")} for a in files],
             }
         )
@@ -253,6 +256,10 @@ def show(
     )
     if run["error"]:
         out.print(f"[red]error:[/] {run['error']}", highlight=False)
+    out.print("replay copies: " + ("not recorded (a run stored before runs recorded them)"
+                                   if copies is None else f"{copies}"
+                                   + (" (each chunk also under replay-copy/)" if copies == 2 else "")),
+              highlight=False)
     tasks = list(run["tasks"])
     if not epochs:
         out.print(f"no epoch finished yet (0/{run['epochs_planned']})", highlight=False)

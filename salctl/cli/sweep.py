@@ -66,8 +66,8 @@ def run_sweep(
 ) -> None:
     """Create the planned runs not in ``db`` yet and run every unfinished one on ``backend``,
     with a live table on stderr; exit 1 when a worker failed. `salctl sweep` and `salctl study
-    run` both end here. ``settings`` (`salctl.settings.Settings`, default the defaults): every
-    worker's (`salctl.sweep`)."""
+    run` both end here. ``settings`` (`salctl.settings.Settings`, default the defaults): the
+    runs' and every worker's (`salctl.sweep`)."""
     from salctl import sweep as sw
     from salctl.db import ResultsDB
     from salctl.launch import default_runs_dir
@@ -75,7 +75,7 @@ def run_sweep(
 
     settings = settings or Settings()
     with ResultsDB(db, busy_timeout_s=settings.busy_timeout_s) as store:
-        run_ids, created = sw.ensure_runs(store, plans, runs_dir or default_runs_dir(db))
+        run_ids, created = sw.ensure_runs(store, plans, runs_dir or default_runs_dir(db), settings)
         todo = sw.runnable(store, run_ids, stale_after, retry_failed)
         err = console(stderr=True)
         err.print(f"sweep {source}: {len(run_ids)} runs ({created} new), {len(todo)} to run on {backend}",

@@ -95,7 +95,7 @@ def train(
 
     with ResultsDB(db, busy_timeout_s=settings.busy_timeout_s) as store:
         if plan is not None:
-            run_id = create_run(store, plan, runs_dir or default_runs_dir(db))
+            run_id = create_run(store, plan, runs_dir or default_runs_dir(db), settings=settings)
         else:
             from salctl.runids import resolve_run_id
 
