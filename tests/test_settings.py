@@ -242,6 +242,13 @@ def test_a_sweeps_workers_get_its_settings_on_their_command_line(cli, no_setting
     assert bad.code == 2 and bad.err.startswith("salctl: error: --settings is not JSON")
 
 
+def test_the_readme_lists_every_setting():
+    readme = (ROOT / "README.md").read_text()
+    rows = [line for line in readme.splitlines() if line.startswith("| `")]
+    listed = {re.match(r"\| `([A-Z_]+)`", line)[1] for line in rows if re.match(r"\| `[A-Z_]+`", line)}
+    assert set(VARIABLES) <= listed
+
+
 def test_the_renderer_uses_the_backend_it_is_given_and_hands_it_to_mujoco(no_settings):
     from salctl.render import headless_gl
 
