@@ -35,6 +35,7 @@ def measured(db: str, study) -> dict[str, list[float]]:
 
 
 def main() -> None:
+    from salctl.settings import Settings
     from salctl.studies import estimate_study, get_scale, get_study
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -48,8 +49,9 @@ def main() -> None:
     study, scale = get_study("table1"), get_scale("cpu")
     got = measured(args.db, study)
     seeds = max((len(v) for v in got.values()), default=study.seeds) or study.seeds
+    # The environment's settings, read here as the command line reads them: $SALCTL_CACHE_DIR.
     est = estimate_study(study, scale, seeds, args.workers, calibrate=not args.no_calibrate,
-                         recalibrate=args.recalibrate)
+                         recalibrate=args.recalibrate, cache_dir=Settings.from_env().cache_dir)
     rows = []
     for p in est["procedures"]:
         times = got.get(p["procedure"], [])

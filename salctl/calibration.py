@@ -5,9 +5,10 @@ depends on the machine (host, CPU model, cores), the software (salctl, torch, th
 the device, the learner's threads, the domains and tasks stepped (their episode length, reward
 version and vector mode) and the learner (its architecture, network sizes, SAC settings with
 the batch size, ratio and task-ID width). `key` is exactly those; a calibration is stored as
-JSON under `cache_dir` (``$SALCTL_CACHE_DIR``, default ``~/.cache/salctl``), one file per key,
-with when it was measured and the 1-minute load average then, so a figure reused from the cache
-says how busy the machine was when it was taken.
+JSON under `cache_dir` (the directory the caller gives: the command line's
+`salctl.settings.Settings.cache_dir`, ``$SALCTL_CACHE_DIR``; default ``~/.cache/salctl``), one
+file per key, with when it was measured and the 1-minute load average then, so a figure reused
+from the cache says how busy the machine was when it was taken.
 
 A file that does not read back (cut short, edited, another format) counts as absent: the
 caller measures again and overwrites it. A cache that cannot be written (a read-only home)
@@ -27,16 +28,20 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["FORMAT", "cache_dir", "key", "load", "path_of", "store"]
+__all__ = ["FORMAT", "cache_dir", "default_cache_dir", "key", "load", "path_of", "store"]
 
 FORMAT = 1
 """The stored files' format; a file of another is measured again."""
 
 
-def cache_dir() -> Path:
-    """``$SALCTL_CACHE_DIR``, else ``~/.cache/salctl``."""
-    env = os.environ.get("SALCTL_CACHE_DIR")
-    return Path(env).expanduser() if env else Path.home() / ".cache" / "salctl"
+def default_cache_dir() -> Path:
+    """The cache directory where none is given: ``~/.cache/salctl``."""
+    return Path.home() / ".cache" / "salctl"
+
+
+def cache_dir(given: str | Path | None = None) -> Path:
+    """``given`` (``~`` expanded), else `default_cache_dir`."""
+    return Path(given).expanduser() if given else default_cache_dir()
 
 
 @functools.cache
@@ -97,17 +102,18 @@ def _plain(section) -> dict[str, Any]:
     return json.loads(json.dumps(dataclasses.asdict(section)))
 
 
-def path_of(k: dict[str, Any]) -> Path:
-    """The file of key ``k``: its sha256, 16 hex digits."""
+def path_of(k: dict[str, Any], directory: str | Path | None = None) -> Path:
+    """The file of key ``k`` in the cache at ``directory`` (`cache_dir`): its sha256, 16 hex
+    digits."""
     digest = hashlib.sha256(json.dumps(k, sort_keys=True).encode()).hexdigest()[:16]
-    return cache_dir() / "calibration" / f"{digest}.json"
+    return cache_dir(directory) / "calibration" / f"{digest}.json"
 
 
-def load(k: dict[str, Any]) -> dict[str, Any] | None:
-    """The cached calibration of ``k`` (``times``, ``measured_at``, ``load_1min``, ``path``,
-    ``source: "cache"``), or None when there is none or its file does not read back as one
-    of ``k``."""
-    path = path_of(k)
+def load(k: dict[str, Any], directory: str | Path | None = None) -> dict[str, Any] | None:
+    """The cached calibration of ``k`` in the cache at ``directory`` (`cache_dir`): ``times``,
+    ``measured_at``, ``load_1min``, ``path``, ``source: "cache"``; None when there is none or
+    its file does not read back as one of ``k``."""
+    path = path_of(k, directory)
     try:
         doc = json.loads(path.read_text())
         if doc["format"] != FORMAT or doc["key"] != k:
@@ -126,10 +132,11 @@ def load(k: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def store(k: dict[str, Any], times: dict[str, Any], load_1min: float | None,
-          budget_s: float) -> dict[str, Any]:
-    """Write ``times`` measured now as the calibration of ``k`` (atomically: a temp file,
-    renamed) and return it as `load` would, with ``source: "measured"``."""
-    path = path_of(k)
+          budget_s: float, directory: str | Path | None = None) -> dict[str, Any]:
+    """Write ``times`` measured now as the calibration of ``k`` in the cache at ``directory``
+    (`cache_dir`; atomically: a temp file, renamed) and return it as `load` would, with
+    ``source: "measured"``."""
+    path = path_of(k, directory)
     now = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     load = None if load_1min is None else round(float(load_1min), 2)
     doc = {"format": FORMAT, "key": k, "measured_at": now, "load_1min": load,

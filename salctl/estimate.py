@@ -126,14 +126,16 @@ def learner_state_bytes(learner) -> int:
 
 
 def estimate(plan: RunPlan, budget_s: float = 1.0, *, calibrate: bool = True,
-             recalibrate: bool = False, threads: int | None = None) -> dict:
+             recalibrate: bool = False, threads: int | None = None,
+             cache_dir: str | None = None) -> dict:
     """The dry run's figures for ``plan`` (see the module docstring); ``budget_s`` is the
     calibration time spent on each of env steps and gradient steps, where they are measured.
     The times come from the calibration cache when it has them and ``recalibrate`` is off;
     with ``calibrate`` off nothing is measured and ``calibration`` and ``wall_time_s`` are
     None. The learner is calibrated with the threads the run's learner will take
     (`salctl.threads`), at most ``threads`` (None: torch's thread count, asked only where the
-    rule gives more than one).
+    rule gives more than one). ``cache_dir``: the calibration cache's directory
+    (`salctl.calibration.cache_dir`; the command line's `salctl.settings.Settings.cache_dir`).
 
     The sizes are computed from the configuration (`salctl.sizes`), so a plan without
     calibration, or with its times in the cache, imports no torch where the device is the CPU
@@ -155,7 +157,7 @@ def estimate(plan: RunPlan, budget_s: float = 1.0, *, calibrate: bool = True,
                 threads = torch.get_num_threads()
             n_threads = max(1, min(n_threads, int(threads)))
         key = cache.key(plan, device, n_threads)
-        measured = None if recalibrate else cache.load(key)
+        measured = None if recalibrate else cache.load(key, cache_dir)
         if measured is None:
             import torch
 
@@ -167,7 +169,8 @@ def estimate(plan: RunPlan, budget_s: float = 1.0, *, calibrate: bool = True,
                 learner = MultiTaskSAC(plan.domains, plan.num_ids, cfg.arch, cfg.net, cfg.sac,
                                        device, cfg.seed)
                 load = rule.load_1min()
-                measured = cache.store(key, measure(plan, learner, budget_s), load, budget_s)
+                measured = cache.store(key, measure(plan, learner, budget_s), load, budget_s,
+                                       cache_dir)
             finally:
                 torch.set_num_threads(before)
     actor = sizes.actor_parameters(plan.domains, plan.num_ids, cfg.arch, cfg.net)

@@ -5,7 +5,8 @@ reads them once, in its entry (`salctl.cli`), with `Settings.from_env`, which re
 value in one line naming the variable and what it takes; the command then hands the object
 (or the one value a piece needs) down explicitly: to `salctl.launch` (the run's creation and
 execution), the trainer (`salctl.training.Trainer`), the database (its busy timeout), the
-renderer (the OpenGL backend), and the worker processes a sweep starts, which receive it on
+renderer (the OpenGL backend), the dry run's estimate (its calibration cache's directory,
+`salctl.estimate`), and the worker processes a sweep starts, which receive it on
 their command line (``salctl worker --settings JSON``), not from their own environment.
 Nothing below the command line reads these variables.
 
@@ -109,6 +110,9 @@ class Settings:
     OSMesa) before MuJoCo is imported, when it renders (`salctl.render.headless_gl`). MuJoCo
     reads ``$MUJOCO_GL`` itself when it is imported, so the renderer writes the value chosen
     back to this process's environment, where MuJoCo and the worker processes find it."""
+    cache_dir: str | None = _setting("SALCTL_CACHE_DIR", str, "a directory", None)
+    """The dry run's calibration cache (`salctl.calibration`: ``train --dry-run``, ``study
+    plan``); None: ``~/.cache/salctl``."""
 
     @classmethod
     def from_env(cls, environ: Mapping[str, str] | None = None) -> Settings:

@@ -403,7 +403,7 @@ def code_versions(runs: Sequence[dict[str, Any]]) -> dict[str, list[str]]:
 
 def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
                    budget_s: float = 0.5, on_procedure=None, *, calibrate: bool = True,
-                   recalibrate: bool = False) -> dict[str, Any]:
+                   recalibrate: bool = False, cache_dir: str | None = None) -> dict[str, Any]:
     """What the study costs here: each procedure's dry-run estimate (`salctl.estimate`, calibrated
     on this machine with the threads a sweep of ``workers`` gives each run, or taken from the
     calibration cache), and the study's wall time with ``workers`` runs at once, longest runs
@@ -412,7 +412,8 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
     load average (one minute) at which the procedures' times were measured, so a plan
     calibrated beside other work says so; ``calibration`` says how many came from the cache and
     when the oldest and newest were measured. With ``calibrate`` off nothing is measured and
-    every time is None (``recalibrate``: measured again, whatever the cache holds)."""
+    every time is None (``recalibrate``: measured again, whatever the cache holds; ``cache_dir``:
+    the cache's directory, `salctl.estimate.estimate`'s)."""
     import os
 
     from salctl.estimate import estimate
@@ -423,7 +424,7 @@ def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,
     for proc in study.procedures:
         planned = plan_procedure(study, scale, proc, [0])[0]
         est = estimate(planned, budget_s, calibrate=calibrate, recalibrate=recalibrate,
-                       threads=threads)
+                       threads=threads, cache_dir=cache_dir)
         total = None if est["wall_time_s"] is None else est["wall_time_s"]["total"]
         procs.append({"procedure": proc.key, "label": proc.label, "runs": seeds,
                       "tasks": est["tasks"], "gradient_steps": est["gradient_steps"],

@@ -19,8 +19,13 @@ class CliResult:
 @pytest.fixture(autouse=True)
 def _own_cache_dir(tmp_path_factory, monkeypatch):
     """Every test has a calibration cache of its own (`salctl.calibration`): none reads or
-    fills the user's ``~/.cache/salctl``, and none reuses another test's times."""
-    monkeypatch.setenv("SALCTL_CACHE_DIR", str(tmp_path_factory.mktemp("salctl-cache")))
+    fills the user's ``~/.cache/salctl``, and none reuses another test's times. The command
+    line finds it in ``$SALCTL_CACHE_DIR``; a library call given no directory, as its default."""
+    from salctl import calibration
+
+    own = tmp_path_factory.mktemp("salctl-cache")
+    monkeypatch.setenv("SALCTL_CACHE_DIR", str(own))
+    monkeypatch.setattr(calibration, "default_cache_dir", lambda: own)
 
 
 @pytest.fixture

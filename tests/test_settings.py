@@ -40,10 +40,10 @@ def test_from_env_round_trips_and_defaults_when_unset(no_settings):
     assert Settings().to_env() == {}
     given = {"SALCTL_DB": "postgresql+psycopg://u@h/db", "SALCTL_STALL_S": "1.5",
              "SALCTL_REPLAY_COPIES": "2", "SALCTL_DB_PATIENCE_S": "0",
-             "SALCTL_BUSY_TIMEOUT_S": "0.2", "MUJOCO_GL": " EGL "}
+             "SALCTL_BUSY_TIMEOUT_S": "0.2", "MUJOCO_GL": " EGL ", "SALCTL_CACHE_DIR": "~/c"}
     s = Settings.from_env(given)
     assert s == Settings(db="postgresql+psycopg://u@h/db", stall_s=1.5, replay_copies=2,
-                         db_patience_s=0.0, busy_timeout_s=0.2, mujoco_gl="egl")
+                         db_patience_s=0.0, busy_timeout_s=0.2, mujoco_gl="egl", cache_dir="~/c")
     assert set(s.to_env()) == set(VARIABLES)
     assert Settings.from_env(s.to_env()) == s
     assert Settings.from_json(s.to_json()) == s
@@ -247,6 +247,21 @@ def test_the_readme_lists_every_setting():
     rows = [line for line in readme.splitlines() if line.startswith("| `")]
     listed = {re.match(r"\| `([A-Z_]+)`", line)[1] for line in rows if re.match(r"\| `[A-Z_]+`", line)}
     assert set(VARIABLES) <= listed
+
+
+def test_the_calibration_cache_is_the_directory_given_not_the_environments(no_settings,
+                                                                          tmp_path):
+    """$SALCTL_CACHE_DIR reaches the dry run through the command line (tests/test_estimate.py
+    runs it); a library call takes the directory it is given, else the default."""
+    from salctl import calibration
+
+    no_settings.setenv("SALCTL_CACHE_DIR", str(tmp_path / "env"))
+    k = {"machine": "m"}
+    assert calibration.path_of(k, tmp_path / "given").parent == tmp_path / "given" / "calibration"
+    assert calibration.path_of(k).parent == calibration.default_cache_dir() / "calibration"
+    assert not calibration.path_of(k).is_relative_to(tmp_path / "env")
+    assert calibration.cache_dir("~/c") == Path.home() / "c"
+    assert Settings.from_env({"SALCTL_CACHE_DIR": str(tmp_path)}).cache_dir == str(tmp_path)
 
 
 def test_the_renderer_uses_the_backend_it_is_given_and_hands_it_to_mujoco(no_settings):

@@ -83,6 +83,7 @@ def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies
 
 @app.command("plan")
 def plan(
+    ctx: typer.Context,
     name: str = NAME_ARG,
     scale: str = SCALE_OPTION,
     seeds: int | None = SEEDS_OPTION,
@@ -108,7 +109,7 @@ def plan(
     err = console(stderr=True)
     with err.status(f"{'planning' if no_calibrate else 'calibrating'} {study.name} at {sc.name} ...") as status:
         est = estimate_study(study, sc, n, workers, calibrate=not no_calibrate,
-                             recalibrate=recalibrate,
+                             recalibrate=recalibrate, cache_dir=settings_of(ctx).cache_dir,
                              on_procedure=lambda k: status.update(f"{'planned' if no_calibrate else 'calibrated'} {k} ..."))
     if out is not None:
         out.write_text(spec_yaml(study, sc, n))

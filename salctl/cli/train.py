@@ -77,12 +77,12 @@ def train(
             from salctl.estimate import estimate
 
             if no_calibrate:
-                est = estimate(plan, calibrate=False)
+                est = estimate(plan, calibrate=False, cache_dir=settings.cache_dir)
             else:
                 from salctl.cli._out import console
 
                 with console(stderr=True).status("calibrating ..."):
-                    est = estimate(plan, recalibrate=recalibrate)
+                    est = estimate(plan, recalibrate=recalibrate, cache_dir=settings.cache_dir)
             _show_estimate(est, json_out)
             return
         check_memory(plan, allow_oversize)
