@@ -43,10 +43,11 @@ class Alignment:
     ids: dict[str, int]
     description: str = ""
 
-    def groups(self) -> dict[int, list[str]]:
-        """ID -> the task keys that share it, in registry order."""
+    def groups(self, tasks: Sequence[str] | None = None) -> dict[int, list[str]]:
+        """ID -> the task keys that share it, in registry order, over ``tasks`` (None: every
+        registered task, a plugin domain's included)."""
         out: dict[int, list[str]] = {}
-        for k in all_task_keys():
+        for k in all_task_keys() if tasks is None else tasks:
             out.setdefault(self.ids[k], []).append(k)
         return dict(sorted(out.items()))
 
@@ -147,8 +148,9 @@ def random_alignment(
     by default the first two registered domains (Meta-World and the kitchen).
 
     Task ``i`` of ``first`` keeps ID ``i``; a seeded permutation of ``second``'s tasks takes the
-    same IDs, so every task of one domain is aligned with exactly one task of the other. The
-    tasks of any other registered domain get IDs of their own.
+    same IDs, so every task of one domain is aligned with exactly one task of the other. Only
+    the two domains' tasks are returned (what the shipped ``random-*`` files hold, whatever
+    plugins are installed); loading the file gives any other domain's tasks IDs of their own.
     """
     names = list(DOMAINS)
     first = names[0] if first is None else first
@@ -159,8 +161,7 @@ def random_alignment(
     perm = np.random.default_rng(seed).permutation(len(b.tasks))
     ids = {f"{first}/{t}": i for i, t in enumerate(a.tasks)}
     ids.update({f"{second}/{b.tasks[j]}": i for i, j in enumerate(perm)})
-    ids = _fill_unique(ids)
-    return {k: ids[k] for k in all_task_keys()}
+    return {k: ids[k] for k in all_task_keys() if k in ids}
 
 
 def dump_alignment(name: str, description: str, ids: dict[str, int]) -> str:

@@ -226,15 +226,26 @@ class RunConfig:
     preset: str = "mini"
     """Name of the preset the values started from."""
     reward_versions: dict[str, str] = field(default_factory=lambda: _current_reward_versions())
-    """Domain -> the reward version its tasks train and evaluate on, for every versioned domain
+    """Domain -> the reward version its tasks train and evaluate on
     (`salctl.envs.registry.Domain.reward_versions`; the kitchen's are in docs/domains.md,
-    "Reward versions"). Every run records the versions of all versioned domains, trained or
-    not, so a changed reward makes a new procedure: reports never put runs of different
-    rewards in one column. A run stored before versions existed reads as each domain's first
-    version (`from_dict`)."""
+    "Reward versions"). A run records the versions of the paper's versioned domains, trained
+    or not, and of each versioned domain it trains (`salctl.envs.registry.recorded_domains`),
+    so a changed reward makes a new procedure (reports never put runs of different rewards in
+    one column) and an installed plugin changes no run of the paper's tasks. A run stored
+    before versions existed reads as each domain's first version (`from_dict`)."""
     net: NetConfig = field(default_factory=NetConfig)
     sac: SACConfig = field(default_factory=SACConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self) -> None:
+        # A versioned plugin domain among the tasks records its current version (the default
+        # holds the paper's domains only).
+        from salctl.envs.registry import current_reward_versions, recorded_domains
+
+        extra = {k: v for k, v in current_reward_versions(recorded_domains(self.tasks)).items()
+                 if k not in self.reward_versions}
+        if extra:
+            object.__setattr__(self, "reward_versions", {**self.reward_versions, **extra})
 
     def with_defaults(self) -> RunConfig:
         """This configuration with an empty ``alignment`` set to the architecture's default."""
@@ -262,9 +273,10 @@ class RunConfig:
 
         top = fields({k: v for k, v in data.items() if k not in _SECTIONS})
         if "reward_versions" not in top:
-            from salctl.envs.registry import first_reward_versions
+            from salctl.envs.registry import first_reward_versions, recorded_domains
 
-            top["reward_versions"] = first_reward_versions()
+            top["reward_versions"] = first_reward_versions(
+                recorded_domains(top.get("tasks", ())))
         sections = {k: fields(data[k]) for k in _SECTIONS}
         for (section, name), value in _BEFORE.items():
             sections[section].setdefault(name, value)

@@ -10,13 +10,13 @@ from salctl.alignments import (
     parse_alignment,
     random_alignment,
 )
-from salctl.envs import all_task_keys
+from salctl.envs.registry import paper_task_keys
 from salctl.errors import SalctlError
 
 
 def test_unique_has_twenty_ids():
     al = load_alignment("unique")
-    assert len(al.groups()) == 20
+    assert len(al.groups(paper_task_keys())) == 20
     assert al.one_hot_index(["mw/reach-v3", "fk/kettle"]) == {"mw/reach-v3": 0, "fk/kettle": 1}
 
 
@@ -30,9 +30,9 @@ def test_manual_follows_the_table3_caption():
     burners = [ids[f"fk/{b}-burner"] for b in ("top-right", "top-left", "bottom-right", "bottom-left")]
     assert len(set(burners)) == 4  # the caption's reading: each burner unique
     shared = {i for i, keys in al.groups().items() if len(keys) > 1}
-    assert len(shared) == 4 and len(al.groups()) == 14
+    assert len(shared) == 4 and len(al.groups(paper_task_keys())) == 14
     # One-hot slots of a run are compact, aligned tasks share one.
-    slots = al.one_hot_index(all_task_keys())
+    slots = al.one_hot_index(paper_task_keys())
     assert sorted(set(slots.values())) == list(range(14))
     assert slots["fk/kettle"] == slots["mw/pick-place-v3"]
 
@@ -40,8 +40,10 @@ def test_manual_follows_the_table3_caption():
 @pytest.mark.parametrize("seed", range(5))
 def test_shipped_random_files_are_what_the_command_makes(seed):
     al = load_alignment(f"random-{seed}")
-    assert al.ids == random_alignment(seed)
-    groups = al.groups()
+    made = random_alignment(seed)
+    assert sorted(made) == sorted(paper_task_keys())
+    assert {k: al.ids[k] for k in made} == made
+    groups = al.groups(paper_task_keys())
     assert len(groups) == 10
     assert all(sorted(k[:2] for k in keys) == ["fk", "mw"] for keys in groups.values())
 
@@ -62,9 +64,9 @@ def test_errors_name_file_key_and_problem(tmp_path):
     bad_task = {**good, "mw/fly-v3": 3}
     with pytest.raises(SalctlError, match=r"x\.yaml: unknown task 'mw/fly-v3'"):
         load_alignment(_write(tmp_path, bad_task))
-    absent = {**good, "fetch/reach": 0}  # a three-domain file without its plugin installed
-    with pytest.raises(SalctlError, match=r"x\.yaml: task 'fetch/reach' is of domain 'fetch', "
-                                          r"which is not installed \(domains: mw, fk;"):
+    absent = {**good, "shelf/reach": 0}  # a three-domain file without its plugin installed
+    with pytest.raises(SalctlError, match=r"x\.yaml: task 'shelf/reach' is of domain 'shelf', "
+                                          r"which is not installed \(domains: mw, fk[,;]"):
         load_alignment(_write(tmp_path, absent))
     missing = dict(good)
     del missing["fk/kettle"]
@@ -87,9 +89,9 @@ def test_errors_name_file_key_and_problem(tmp_path):
 
 
 def test_dump_round_trips():
-    text = dump_alignment("r", "d", random_alignment(3))
-    al = parse_alignment(text, "mem", "r")
-    assert al.ids == random_alignment(3) and al.name == "r"
+    made = random_alignment(3)
+    al = parse_alignment(dump_alignment("r", "d", made), "mem", "r")
+    assert {k: al.ids[k] for k in made} == made and al.name == "r"
 
 
 def test_shipped_files_exist():

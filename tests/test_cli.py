@@ -10,6 +10,7 @@ import sys
 import pytest
 
 from salctl.db import ResultsDB
+from salctl.envs.registry import PAPER_DOMAINS
 
 
 def test_help_is_instant_and_imports_nothing_heavy():
@@ -25,7 +26,7 @@ def test_help_is_instant_and_imports_nothing_heavy():
 def test_envs_json_lists_twenty_tasks(cli):
     res = cli("envs", "--json")
     assert res.code == 0
-    rows = json.loads(res.out)
+    rows = [r for r in json.loads(res.out) if r["domain"] in PAPER_DOMAINS]
     assert len(rows) == 20
     assert set(rows[0]) == {"key", "domain", "task", "obs_dim", "action_dim", "max_episode_steps", "reward", "success", "proof"}
     by_key = {r["key"]: r for r in rows}
@@ -49,7 +50,10 @@ def test_alignment_show_and_random(cli, tmp_path):
     out = tmp_path / "r.yaml"
     assert cli("alignment", "random", "--seed", "11", "--out", str(out)).code == 0
     res = cli("alignment", "show", str(out), "--json")
-    assert res.code == 0 and len(json.loads(res.out)["groups"]) == 10
+    assert res.code == 0
+    paired = [keys for keys in json.loads(res.out)["groups"].values()
+              if keys[0].split("/")[0] in PAPER_DOMAINS]  # a plugin's tasks: IDs of their own
+    assert len(paired) == 10 and all(len(keys) == 2 for keys in paired)
 
 
 @pytest.mark.slow
@@ -228,7 +232,7 @@ def test_envs_is_readable_at_80_columns_and_wide_keeps_every_field(cli, monkeypa
     assert res.code == 0, res.err
     lines = res.out.splitlines()
     assert len(lines) <= 60 and max(map(len, lines)) <= 80
-    rows = json.loads(cli("envs", "--json").out)
+    rows = [r for r in json.loads(cli("envs", "--json").out) if r["domain"] in PAPER_DOMAINS]
     for r in rows:  # each task on a line of its own, its key whole, its solver's verdict beside it
         line = next(ln for ln in lines if ln.startswith(r["key"] + " "))
         assert re.split(r"\s{2,}", line)[2] == ("no" if r["key"] == "fk/left-hinge-cabinet" else "yes")
@@ -352,3 +356,12 @@ def test_the_default_out_of_the_reports_is_untracked_and_ignored():
     git = lambda *a: subprocess.run(["git", *a], cwd=root, capture_output=True, text=True)  # noqa: E731
     assert git("ls-files", "figures").stdout == ""
     assert git("check-ignore", "-q", "figures/curves_mw.png").returncode == 0
+
+
+def test_envs_condenses_a_plugins_long_reward_to_its_kind():
+    from salctl.cli.envs import REWARD_WIDTH, _reward
+
+    assert _reward({"task": "reach", "reward": "dense: minus the distance to the goal"}) == "dense"
+    long = _reward({"task": "t", "reward": "a-very-long-reward-family-name"})
+    assert len(long) == REWARD_WIDTH and long.endswith("…")
+    assert _reward({"task": "reach-v3", "reward": "reach-v3 (Meta-World v2 reward)"}) == "its own"

@@ -82,6 +82,7 @@ def test_a_plugin_domain_trains_with_sal_on_three_domains_and_appears_in_every_r
 
 
 def test_register_domain_refuses_a_taken_name_or_bad_record():
+    before = list(DOMAINS)
     with pytest.raises(SalctlError, match="name 'mw' is already used by domain 'mw'"):
         register_domain(Domain(name="mw", title="x", tasks=("a",), obs_dim=2, action_dim=1,
                                goal_dim=0, module="x", short="X", table="t-x"))
@@ -94,7 +95,7 @@ def test_register_domain_refuses_a_taken_name_or_bad_record():
     with pytest.raises(SalctlError, match="must be lower-case"):
         Domain(name="Bad Name", title="x", tasks=("a",), obs_dim=2, action_dim=1, goal_dim=0,
                module="x")
-    assert list(DOMAINS) == ["mw", "fk"]
+    assert list(DOMAINS) == before
 
 
 def test_a_broken_plugin_is_skipped_with_a_one_line_warning(tmp_path, monkeypatch):
@@ -108,6 +109,7 @@ def test_a_broken_plugin_is_skipped_with_a_one_line_warning(tmp_path, monkeypatc
         def load(self):
             raise ModuleNotFoundError("No module named 'nowhere'")
 
+    before = list(DOMAINS)
     monkeypatch.setattr(metadata, "entry_points", lambda group: [Broken()])
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -115,7 +117,7 @@ def test_a_broken_plugin_is_skipped_with_a_one_line_warning(tmp_path, monkeypatc
     assert [str(w.message) for w in caught] == [
         "salctl: domain plugin 'broken' (nowhere:DOMAIN) not loaded: No module named 'nowhere'"
     ]
-    assert list(DOMAINS) == ["mw", "fk"]
+    assert list(DOMAINS) == before
 
 
 def test_a_plugin_brings_its_scripted_solvers_through_its_module(tmp_path):
@@ -157,4 +159,5 @@ def test_a_plugin_imported_before_salctl_is_registered_whole_and_without_a_warni
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                           cwd=tmp_path, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "mw,fk,toy"
+    names = done.stdout.strip().split(",")  # the built-ins first; installed plugins after
+    assert names[:2] == ["mw", "fk"] and "toy" in names[2:]

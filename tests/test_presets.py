@@ -78,8 +78,9 @@ def test_a_plugin_domain_does_not_change_the_papers_runs(monkeypatch):
     from salctl.envs.registry import DOMAINS, all_task_keys, paper_task_keys
     from salctl.presets import PRESETS, make_config
 
+    before = len(all_task_keys())
     monkeypatch.setitem(DOMAINS, "toy", toy_domain.DOMAIN)
-    assert len(all_task_keys()) == 23
+    assert len(all_task_keys()) == before + 3
     assert len(paper_task_keys()) == 20 and {k.split("/")[0] for k in paper_task_keys()} == {"mw", "fk"}
     for name in ("paper", "paper-proto", "mini"):
         cfg = make_config(PRESETS[name])

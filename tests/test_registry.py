@@ -7,9 +7,9 @@ ALL_TASK_KEYS = all_task_keys()
 
 
 def test_two_domains_of_ten_tasks():
-    assert list(DOMAINS) == ["mw", "fk"]
-    assert all(len(d.tasks) == 10 for d in DOMAINS.values())
-    assert len(set(ALL_TASK_KEYS)) == 20
+    assert list(DOMAINS)[:2] == ["mw", "fk"]  # built in, first; installed plugins follow
+    assert all(len(DOMAINS[d].tasks) == 10 for d in ("mw", "fk"))
+    assert len(set(ALL_TASK_KEYS)) == sum(len(d.tasks) for d in DOMAINS.values())
     assert ALL_TASK_KEYS[0] == "mw/reach-v3" and ALL_TASK_KEYS[10] == "fk/microwave"
 
 

@@ -218,3 +218,23 @@ def test_version_7_takes_a_target_pose_and_holds_the_arm_there():
         assert (np.isclose(u.data.qpos[:7], hi, atol=0.02)).sum() >= 2
     finally:
         v4.close()
+
+
+def test_a_versioned_plugin_domain_changes_no_paper_run_and_is_recorded_where_trained(
+        monkeypatch):
+    from salctl.envs.registry import DOMAINS, Domain
+
+    paper = PRESETS["mini"]
+    before = paper.config_hash()
+    zz = Domain(name="zz", title="Z", tasks=("a",), obs_dim=2, action_dim=1, goal_dim=0,
+                module="zz", short="ZZ", table="tablez", reward_versions=("1", "2"))
+    monkeypatch.setitem(DOMAINS, "zz", zz)
+    again = RunConfig(**{**{k: getattr(paper, k) for k in ("arch", "ratio", "tasks", "seed",
+                                                           "preset", "net", "sac", "train")}})
+    assert again.reward_versions == {"fk": REWARD_VERSION}
+    assert again.config_hash() == before
+    trained = RunConfig(tasks=("mw/reach-v3", "zz/a"))
+    assert trained.reward_versions == {"fk": REWARD_VERSION, "zz": "2"}
+    stored = trained.to_dict()
+    del stored["reward_versions"]
+    assert RunConfig.from_dict(stored).reward_versions == {"fk": "1", "zz": "1"}

@@ -69,10 +69,19 @@ def shorten(text: str) -> str:
         text = shorter
 
 
+REWARD_WIDTH = 12
+"""The condensed table's reward column at most, so that the solver's verdict and the success
+rule keep their room at 80 columns (--wide and --json keep every reward whole)."""
+
+
 def _reward(row: dict) -> str:
-    """The reward function, "its own" where it is the task's own (Meta-World's)."""
+    """The reward function, "its own" where it is the task's own (Meta-World's); of a reward
+    described as "kind: sentence" (a plugin's), the kind, cut with "…" past `REWARD_WIDTH`."""
     reward = shorten(row["reward"])
-    return "its own" if reward == row["task"] else reward
+    if reward == row["task"]:
+        return "its own"
+    reward = reward.split(":", 1)[0].strip()
+    return reward if len(reward) <= REWARD_WIDTH else reward[:REWARD_WIDTH - 1].rstrip() + "…"
 
 
 def solved(proof: str) -> str:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import importlib
 import re
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -296,14 +297,28 @@ def all_task_keys() -> tuple[str, ...]:
     return tuple(k for d in DOMAINS.values() for k in d.task_keys())
 
 
-def current_reward_versions() -> dict[str, str]:
-    """Domain -> the reward version a new run trains on, for every versioned domain."""
-    return {d.name: d.reward_version for d in DOMAINS.values() if d.reward_versions}
+def recorded_domains(tasks: Sequence[str] = ()) -> tuple[str, ...]:
+    """The domains whose reward versions a run on ``tasks`` records: the paper's two, trained
+    or not (so every run of the paper's tasks keeps one hash whatever plugins are installed),
+    and the domain of each of ``tasks``, in registry order."""
+    named = set(PAPER_DOMAINS) | {str(t).split("/", 1)[0] for t in tasks}
+    return tuple(d for d in DOMAINS if d in named)
 
 
-def first_reward_versions() -> dict[str, str]:
-    """Domain -> its first reward version: what a run stored before versions existed used."""
-    return {d.name: d.reward_versions[0] for d in DOMAINS.values() if d.reward_versions}
+def current_reward_versions(domains: Sequence[str] | None = None) -> dict[str, str]:
+    """Domain -> the reward version a new run trains on, for each versioned domain among
+    ``domains`` (None: `recorded_domains` of no tasks, the paper's)."""
+    names = recorded_domains() if domains is None else domains
+    return {n: DOMAINS[n].reward_version for n in names
+            if n in DOMAINS and DOMAINS[n].reward_versions}
+
+
+def first_reward_versions(domains: Sequence[str] | None = None) -> dict[str, str]:
+    """Domain -> its first reward version, for each versioned domain among ``domains`` (None:
+    the paper's): what a run stored before versions existed used."""
+    names = recorded_domains() if domains is None else domains
+    return {n: DOMAINS[n].reward_versions[0] for n in names
+            if n in DOMAINS and DOMAINS[n].reward_versions}
 
 
 def get_domain(name: str) -> Domain:
