@@ -175,22 +175,34 @@ def test_json_long_form_exact(cli, db):
     assert ("iqm:all", SD) in s and s["iqm:fk", SD]["value"] == pytest.approx(0.9)
 
 
+def md_table(md: str) -> dict[str, list[str]]:
+    """A markdown table printed in parts (`salctl.reports.tables._column_groups`) put back
+    together: row label -> its cells, the parts' columns in order (``"task"``: the headers)."""
+    out: dict[str, list[str]] = {}
+    for line in md.splitlines():
+        if line.startswith("| ") and line.endswith(" |"):
+            label, *cells = line[2:-2].split(" | ")
+            out.setdefault(label, []).extend(cells)
+    return out
+
+
 def test_markdown_marks_what_beats_the_baseline(cli, db):
     res = cli("report", "tables", "--db", db)
     assert res.code == 0, res.err
     md = res.out
-    t1 = md[md.index("### table1"):md.index("### table4")]
-    assert f"| task | {SD} | {SAL} | {HFK} |" in t1
+    t1 = md_table(md[md.index("### table1"):md.index("### table4")])
+    assert t1["task"] == [SD, SAL, HFK]
     # Samples (M) / env steps (k) of the task to 90%, over the seeds that reached it.
-    assert f"| {REACH} | 1.5 / 0.15k (2/2) | **0.75** / 0.15k (2/3) | 3.0 / 0.3k (1/1) |" in t1
-    assert f"| {PUSH} | - (0/2) | - (0/3) | 1.0 / 0.1k (1/1) |" in t1  # never reached: "-"
-    assert f"| {MICRO} | 2.0 / 0.2k (2/2) | **1.3** / 0.267k (3/3) | **1.0** / 0.1k (1/1) |" in t1
-    assert "| total (the paper's sum) | 3.5 | 2.1 | 5.0 |" in t1
-    assert "| tasks reached | 2/3 | 2/3 | 3/3 |" in t1
-    assert "| mean over the 2 task(s) all reached | 1.8 / 0.175k | 1.0 / 0.208k | 2.0 / 0.2k |" in t1
-    t4 = md[md.index("### table4"):md.index("### table5")]
-    assert f"| task | {SD} | {SAL} | {HFK} |" in t4 and "**" not in t4
-    assert "| total (the paper's sum) | 1.5 | 0.75 | 4.0 |" in t4
+    assert t1[REACH] == ["1.5 / 0.15k (2/2)", "**0.75** / 0.15k (2/3)", "3.0 / 0.3k (1/1)"]
+    assert t1[PUSH] == ["- (0/2)", "- (0/3)", "1.0 / 0.1k (1/1)"]  # never reached: "-"
+    assert t1[MICRO] == ["2.0 / 0.2k (2/2)", "**1.3** / 0.267k (3/3)", "**1.0** / 0.1k (1/1)"]
+    assert t1["total (the paper's sum)"] == ["3.5", "2.1", "5.0"]
+    assert t1["tasks reached"] == ["2/3", "2/3", "3/3"]
+    assert t1["mean, 2 task(s) all reached"] == ["1.8 / 0.175k", "1.0 / 0.208k", "2.0 / 0.2k"]
+    t4_md = md[md.index("### table4"):md.index("### table5")]
+    t4 = md_table(t4_md)
+    assert t4["task"] == [SD, SAL, HFK] and "**" not in t4_md
+    assert t4["total (the paper's sum)"] == ["1.5", "0.75", "4.0"]
     assert "| IQM all |" in md and "0.62 [" in md
 
 
@@ -213,7 +225,7 @@ def test_csv_parses_back(cli, db, tmp_path):
     assert res.code == 0, res.err
     assert res.out.split() == [str(out / f"{n}.csv") for n in ("table1", "table4", "table5", "success")]
     rows = list(csv.DictReader(io.StringIO((out / "table4.csv").read_text())))
-    common = "mean over the 1 task(s) all reached"
+    common = "mean, 1 task(s) all reached"
     assert [r["task"] for r in rows] == [REACH, PUSH, "total", "tasks reached", common]
     assert float(rows[0][SAL]) == 0.75 and rows[0][f"{SAL} seeds"] == "2/3"
     assert float(rows[1][SD]) == 0.0 and rows[1][f"{SD} seeds"] == "0/2"
@@ -362,13 +374,16 @@ def test_the_settings_every_column_shares_are_said_once_above_each_table(cli, tm
             _add_run(store, "sal", "manual", "high-fk", 0, 1.0, {REACH: [0, 0, 9], MICRO: [9, 9, 9]},
                      config=replace(cfg, train=replace(cfg.train, ratio_ramp=ramp)))  # fmt: skip
     half, quarter = f"{HFK}, train.ratio_ramp=0.5", f"{HFK}, train.ratio_ramp=0.25"
-    header = f"| task | {SD} | {SAL} | {half} | {quarter} |"
     md = cli("report", "tables", "--db", path).out
     lines = md.splitlines()
     # Said once above each of the four tables, and in no header or cell.
     assert md.count(f"All procedures: {shared}.") == 4
-    assert lines.count(header) == 4 and not any("batch_size" in ln for ln in lines if ln[:1] == "|")
-    assert "### table1" in lines and max(len(ln) for ln in lines if ln[:1] != "|") <= 80
+    for name, end in (("table1", "### table4"), ("table4", "### table5"),
+                      ("table5", "### success"), ("success", None)):
+        part = md[md.index(f"### {name}"):md.index(end) if end else None]
+        assert md_table(part)["task"] == [SD, SAL, half, quarter], name
+    assert not any("batch_size" in ln for ln in lines if ln[:1] == "|")
+    assert "### table1" in lines and max(map(len, lines)) <= 80
     # JSON keeps each column's whole label and says the shared part beside it.
     rows = _long(cli, path)
     assert {r["shared_settings"] for r in rows} == {shared}
@@ -925,3 +940,19 @@ def test_a_learning_study_draws_the_current_version_and_each_tasks_versions_apar
     assert runs(versions) == {old, *new} and versions.tasks == [MICRO]
     assert set(versions.frame["task"]) == {MICRO}
     assert [c.config["reward_versions"] for c in versions.columns] == [now, first]
+
+
+def test_a_wide_table_is_printed_in_parts_that_fit_80_columns(cli):
+    """The committed cpu study has four procedures of "2.0 / 16.7k (3/3)" cells: one table of
+    them passes 100 characters, so it is printed as parts, each with every row."""
+    from pathlib import Path
+
+    db = Path(__file__).resolve().parents[1] / "docs/studies/table1-cpu/results.db"
+    md = cli("report", "tables", "--db", str(db)).out
+    assert max(map(len, md.splitlines())) <= 80
+    t1 = md[md.index("### table1"):md.index("### table4")]
+    headers = [ln for ln in t1.splitlines() if ln.startswith("| task |")]
+    assert len(headers) == 2
+    assert sum(h.count(" | ") for h in headers) == 4  # four procedures, each in one part
+    for part in t1.split("| task |")[1:]:
+        assert "| mw/drawer-close-v3 |" in part and "| tasks reached |" in part

@@ -279,8 +279,9 @@ def _aggregate_rows() -> list[str]:
 # -- rendering -------------------------------------------------------------------------------
 
 PROSE_WIDTH = 80
-"""Characters per line of a markdown table's caption and shared settings (the table's rows are
-as wide as their cells)."""
+"""Characters per line of a markdown table: its caption and shared settings wrap at it, and a
+table whose rows would pass it is printed as several, each with the task column and as many
+procedure columns as fit (`_column_groups`)."""
 _MD_BLOCK = re.compile(r"([-+*>#|]|\d+[.)])$")
 """A word that, first on a line, would start a list item, quote, heading or table row."""
 
@@ -360,22 +361,43 @@ def _display_rows(table: Table, bold: tuple[str, str]) -> list[list[str]]:
     rows.append(["tasks reached", *[f"{table.totals[h][2]}/{table.totals[h][1]}"
                                     for h in table.headers]])
     if table.common:
-        rows.append([f"mean over the {len(table.common)} task(s) all reached",
+        rows.append([f"mean, {len(table.common)} task(s) all reached",
                      *[f"{millions(table.common_mean[h][0])} / {table.common_mean[h][1]:.3g}k"
                        for h in table.headers]])
     return rows
 
 
+def _column_groups(cells: list[list[str]], width: int = PROSE_WIDTH) -> list[list[int]]:
+    """The procedure columns (1 ..) of markdown rows ``cells`` (the header first) in runs that
+    keep every row, the task column included, within ``width`` characters; a column wider than
+    that on its own stands alone."""
+    widths = [max(len(r[i]) for r in cells) for i in range(len(cells[0]))]
+    groups: list[list[int]] = [[]]
+    used = widths[0] + 4  # "| task |"
+    for i in range(1, len(widths)):
+        if groups[-1] and used + widths[i] + 3 > width:
+            groups.append([])
+            used = widths[0] + 4
+        groups[-1].append(i)
+        used += widths[i] + 3
+    return groups
+
+
 def _md(table: Table) -> str:
     rows = _display_rows(table, ("**", "**"))
     names, shared = columns(table)
-    header = ["task", *names]
+    cells = [["task", *names], *rows]
     lines = [f"### {table.name}", "", _prose(f"{table.title}."), ""]
     if shared:
         lines += [_prose(f"All procedures: {shared}."), ""]
-    lines.append("| " + " | ".join(header) + " |")
-    lines.append("|" + "|".join(["---"] + ["---:"] * len(table.headers)) + "|")
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    groups = _column_groups(cells)
+    for n, group in enumerate(groups):
+        if n:
+            lines.append("")
+        keep = [0, *group]
+        lines.append("| " + " | ".join(cells[0][i] for i in keep) + " |")
+        lines.append("|" + "|".join(["---"] + ["---:"] * len(group)) + "|")
+        lines += ["| " + " | ".join(r[i] for i in keep) + " |" for r in cells[1:]]
     return "\n".join(lines) + "\n"
 
 
@@ -418,7 +440,7 @@ def _csv(table: Table) -> str:
     """Machine-readable wide form: plain numbers, one value column and one n/N column each.
     Below the tasks, the rows the other formats have: ``total`` (the paper's sum), ``tasks
     reached`` (how many, then n/N of the tasks the column trained) and, when every column
-    reached some task, ``mean over the K task(s) all reached`` (millions of samples)."""
+    reached some task, ``mean, K task(s) all reached`` (millions of samples)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     names, shared = columns(table)
@@ -451,7 +473,7 @@ def _csv(table: Table) -> str:
     w.writerow(["tasks reached", *[x for h in table.headers
                                    for x in (table.totals[h][2], f"{table.totals[h][2]}/{table.totals[h][1]}")]])
     if table.common:
-        w.writerow([f"mean over the {len(table.common)} task(s) all reached",
+        w.writerow([f"mean, {len(table.common)} task(s) all reached",
                     *[x for h in table.headers for x in (repr(table.common_mean[h][0]), "")]])
     return buf.getvalue()
 
