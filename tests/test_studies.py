@@ -324,3 +324,18 @@ def test_the_study_help_names_every_study():
 
     for name in STUDIES:
         assert name in NAME_ARG.help and name in app.info.help, name
+
+
+def test_study_list_fits_80_columns_with_every_procedure_key_at_a_line_start(cli, monkeypatch):
+    from salctl.studies import STUDIES
+
+    monkeypatch.setenv("COLUMNS", "80")
+    res = cli("study", "list")
+    assert res.code == 0, res.err
+    lines = res.out.splitlines()
+    assert max(map(len, lines)) <= 80 and not any(ln != ln.rstrip() for ln in lines)
+    for s in STUDIES.values():
+        keys = [ln.split()[0] for ln in lines if ln.startswith(" " * 8 + ln.strip()[:1])]
+        assert all(p.key in keys for p in s.procedures), s.name
+    text = " ".join(res.out.split())  # folded, nothing lost
+    assert "single / unique / 50-50 (fk/right-hinge-cabinet only)" in text

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 
 import typer
@@ -46,6 +47,10 @@ def _resolve(name: str, scale: str, seeds: int | None):
     return study, sc, check_seeds(seeds, study)
 
 
+_KEEP = "\xa0"
+"""A space `study list` does not fold at (textwrap breaks at ASCII whitespace only)."""
+
+
 @app.command("list")
 def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies as JSON.")) -> None:
     """Every study with its source in the paper (or "ours"), its procedures (the keys that
@@ -66,19 +71,33 @@ def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies
                                                     "tasks": v.tasks} for k, v in SCALES.items()}})
         return
     out = console()
+    from rich.markup import escape
+
+    def say(text: str, indent: int = 8, bold: str = "") -> None:
+        """``text`` folded to the terminal's width, its lines after the first indented."""
+        lines = textwrap.wrap(text, width=max(out.width, 40), subsequent_indent=" " * indent,
+                              break_on_hyphens=False, break_long_words=False)
+        for n, line in enumerate(lines):
+            line = escape(line.replace(_KEEP, " ").rstrip())
+            if n == 0 and bold:
+                line = f"[bold]{escape(bold)}[/]{line[len(escape(bold)):]}"
+            out.print(line, soft_wrap=True, highlight=False)
+
     for s in STUDIES.values():
-        out.print(f"[bold]{s.name:<7}[/] {s.source}: {s.summary}", soft_wrap=True)
-        out.print(f"        seeds {s.seeds} ({s.seeds_source}); report: {s.report}", soft_wrap=True)
+        say(f"{s.name:<7} {s.source}: {s.summary}", bold=s.name)
+        say(f"        seeds {s.seeds} ({s.seeds_source}); report: {s.report}")
         keys = max(len(p.key) for p in s.procedures)
         width = max(len(p.label) for p in s.procedures)
         for p in s.procedures:
             only = ("" if p.domains == ("mw", "fk") and not p.tasks
-                    else f"  ({', '.join(p.tasks) if p.tasks else '+'.join(p.domains) + ' tasks'} only)")
-            out.print(f"        {p.key:<{keys}}  {p.label:<{width}}  {p.arch} / {p.alignment} / "
-                      f"{p.ratio}{only}", soft_wrap=True, highlight=False)
+                    else f"({', '.join(p.tasks) if p.tasks else '+'.join(p.domains) + ' tasks'} only)")
+            label = f"{p.label:<{width}}".replace(" ", _KEEP)  # each part whole on a line
+            how = f"{p.arch} / {p.alignment} / {p.ratio}".replace(" ", _KEEP)
+            say(f"        {p.key:<{keys}}  {label}  {how}  {only.replace(' ', _KEEP)}",
+                indent=10 + keys)
     for k, v in SCALES.items():
         tasks = "all twenty tasks" if v.tasks is None else ", ".join(v.tasks)
-        out.print(f"[bold]--scale {k}[/]: {v.summary}; {tasks}", soft_wrap=True)
+        say(f"--scale {k}: {v.summary}; {tasks}", bold=f"--scale {k}")
 
 
 @app.command("plan")
