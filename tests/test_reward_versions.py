@@ -107,6 +107,9 @@ def test_a_domain_trains_on_its_named_version_or_else_its_last():
     assert Domain(**kw, reward_versions=("1", "2"), reward_version="1").reward_version == "1"
     with pytest.raises(SalctlError, match="reward_version '3' is not among"):
         Domain(**kw, reward_versions=("1", "2"), reward_version="3")
+    # Versions are ordered as the domain lists them, not as numbers: a named one sorts too.
+    named = Domain(**kw, reward_versions=("1", "2b", "10"))
+    assert [named.version_rank(v) for v in ("1", "2b", "10", "3")] == [0, 1, 2, -1]
 
 
 def _arm_after_reset(version: str, seed: int):

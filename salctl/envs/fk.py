@@ -786,8 +786,13 @@ class FrankaKitchenTask(gym.Env):
         the fingers): ``clip((target - observed) / (2 x 0.08), -1, 1)``, from the same observed
         position the kitchen adds that velocity to."""
         target = self._pose_mid + np.clip(action, -1.0, 1.0) * self._pose_half
-        observed = np.asarray(self._robot._last_robot_qpos[:9], dtype=np.float64)
-        return np.clip((target - observed) / (2.0 * CONTROL_DT), -1.0, 1.0)
+        return np.clip((target - self._observed_pose()) / (2.0 * CONTROL_DT), -1.0, 1.0)
+
+    def _observed_pose(self) -> np.ndarray:
+        """The robot's nine joint positions as the kitchen last observed them, the position it
+        adds a velocity action to (gymnasium-robotics keeps them in a private field: read here
+        only)."""
+        return np.asarray(self._robot._last_robot_qpos[:9], dtype=np.float64)
 
     def _hold(self, action: np.ndarray) -> np.ndarray:
         """Version 6: ``action`` plus the arm action that holds the current state against
@@ -823,7 +828,7 @@ class FrankaKitchenTask(gym.Env):
         version 6 holds the arm against gravity; before 6 it lets the arm sag)."""
         if self._version < 7:
             return np.zeros(9, np.float32)
-        q = np.asarray(self._robot._last_robot_qpos[:9], dtype=np.float64)
+        q = self._observed_pose()
         return np.clip((q - self._pose_mid) / self._pose_half, -1.0, 1.0).astype(np.float32)
 
     def set_task_progress(self, fraction: float) -> None:

@@ -114,6 +114,12 @@ class Domain:
             )
         return str(version)
 
+    def version_rank(self, version: str) -> int:
+        """How late ``version`` comes among this domain's reward versions (0: the first; -1:
+        not one of them), the order reports sort versions by."""
+        v = str(version)
+        return self.reward_versions.index(v) if v in self.reward_versions else -1
+
     def task_keys(self) -> tuple[str, ...]:
         return tuple(f"{self.name}/{t}" for t in self.tasks)
 

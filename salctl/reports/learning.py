@@ -157,6 +157,14 @@ def _versions(config: dict[str, Any]) -> dict[str, str]:
     return config.get("reward_versions") or first_reward_versions()
 
 
+def _rank(domain: str, version: str) -> int:
+    """`salctl.envs.registry.Domain.version_rank` of a stored domain name (-1 when the domain
+    is not installed)."""
+    from salctl.envs.registry import DOMAINS
+
+    return DOMAINS[domain].version_rank(version) if domain in DOMAINS else -1
+
+
 def figures(sel, out: Path, band: str = "range") -> list[Path]:
     """The learning study's figures under ``out``: ``tasks`` (success above return per task,
     over seeds) of the procedures on each domain's current reward version (of every procedure
@@ -175,7 +183,7 @@ def figures(sel, out: Path, band: str = "range") -> list[Path]:
             name = f"versions-{task.split('/', 1)[1]}"
             one = subset(sel, lambda c: True, [task])
             # Newest version first: it takes the first (boldest) style of the figure.
-            one.columns.sort(key=lambda c: [-int(v) if v.isdigit() else 0
-                                            for _, v in sorted(_versions(c.config).items())])
+            one.columns.sort(key=lambda c: [-_rank(d, v)
+                                            for d, v in sorted(_versions(c.config).items())])
             paths += plot_task_grid(one, out, band, name)
     return paths
