@@ -569,6 +569,7 @@ def _hold_write_lock(path: Path, seconds: float) -> threading.Thread:
     return t
 
 
+@pytest.mark.slow
 def test_locked_past_busy_timeout_is_retried_then_fails_in_one_line(tmp_path):
     from salctl.db import DatabaseBusy
     from salctl.launch import patiently

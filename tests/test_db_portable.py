@@ -26,6 +26,7 @@ def _stored(db: Path, sql: str) -> list[tuple]:
         conn.close()
 
 
+@pytest.mark.slow
 def test_a_copied_study_reports_and_draws_without_its_original(cli, tmp_path):
     db, ids = make_study(tmp_path / "a")
     sal = ids["50-50"]
@@ -134,6 +135,7 @@ def test_a_run_dir_outside_the_database_folder_stays_absolute(tmp_path):
     assert _stored(db, "SELECT path FROM artifacts") == [(str(outside / "latents-0001.npz"),)]
 
 
+@pytest.mark.slow
 def test_postgres_stores_absolute_run_dirs(fresh_postgres, tmp_path):
     from test_db import _config
 

@@ -61,6 +61,7 @@ def _reads(db: Path, ids: dict[str, str], out: Path) -> list[tuple[tuple[str, ..
     ]
 
 
+@pytest.mark.slow
 def test_read_commands_leave_a_committed_database_byte_for_byte(cli, committed, tmp_path):
     db, ids = committed
     before = _state(db)

@@ -37,6 +37,7 @@ def _setup(workers: int, tasks=TASKS, **kw):
     return specs, actor, DecoupledCollector(recipe, actor, seed=3, workers=workers, **kw)
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_workers_act_with_the_policy_published_for_each_step():
     """Each step's transitions are the simulators' for the actions taken (across autoresets),
@@ -106,6 +107,7 @@ def _net():
     return make_config(PRESETS["mini"], tasks=TASKS).net
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_a_killed_worker_ends_the_epoch_with_one_line():
     """A worker killed mid-epoch (SIGKILL) is reported by the learner waiting for its step, as
@@ -124,6 +126,7 @@ def test_a_killed_worker_ends_the_epoch_with_one_line():
         coll.close()
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_a_worker_stopped_for_two_seconds_is_waited_for(monkeypatch):
     """SIGSTOP of one worker for 2 s (a suspend, Ctrl-Z then fg) while the other hands in its
@@ -154,6 +157,7 @@ def test_a_worker_stopped_for_two_seconds_is_waited_for(monkeypatch):
         coll.close()
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name():
     _, _, coll = _setup(workers=2, tasks=FAST, stall_s=1.0)
@@ -171,6 +175,7 @@ def test_a_living_worker_that_stops_answering_fails_the_epoch_by_name():
         coll.close()
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_a_set_up_that_fails_leaves_no_shared_memory_threads_or_processes(tmp_path, monkeypatch):
     """A worker that cannot start fails the run in one line; the run's shared memory is

@@ -51,6 +51,7 @@ def test_train_refuses_an_oversized_run_before_writing_anything(cli, tmp_path):
     assert not db.exists()
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_dry_run_prints_the_estimate_and_writes_nothing(cli, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -60,6 +60,7 @@ def test_deal_units_covers_every_episode_once_in_balanced_contiguous_shares():
         assert max(cost) - min(cost) <= 5 * 2  # within two kitchen episodes of each other
 
 
+@pytest.mark.slow
 def test_parallel_evaluation_gives_the_inline_records(tmp_path):
     """Three workers, the kitchen task's episodes split between two of them, and stochastic
     evaluation (each episode's noise its own): the inline run's records and latents."""
@@ -75,6 +76,7 @@ def test_parallel_evaluation_gives_the_inline_records(tmp_path):
             np.testing.assert_array_equal(lat_par[e][k], lat_inline[e][k])
 
 
+@pytest.mark.slow
 def test_a_run_stopped_with_an_evaluation_due_resumes_exactly(tmp_path):
     cfg = config(evaluator="parallel", eval_workers=2, epochs=3)
     # The uninterrupted run evaluates without overlap in one worker: neither changes a record.
@@ -105,6 +107,7 @@ def test_unknown_evaluator_is_refused():
         plan_run(config(evaluator="gpu"), "cpu", load_alignment("manual").ids)
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_an_overlapping_evaluator_works_in_the_background():
     """Workers of an evaluation that overlaps training run at lower priority, so training keeps

@@ -44,6 +44,7 @@ def test_the_permutation_p_counts_every_split():
     assert compare_seeds([1, 2, 3, 4, 4.5], [5, 6, 7, 8, 9]).side == -1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seeds", [3, 5])
 def test_with_no_true_effect_the_verdict_says_differs_at_most_five_percent_of_the_time(seeds):
     rng = np.random.default_rng(7)

@@ -115,6 +115,7 @@ def idle_episode():
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("task", FK_TASKS)

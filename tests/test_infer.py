@@ -72,6 +72,7 @@ def infer(db_path, run_id, out, method, *extra):
                                "--method", method, "--out", str(out), "--json", *extra])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["transfer", "latent", "affinity"])
 def test_the_method_recovers_the_true_pairing(trained, method):
     """toya and toyb are one point-mass MDP in two coordinate systems (tests/toy_pair.py): 5-d
@@ -92,6 +93,7 @@ def test_the_method_recovers_the_true_pairing(trained, method):
     assert (tmp / f"{method}.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("space", ["action", "parameters"])
 def test_tag_affinity_is_measured_stored_and_changes_no_training(tmp_path, space):
     """Either space's measurement leaves the training untouched, keeps the whole run's and each
@@ -208,6 +210,7 @@ def test_refuses_a_run_without_unique_ids_or_without_the_data(tmp_path):
     assert not any((tmp_path / n).exists() for n in ("a.yaml", "b.yaml", "c.yaml", "d.yaml"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method, calibration", [("transfer", 3), ("affinity", 5)])
 def test_auto_calibrates_records_the_alignment_and_resumes(tmp_path, method, calibration):
     """(TAG needs more calibration than transfer: after 3 epochs its critics tell the toy's

@@ -23,6 +23,7 @@ def test_passes_gymnasium_checker(task):
     assert np.any(obs[36:] != 0)
 
 
+@pytest.mark.slow
 def test_same_seed_same_trajectory_and_goal_variation():
     def rollout(seed):
         env = make_env("mw", "push-v3", seed=seed, max_episode_steps=30)

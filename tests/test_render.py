@@ -41,6 +41,7 @@ def film(domain: str, task: str, steps: int, size=SMALL, every: int = 1) -> R.Tr
     return track
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 @needs_gl
 @pytest.mark.filterwarnings("ignore:Constant\\(s\\) may be too high")  # metaworld's own policies
@@ -230,6 +231,7 @@ def test_a_renderer_that_cannot_start_is_one_line(monkeypatch):
     assert "\n" not in str(e.value) and "Failed to initialize GLFW" in str(e.value)
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 @needs_gl
 @pytest.mark.filterwarnings("ignore:Constant\\(s\\) may be too high")
@@ -280,6 +282,7 @@ def test_a_run_is_rendered_acting_as_its_evaluation(cli, tmp_path):
              "did not train mw/push-v3", "mw/reach-v3")
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 @needs_gl
 def test_the_command_chooses_a_headless_backend_itself_and_exits_cleanly(tmp_path):

@@ -577,6 +577,7 @@ def test_compare_gives_each_procedure_against_single_with_an_interval(cli, tmp_p
     assert len(res.err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_return_curves_are_drawn_on_request(cli, db, tmp_path):
     out = tmp_path / "fig"
     res = cli("report", "curves", "--db", db, "--out", str(out), "--metric", "return", "--json")
@@ -603,6 +604,7 @@ def _check_images(paths):
             assert p.read_bytes().startswith(b"%PDF")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("band", ["range", "ci"])
 def test_curves_images(cli, db, tmp_path, band):
     out = tmp_path / "fig"
@@ -684,6 +686,7 @@ def test_a_curve_point_needs_every_task_of_its_seed(tmp_path):
     assert list(c.epochs) == [1, 2, 3]
 
 
+@pytest.mark.slow
 def test_the_task_grid_draws_each_task_alone_with_a_color_per_procedure(cli, tmp_path):
     import matplotlib.colors
 

@@ -44,6 +44,7 @@ def test_a_config_file_chooses_a_version_and_a_wrong_one_is_one_line():
         assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
+@pytest.mark.slow
 def test_the_planned_run_builds_its_environments_on_its_version():
     from salctl.envs import make_env
     from salctl.evaluation import open_envs, task_units
@@ -123,6 +124,7 @@ def _arm_after_reset(version: str, seed: int):
         env.close()
 
 
+@pytest.mark.slow
 def test_version_5_starts_the_arm_perturbed_within_its_ranges_and_seeded():
     from salctl.envs import fk
 
@@ -166,6 +168,7 @@ def test_version_6_holds_the_arm_where_a_zero_action_leaves_it():
     assert _drift("6") < 0.02
 
 
+@pytest.mark.slow
 def test_the_solver_solves_the_slide_cabinet_on_every_version():
     from salctl.envs.fk import make_task_env
     from salctl.envs.scripted import run_episode, scripted_policy

@@ -23,6 +23,7 @@ def _rise(key: str, version: str | None = None) -> dict:
     return approach_rise(key, seeds=(0,), steps=STEPS, reward_version=version)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("key", sorted(SOURCES))
 def test_the_kitchen_reward_rises_along_the_approach_as_its_source_does(key):
     source = SOURCES[key]
@@ -33,6 +34,7 @@ def test_the_kitchen_reward_rises_along_the_approach_as_its_source_does(key):
     assert got["random_mean"][0] < got["approach"][0], got
 
 
+@pytest.mark.slow
 def test_reward_version_1_of_the_slide_cabinet_is_flat_on_the_approach():
     """The defect version 2 fixes: the first port's slide cabinet rises by a fraction of push."""
     push = _rise("mw/push-v3")["rise"][0]

@@ -179,6 +179,7 @@ def test_loss_is_the_mean_over_the_union(mode):
     assert joint == pytest.approx((18 * mw + 2 * fk) / 20, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_critic_learns_a_fixed_target():
     sac = dataclasses.replace(SAC, gamma=0.0)
     agent = learner(sac=sac)

@@ -51,6 +51,7 @@ def test_meta_world_scripted_policy_solves(task, seed):
     assert ep.first_success is not None, f"mw/{task} seed {seed}: no success in {ep.steps} steps"
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 @pytest.mark.parametrize("task", FK_SOLVABLE)
 def test_kitchen_solver_solves_from_reset_and_beats_zero_and_random_actions(task):
@@ -93,6 +94,7 @@ def test_kitchen_solver_reads_only_the_observation():
                                   policy.get_action(obs))
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_unreachable_task_is_refused_with_its_reason():
     with pytest.raises(SalctlError, match="beyond the arm's reach") as e:
@@ -100,6 +102,7 @@ def test_unreachable_task_is_refused_with_its_reason():
     assert "\n" not in str(e.value) and "hinge_site1" in str(e.value)
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_left_hinge_door_is_beyond_reach_where_it_counts_and_the_right_one_is_not():
     """Why the left hinge door has no solver: at its success opening and beyond, no posture of

@@ -113,6 +113,7 @@ train: {epochs: 1, steps_per_epoch: 30, max_episode_steps: 7, collector: decoupl
 """
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_salctl_stall_s_set_after_import_takes_effect_for_a_run_started_afterwards(
     cli, no_settings, tmp_path

@@ -372,6 +372,7 @@ Trainer(tt.plan_run(cfg, "cpu", tt.ALIGN.ids), run_dir).run()
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/fd")
 @pytest.mark.parametrize(("where", "resumes_from"), [
     ("chunk", "checkpoint-0003.pt"),
@@ -627,6 +628,7 @@ def test_a_full_disk_during_a_checkpoint_keeps_the_last_one_and_the_run_resumes_
     assert strip([records[0], *rest]) == strip(clean)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("train, want", [
     ({"max_episode_steps": 0}, 7),  # the domain's own
     ({"max_episode_steps": 5}, 5),  # every domain's, set by the run

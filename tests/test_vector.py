@@ -39,11 +39,13 @@ def _compare(domain, tasks, mode, steps=7, limit=4):
         vec.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_mw_vector_matches_single_envs(mode):
     _compare("mw", ["reach-v3", "push-v3"], mode)
 
 
+@pytest.mark.slow
 def test_fk_vector_matches_single_envs():
     _compare("fk", ["microwave", "kettle"], "sync")
 
@@ -55,6 +57,7 @@ def test_bad_mode_and_task_are_refused():
         TaskVectorEnv("mw", ["reach"])
 
 
+@pytest.mark.slow
 @pytest.mark.sim
 def test_parallel_collector_steps_as_the_vector_envs_do():
     """The workers' steps, through shared memory, equal `TaskVectorEnv`'s for the same actions,

@@ -40,6 +40,7 @@ def test_a_fast_workers_answer_waits_while_another_is_held_up():
         pool.close()
 
 
+@pytest.mark.slow
 def test_an_error_is_reported_by_check_in_one_line():
     pool = WorkerPool(_echo_after, [(0.0,), (0.0,)], "mock")
     pool.replies()
