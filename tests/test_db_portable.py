@@ -166,3 +166,24 @@ def test_the_committed_table1_study_finds_its_t_sne_latents_from_a_copy(tmp_path
         got = [Path(a["path"]) for a in store.artifacts("5106a69a69c4", "latents")]
     assert got == [tmp_path.resolve() / "5106a69a69c4" / f"latents-000{e}.npz" for e in (1, 8)]
     assert all(p.is_file() for p in got)
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_the_committed_kitchen_learner_renders_from_a_copy(cli, tmp_path):
+    """The kitchen study commits its slide-cabinet learner's last checkpoint: a copy of the
+    study's database and that run folder films the policy, nothing else needed."""
+    study = REPO / "docs" / "studies" / "kitchen"
+    run = "62ffcffcc28d"
+    if not (study / "runs" / run / "checkpoint-0008.pt").is_file():
+        pytest.skip("the committed kitchen checkpoint is not in this checkout")
+    conn = sqlite3.connect(f"file:{study / 'results.db'}?mode=ro", uri=True)
+    conn.execute(f"VACUUM INTO '{tmp_path / 'results.db'}'")  # a consistent copy, even mid-study
+    conn.close()
+    (tmp_path / "runs").mkdir()
+    shutil.copytree(study / "runs" / run, tmp_path / "runs" / run,
+                    ignore=shutil.ignore_patterns("replay", "checkpoint-0007.*", "latents-*"))
+    res = cli("render", run, "--db", str(tmp_path / "results.db"), "--steps", "4",
+              "--out", str(tmp_path / "clip.gif"))
+    assert res.code == 0, res.err
+    assert (tmp_path / "clip.gif").stat().st_size > 0 and "epoch 8" in res.err + res.out
