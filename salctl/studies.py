@@ -18,7 +18,7 @@ comes from in the paper and which readings are ours.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from salctl.envs.registry import PAPER_DOMAINS  # every study trains the paper's domains
@@ -120,6 +120,19 @@ _SINGLES = (
     Procedure("single-fk", "Single domain", "single", "unique", domains=("fk",), paper_column="single"),
 )
 
+V2_TASKS = ("mw/drawer-close-v3", "mw/reach-v3", "fk/slide-cabinet", "fk/light-switch")
+"""The second table1 study's tasks, two per domain that single-domain learners bring to 90% at
+its budget: drawer-close (the cpu table1 study: 3 of 3 seeds by 17k env steps) and reach (the
+paper's 17.1M), the slide cabinet and the light switch (the kitchen study: 3 of 3 seeds each,
+35-50k and 60-100k env steps). Drawer-close and the slide cabinet are a pair the manual
+alignment aligns; reach and the light switch keep IDs of their own here (the light switch's
+partner, push, is not trained)."""
+
+
+def _v2(proc: Procedure) -> Procedure:
+    """``proc`` on the second table1 study's tasks of its domains."""
+    return replace(proc, tasks=tuple(t for t in V2_TASKS if t.split("/", 1)[0] in proc.domains))
+
 STUDIES: dict[str, Study] = {
     s.name: s
     for s in (
@@ -165,6 +178,29 @@ STUDIES: dict[str, Study] = {
             ),
             3, "the tables' values are 3-seed means (docs/protocol.md); appendix D says 2",
             "tables",
+        ),
+        Study(
+            "table1-v2", "Tables 1, 4 and 5 again, in the paper's early regime (ours)",
+            "table1's procedures and SAL at 50/50 with one joint optimizer step (the control for "
+            "the per-domain updates' extra trunk steps), on two tasks per domain that single "
+            "learners bring to 90%, 128 samples of each task per gradient step, up to 120k env "
+            "steps, the paper's ratio schedule",
+            tuple(_v2(p) for p in (
+                *_SINGLES,
+                _sal("50-50", "FK&MW(50/50)", "manual", "50-50", "50-50"),
+                _sal("high-fk", "High FK", "manual", "high-fk", "high-fk"),
+                _sal("high-mw", "High MW", "manual", "high-mw", "high-mw"),
+                Procedure("joint-50-50", "FK&MW(50/50), joint step", "sal", "manual", "50-50",
+                          config={"sac": {"actor_update": "joint"}}),
+            )),
+            3, "the tables' values are 3-seed means (docs/protocol.md)", "tables",
+            scale_config={"cpu": {
+                "sac": {"batch_size": 256},  # 128 samples of each of a domain's two tasks
+                # A run stops once every task has held 90% for two evaluations in a row (an
+                # observer: the epochs kept are those of the run trained to 120k steps).
+                "train": {"epochs": 24, "steps_per_epoch": 5000, "buffer_capacity": 120_000,
+                          "stop_after_held": 2},
+            }},
         ),
         Study(
             "fig7", "Figure 7, section 4.6",

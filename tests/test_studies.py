@@ -82,7 +82,7 @@ def test_the_paper_preset_reaches_every_value_of_tables_4_and_5():
 
 def test_studies_are_the_papers_grids():
     s = studies.STUDIES
-    assert list(s) == ["fig2", "fig3", "fig6", "table1", "fig7", "kitchen"]
+    assert list(s) == ["fig2", "fig3", "fig6", "table1", "table1-v2", "fig7", "kitchen"]
     assert [p.arch for p in s["fig2"].procedures] == ["sal", "pad-heads", "pad-max", "trans-max"]
     assert {p.alignment for p in s["fig2"].procedures} == {"unique"}
     assert [p.alignment for p in s["fig3"].procedures] == ["random-0", "random-1", "manual"]
@@ -95,6 +95,28 @@ def test_studies_are_the_papers_grids():
         ("sal", "manual", "high-mw", ("mw", "fk")),
     ]
     assert all(p.ratio == "50-50" for name in ("fig2", "fig3", "fig6") for p in s[name].procedures)
+    # The second table1: the first's five on tasks of its own, and the joint-step control.
+    v2 = s["table1-v2"].procedures
+    assert [(p.arch, p.alignment, p.ratio, p.domains) for p in v2[:5]] == [
+        (p.arch, p.alignment, p.ratio, p.domains) for p in t1]
+    assert [p.tasks for p in v2[:2]] == [("mw/drawer-close-v3", "mw/reach-v3"),
+                                         ("fk/slide-cabinet", "fk/light-switch")]
+    assert all(p.tasks == studies.V2_TASKS for p in v2[2:])
+    joint = v2[5]
+    assert (joint.arch, joint.alignment, joint.ratio) == ("sal", "manual", "50-50")
+    assert joint.config == {"sac": {"actor_update": "joint"}}
+
+
+def test_the_second_table1_differs_from_its_50_50_only_in_the_joint_step():
+    study, cpu = studies.get_study("table1-v2"), studies.get_scale("cpu")
+    configs = studies.procedure_configs(study, cpu)
+    assert len({studies.procedure_hash(c) for c in configs.values()}) == 6
+    sal, joint = configs["50-50"], configs["joint-50-50"]
+    assert sal["sac"]["actor_update"] == "per-domain" and joint["sac"]["actor_update"] == "joint"
+    joint["sac"]["actor_update"] = "per-domain"
+    assert joint == sal
+    assert sal["sac"]["batch_size"] == 256 and sal["train"]["epochs"] == 24
+    assert sal["train"]["ratio_ramp_steps"] == 2_000_000 and sal["train"]["stop_after_held"] == 2
 
 
 @pytest.mark.parametrize("scale", ["mini", "cpu", "paper"])
@@ -135,7 +157,7 @@ def test_sweep_specs_with_grids_refuse_bad_grids(tmp_path, cli):
 def test_bad_study_input_is_one_line_and_writes_nothing(cli, tmp_path):
     out = tmp_path / "spec.yaml"
     cases = [
-        (("plan", "fig9"), "unknown study 'fig9'; valid studies: fig2, fig3, fig6, table1, fig7, kitchen"),
+        (("plan", "fig9"), "unknown study 'fig9'; valid studies: fig2, fig3, fig6, table1, table1-v2, fig7, kitchen"),
         (("plan", "table1", "--scale", "huge"), "unknown scale 'huge'; valid scales: mini, cpu, paper"),
         (("plan", "table1", "--seeds", "0"), "--seeds must be at least 1"),
         (("run", "table1", "--scale", "mini", "--seeds", "-1"), "--seeds must be at least 1"),

@@ -30,13 +30,13 @@ from salctl.cli._options import (
 from salctl.cli._out import console, print_json
 
 app = typer.Typer(rich_markup_mode="markdown",
-    help="The paper's studies (fig2, fig3, fig6, table1, fig7) and ours (kitchen) as named grids "
+    help="The paper's studies (fig2, fig3, fig6, table1, fig7) and ours (table1-v2, kitchen) as named grids "
     "of runs, at scale mini, cpu or paper.", no_args_is_help=True,
 )
 
 SCALE_OPTION = typer.Option("cpu", "--scale", help="mini (seconds, tests), cpu (a 2-core machine) or paper (the paper preset, all twenty tasks).")
 SEEDS_OPTION = typer.Option(None, "--seeds", help="Seeds per procedure, 0..N-1. (default: the study's, as the paper says)")
-NAME_ARG = typer.Argument(..., help="Study name: fig2, fig3, fig6, table1, fig7 or kitchen (salctl study list).")
+NAME_ARG = typer.Argument(..., help="Study name: fig2, fig3, fig6, table1, table1-v2, fig7 or kitchen (salctl study list).")
 
 
 def _resolve(name: str, scale: str, seeds: int | None):
@@ -93,7 +93,7 @@ def list_(json_out: bool = typer.Option(False, "--json", help="Print the studies
                     else f"({', '.join(p.tasks) if p.tasks else '+'.join(p.domains) + ' tasks'} only)")
             label = f"{p.label:<{width}}".replace(" ", _KEEP)  # each part whole on a line
             how = f"{p.arch} / {p.alignment} / {p.ratio}".replace(" ", _KEEP)
-            say(f"        {p.key:<{keys}}  {label}  {how}  {only.replace(' ', _KEEP)}",
+            say(f"        {p.key:<{keys}}  {label}  {how}  {only.replace(' ', _KEEP).replace(','+_KEEP, ', ')}",
                 indent=10 + keys)
     for k, v in SCALES.items():
         tasks = "all twenty tasks" if v.tasks is None else ", ".join(v.tasks)
