@@ -198,7 +198,10 @@ STUDIES: dict[str, Study] = {
                 "sac": {"batch_size": 256},  # 128 samples of each of a domain's two tasks
                 # A run stops once every task has held 90% for two evaluations in a row (an
                 # observer: the epochs kept are those of the run trained to 120k steps).
-                "train": {"epochs": 24, "steps_per_epoch": 5000, "buffer_capacity": 120_000,
+                # Evaluated every 10k env steps (1.28M samples of a task; the paper: every
+                # 6.4M): ten kitchen episodes per task and evaluation cost as much as the
+                # 5,000 steps of training between them.
+                "train": {"epochs": 12, "steps_per_epoch": 10_000, "buffer_capacity": 120_000,
                           "stop_after_held": 2},
             }},
         ),

@@ -115,7 +115,7 @@ def test_the_second_table1_differs_from_its_50_50_only_in_the_joint_step():
     assert sal["sac"]["actor_update"] == "per-domain" and joint["sac"]["actor_update"] == "joint"
     joint["sac"]["actor_update"] = "per-domain"
     assert joint == sal
-    assert sal["sac"]["batch_size"] == 256 and sal["train"]["epochs"] == 24
+    assert sal["sac"]["batch_size"] == 256 and sal["train"]["epochs"] == 12
     assert sal["train"]["ratio_ramp_steps"] == 2_000_000 and sal["train"]["stop_after_held"] == 2
 
 
