@@ -311,20 +311,23 @@ def recorded_domains(tasks: Sequence[str] = ()) -> tuple[str, ...]:
     return tuple(d for d in DOMAINS if d in named)
 
 
+def _versioned(domains: Sequence[str] | None) -> list[Domain]:
+    """The installed versioned domains among ``domains`` (None: `recorded_domains` of no
+    tasks, the paper's)."""
+    names = recorded_domains() if domains is None else domains
+    return [DOMAINS[n] for n in names if n in DOMAINS and DOMAINS[n].reward_versions]
+
+
 def current_reward_versions(domains: Sequence[str] | None = None) -> dict[str, str]:
     """Domain -> the reward version a new run trains on, for each versioned domain among
-    ``domains`` (None: `recorded_domains` of no tasks, the paper's)."""
-    names = recorded_domains() if domains is None else domains
-    return {n: DOMAINS[n].reward_version for n in names
-            if n in DOMAINS and DOMAINS[n].reward_versions}
+    ``domains`` (None: the paper's)."""
+    return {d.name: d.reward_version for d in _versioned(domains)}
 
 
 def first_reward_versions(domains: Sequence[str] | None = None) -> dict[str, str]:
     """Domain -> its first reward version, for each versioned domain among ``domains`` (None:
     the paper's): what a run stored before versions existed used."""
-    names = recorded_domains() if domains is None else domains
-    return {n: DOMAINS[n].reward_versions[0] for n in names
-            if n in DOMAINS and DOMAINS[n].reward_versions}
+    return {d.name: d.reward_versions[0] for d in _versioned(domains)}
 
 
 def get_domain(name: str) -> Domain:
