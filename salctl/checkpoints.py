@@ -573,8 +573,10 @@ class CheckpointManager:
                notice: Callable[[str], None] | None = None) -> tuple[Path, Any] | None:
         """The newest usable checkpoint and ``use(path, state)`` (default the state), by the
         class's fallback policy: a damaged checkpoint, or one whose ``use`` raises `ChunkError`,
-        is passed over for the one before it, said through ``notice`` (else the log). None when
-        no checkpoint is usable (or there is none)."""
+        is passed over for the one before it, said through ``notice`` (else the log). An intact
+        checkpoint that ``use`` finds of another learner (a plain `ValueError`, as
+        `torch.nn.Module.load_state_dict` raises) stops the search with one line. None when no
+        checkpoint is usable (or there is none)."""
         notice = notice or log.warning
         for path in reversed(self.paths()):
             try:
@@ -583,6 +585,11 @@ class CheckpointManager:
             except (Damaged, ChunkError) as e:
                 notice(f"checkpoint {path.name} is unreadable ({e}); falling back to the previous one")
                 continue
+            except SalctlError:
+                raise
+            except ValueError as e:  # intact, but of another learner
+                raise SalctlError(f"checkpoint {path.name} does not fit this run: {e}; nothing "
+                                  "was changed") from None
             if isinstance(state, dict) and "replay" in state:
                 self.store.remember(path.name, state["replay"])
             return path, value

@@ -36,7 +36,7 @@ import torch
 
 from salctl.envs.collector import TRANSITION_FIELDS, deal_tasks
 from salctl.errors import SalctlError
-from salctl.workers import WorkerPool, report_failure, serve
+from salctl.workers import WorkerPool, context, report_failure, serve
 
 __all__ = ["DecoupledCollector"]
 
@@ -203,8 +203,6 @@ class DecoupledCollector:
 
     def __init__(self, recipe, actor: torch.nn.Module, seed: int, workers: int,
                  stall_s: float | None = None):
-        import multiprocessing as mp
-
         self.stall_s = STALL_S if stall_s is None else float(stall_s)
 
         self.specs = list(recipe.specs)
@@ -219,7 +217,7 @@ class DecoupledCollector:
             self._wblock = shared_memory.SharedMemory(create=True, size=SLOTS * n_params * 4)
             self._weights = _weight_view(self._wblock, n_params)
             self._slot_of = [None] * SLOTS  # what each weight slot holds (see `publish`)
-            ctx = mp.get_context("forkserver")
+            ctx = context()
             self._wsem = [ctx.Semaphore(0) for _ in range(self.workers)]
             self._dsem = [ctx.Semaphore(0) for _ in range(self.workers)]
             names = [{k: b.name for k, b in bl.items()} for bl in self._blocks]

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from salctl.acting import action
+from salctl.records import TaskEpoch
 from salctl.seeds import seed_of
 from salctl.specs import DomainSpec, task_offsets
 from salctl.workers import WorkerPool, report_failure, serve
@@ -58,6 +59,20 @@ class EvalSchedule:
     stop_at_success: bool
     keep_states: int
     """States of episode 0 kept per task for the latents (0: none)."""
+
+    @classmethod
+    def of_epoch(cls, cfg, specs: Sequence[DomainSpec], epoch: int) -> EvalSchedule:
+        """The evaluation after epoch ``epoch`` of a run of config ``cfg`` (a
+        `salctl.config.RunConfig`): its ``train`` fields, and the states of the latents kept
+        after the first and the last epoch."""
+        t = cfg.train
+        longest = max(s.max_episode_steps for s in specs)
+        capture = epoch == 1 or epoch == t.epochs
+        return cls(seed=cfg.seed, epoch=epoch, episodes=t.eval_episodes, max_episode_steps=longest,
+                   goals=t.eval_goals, deterministic=t.eval_deterministic,
+                   stop_at_success=t.eval_stop_at_success,
+                   keep_states=min(t.latent_states, *(s.max_episode_steps for s in specs))
+                   if capture else 0)
 
 
 @dataclass(frozen=True)
@@ -95,6 +110,13 @@ class EvalResult:
         """The task's mean return, summed in episode order (however the episodes were dealt)."""
         rets = self.returns[key]
         return float(sum(rets[e] for e in sorted(rets)) / len(rets))
+
+    def task_epochs(self, keys: Sequence[str], episodes: int, env_steps: int,
+                    samples: dict[str, int]) -> tuple[TaskEpoch, ...]:
+        """Each task's part of an epoch's record, in the order of ``keys``."""
+        return tuple(TaskEpoch(task=k, successes=self.successes[k], episodes=episodes,
+                               mean_return=self.mean_return(k), env_steps=env_steps,
+                               samples_updated=samples[k]) for k in keys)
 
 
 def diagnostic_rates(result: EvalResult, episodes: int) -> dict[str, float]:

@@ -42,13 +42,13 @@ import torch
 
 from salctl import threads
 from salctl.buffers import ReplayBuffer
-from salctl.checkpoints import CHECKPOINT_KEEP, CheckpointManager, ChunkError, checkpoints
+from salctl.checkpoints import CHECKPOINT_KEEP, CheckpointManager, checkpoints
 from salctl.collectors import Collector, open_collector
 from salctl.config import PAPER_THRESHOLD, RunConfig
 from salctl.errors import SalctlError
 from salctl.evaluation import EvalSchedule, diagnostic_rates, open_evaluator
 from salctl.plan import RunPlan
-from salctl.records import EpochEnd, EpochRecord, Progress, TaskEpoch
+from salctl.records import EpochEnd, EpochRecord, Progress
 from salctl.sac import MultiTaskSAC
 from salctl.seeds import seed_of
 from salctl.settings import Settings
@@ -99,9 +99,9 @@ class Trainer:
         self._rng = np.random.default_rng(seed_of(cfg.seed, 2))
         """Warm-up (uniform random) actions."""
         self.epoch = 0
+        """Epochs finished."""
         self.held = 0
         """Evaluations in a row, up to the latest recorded, with every task at 90% or more."""
-        """Epochs finished."""
         self.env_steps = 0
         """Env steps per task so far (every task steps together)."""
         self._collector: Collector | None = None
@@ -242,16 +242,8 @@ class Trainer:
         (`salctl.checkpoints.CheckpointManager.newest`: an older one only where the newer is
         damaged, or a replay chunk it lists is, said through ``on_notice``, else the log). An
         intact checkpoint that does not load raises one line and changes nothing."""
-        def restore(path: Path, state: dict) -> None:
-            try:
-                self.load_state_dict(state)
-            except ChunkError:  # a damaged chunk: the manager falls back (a ValueError too)
-                raise
-            except ValueError as e:  # intact, but of another learner (`MultiTaskSAC.load_state_dict`)
-                raise SalctlError(f"checkpoint {path.name} does not fit this run: {e}; nothing "
-                                  "was changed") from None
-
-        found = self.checkpoints.newest(restore, self.device, on_notice)
+        found = self.checkpoints.newest(lambda _, state: self.load_state_dict(state), self.device,
+                                       on_notice)
         return None if found is None else found[0]
 
     # ---------------------------------------------------------------- the loop
@@ -368,23 +360,12 @@ class Trainer:
             (step + 1) * len(self.task_keys) / el, acc["updates"] / el, None, "train",
         ))
 
-    def _schedule(self, epoch: int) -> EvalSchedule:
-        t = self.cfg.train
-        capture = epoch == 1 or epoch == t.epochs
-        return EvalSchedule(
-            seed=self.cfg.seed, epoch=epoch, episodes=t.eval_episodes,
-            max_episode_steps=max(s.max_episode_steps for s in self.specs), goals=t.eval_goals,
-            deterministic=t.eval_deterministic, stop_at_success=t.eval_stop_at_success,
-            keep_states=min(t.latent_states, *(s.max_episode_steps for s in self.specs))
-            if capture else 0,
-        )
-
     def _submit(self) -> None:
         """Start the evaluation of the pending epoch on the learner's current policy: in the
         workers (returns at once), or here (returns when done). A CPU copy of the policy is
         kept when an observer asked for it."""
         epoch = self._pending["epoch"]
-        sched = self._schedule(epoch)
+        sched = EvalSchedule.of_epoch(self.cfg, self.specs, epoch)
         wanted = any(o.wants_policy(self.plan, epoch, sched.keep_states > 0) for o in self._observers)
         self._policy = (copy.deepcopy(self.learner.actor).cpu().requires_grad_(False)
                         if wanted else None)
@@ -418,14 +399,7 @@ class Trainer:
                     on_artifact(epoch, kind, path, meta)
             tm[obs.phase] += clock() - t2
         t2 = clock()
-        tasks = tuple(
-            TaskEpoch(
-                task=k, successes=res.successes[k], episodes=t.eval_episodes,
-                mean_return=res.mean_return(k), env_steps=part["env_steps"],
-                samples_updated=part["samples"][k],
-            )
-            for k in self.task_keys
-        )
+        tasks = res.task_epochs(self.task_keys, t.eval_episodes, part["env_steps"], part["samples"])
         rec = EpochRecord(
             epoch=epoch,
             env_steps=part["env_steps"] * len(self.task_keys),

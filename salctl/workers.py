@@ -2,7 +2,8 @@
 collector (`salctl.envs.collector`) and the parallel evaluator (`salctl.evaluation`) share.
 
 Workers start in the ``forkserver`` context (a forked child would inherit the parent's torch
-threads). Each worker's target takes its end of the pipe first; it answers every command with
+threads). The fork server imports torch, the simulators and the worker modules once (`context`),
+so a worker forked from it starts in a fraction of a second instead of importing them again. Each worker's target takes its end of the pipe first; it answers every command with
 ``("ok", value)`` or ``("error", text)`` and ends on ``("close", None)``. A worker that dies
 reads as an error naming its exit code; any error closes the pool and raises one
 `SalctlError` line.
@@ -16,6 +17,19 @@ import traceback
 from collections.abc import Callable, Sequence
 
 from salctl.errors import SalctlError
+
+PRELOAD = ("torch", "mujoco", "metaworld", "salctl.decoupled", "salctl.envs.collector",
+           "salctl.envs.mw", "salctl.evaluation")
+"""What the fork server imports before it forks a worker (a module that fails to import is
+skipped by `multiprocessing`, and the worker imports what it needs itself)."""
+
+
+def context():
+    """The ``forkserver`` context every worker process of salctl starts in, its server importing
+    `PRELOAD` first (the setting only applies to a fork server not yet started)."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(list(PRELOAD))
+    return ctx
 
 
 def _error(e: BaseException) -> tuple[str, str]:
@@ -56,7 +70,7 @@ class WorkerPool:
 
     def __init__(self, target: Callable, args: Sequence[tuple], what: str):
         self.what = what
-        ctx = mp.get_context("forkserver")
+        ctx = context()
         self._conns, self._procs = [], []
         self._early: dict[int, tuple[str, object]] = {}
         """Answers `check` read before `replies` asked for them, by worker index."""

@@ -71,6 +71,9 @@ class TaskVectorEnv:
             )
         else:
             # forkserver: subprocesses must not inherit the parent's torch threads.
+            from salctl.workers import context
+
+            context()  # its server imports the simulators once (salctl.workers)
             self._env = gym.vector.AsyncVectorEnv(
                 fns, autoreset_mode=mode_kw, observation_mode="different", context="forkserver"
             )
