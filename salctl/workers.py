@@ -18,10 +18,11 @@ from collections.abc import Callable, Sequence
 
 from salctl.errors import SalctlError
 
-PRELOAD = ("torch", "mujoco", "metaworld", "salctl.decoupled", "salctl.envs.collector",
+PRELOAD = ("__main__", "torch", "mujoco", "metaworld", "salctl.decoupled", "salctl.envs.collector",
            "salctl.envs.mw", "salctl.evaluation")
-"""What the fork server imports before it forks a worker (a module that fails to import is
-skipped by `multiprocessing`, and the worker imports what it needs itself)."""
+"""What the fork server imports before it forks a worker: the main module, as `multiprocessing`
+does by default, then torch, the simulators and the worker modules (one that fails to import is
+skipped, and the worker imports what it needs itself)."""
 
 
 def context():

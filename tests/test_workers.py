@@ -22,6 +22,27 @@ def _echo_after(conn, delay: float) -> None:
     serve(conn, handle)
 
 
+def _imported(conn) -> None:
+    """A mock worker: which of the heavy modules its process had before its target ran."""
+    import sys
+
+    had = sorted(m for m in ("torch", "metaworld", "salctl.evaluation") if m in sys.modules)
+    serve(conn, lambda cmd, arg: had)
+
+
+@pytest.mark.slow
+def test_workers_start_with_torch_and_the_simulators_already_imported():
+    """Forked from a server that imported them once (salctl.workers.PRELOAD): a worker does not
+    import them again (bench/pools.py measures what that saves)."""
+    pool = WorkerPool(_imported, [(), ()], "mock")
+    try:
+        pool.replies()
+        pool.send("which")
+        assert pool.replies() == [["metaworld", "salctl.evaluation", "torch"]] * 2
+    finally:
+        pool.close()
+
+
 def test_a_fast_workers_answer_waits_while_another_is_held_up():
     """The learner looks at the pool every half second while it waits for a slow worker; the
     fast one's ordinary reply, already in, is no failure and is kept for `replies`."""
