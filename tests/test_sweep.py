@@ -33,6 +33,28 @@ def salctl(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "salctl", *args], capture_output=True, text=True, **kw)
 
 
+def test_a_run_gone_from_the_database_during_the_sweep_is_one_line(cli, tmp_path, monkeypatch):
+    """The database file replaced under a running sweep (by a checkout of a committed copy, say):
+    the sweep names the runs it can no longer find, in one line, instead of a traceback."""
+    import sqlite3
+
+    from salctl import sweep as sw
+
+    db = str(tmp_path / "r.db")
+
+    def replaced(todo, db_path, **kw):  # what the workers saw: a file without the sweep's runs
+        with sqlite3.connect(db_path) as conn:
+            conn.execute("delete from runs")
+        return []
+
+    monkeypatch.setattr(sw, "run_local", replaced)
+    res = cli("sweep", spec_file(tmp_path, seed=[0, 1]), "--db", db)
+    assert res.code == 2, res.err
+    last = res.err.strip().splitlines()[-1]
+    assert last.startswith("salctl: error: 2 run(s) of this sweep are no longer in ")
+    assert "replaced or edited while the sweep ran" in last and "Traceback" not in res.err
+
+
 def test_bad_specs_fail_before_any_run(cli, tmp_path):
     db = str(tmp_path / "r.db")
     cases = [

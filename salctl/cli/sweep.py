@@ -27,6 +27,7 @@ from salctl.cli._options import (
     settings_of,
 )
 from salctl.cli._out import console, print_json
+from salctl.errors import SalctlError
 from salctl.settings import Settings
 
 
@@ -92,6 +93,11 @@ def run_sweep(
                                      cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, on_tick=table.tick,
                                      tensorboard=board, settings=settings)
         rows = {r["run_id"]: r for r in store.list_runs(run_ids=run_ids)}
+    gone = [rid for rid in run_ids if rid not in rows]
+    if gone:  # the database was replaced or its rows deleted while the sweep ran
+        raise SalctlError(f"{len(gone)} run(s) of this sweep are no longer in {db} ({', '.join(gone)}): "
+                          "was the database file replaced or edited while the sweep ran? Run the sweep "
+                          "again to find or recreate them")
     codes = {r.run_id: r.exit_code for r in results}
     outcome = [
         {"run_id": rid, "status": rows[rid]["status"], "epochs_done": rows[rid]["epochs_done"],
@@ -149,6 +155,8 @@ class LiveTable:
     def __exit__(self, *exc):
         self._live.update(self._render())
         self._live.__exit__(*exc)
+        if not self._live.console.is_terminal:  # a log: the table's last line ends too
+            self._live.console.line()
 
 
 def worker(
@@ -184,8 +192,6 @@ def worker(
             print(f"salctl: {e}", file=sys.stderr)
             raise typer.Exit(WORKER_TAKEN) from None
         except Exception as e:  # the run is marked failed; the exit code says so
-            from salctl.errors import SalctlError
-
             if isinstance(e, SalctlError):
                 raise
             print(f"salctl: run {run_id} failed: {type(e).__name__}: {e}", file=sys.stderr)
