@@ -108,8 +108,9 @@ def compare(
 ) -> None:
     """Every procedure against the single-domain learner, task by task: the areas under the
     success and return curves (mean over evaluations, over the epochs every compared run has),
-    procedure minus baseline, with a 95% bootstrap interval over seeds and whether it lies
-    above or below 0."""
+    procedure minus baseline, with the exact 95% bootstrap interval over seeds, the exact
+    permutation p-value and a verdict at p <= 0.05 (or why none is possible: 3 seeds against
+    3 cannot reach it; docs/protocol.md)."""
     import dataclasses
 
     from salctl.errors import SalctlError
