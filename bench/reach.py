@@ -35,12 +35,10 @@ def measure(run_id: str, db: str, episodes: int = 5, score_as: str | None = None
     from salctl.evaluation import episode_seed, open_envs, task_units
     from salctl.infer.probe import load_actor
 
-    with ResultsDB(db) as store:
+    with ResultsDB(db, read_only=True) as store:  # a measurement: the database stays as it is
         row = store.get_run(run_id)
+        run_dir = store.resolve_run_dir(row["run_dir"], run_id)
     cfg = RunConfig.from_dict(row["config"])
-    run_dir = Path(row["run_dir"])
-    if not run_dir.is_absolute():
-        run_dir = Path(db).resolve().parent / run_dir
     actor, specs, name = load_actor(run_dir, cfg, row["alignment_ids"])
     if score_as is not None:
         import dataclasses
