@@ -30,7 +30,7 @@ def null_successes(spec, domain_index: int, task: str, cfg, epochs: list[int]) -
     domain, name = task.split("/", 1)
     env = make_env(domain, name, seed=cfg.seed, reward_version=cfg.reward_versions.get(domain))
     t = cfg.train
-    steps = min(t.max_episode_steps or spec.max_episode_steps, spec.max_episode_steps)
+    steps = spec.max_episode_steps  # the run's episode length of the domain (salctl.plan)
     zero = np.zeros(env.action_space.shape, np.float32)
     out = []
     for epoch in epochs:
