@@ -4,9 +4,9 @@ recorded: successes that a do-nothing policy also gets are the start states', no
     .venv/bin/python bench/null_policy.py --db docs/studies/three-domains/results.db [--task fetch/push]
 
 For every completed run (and each of its tasks, or only ``--task``), each recorded evaluation is
-replayed with the zero action from the same reset seeds (`salctl.evaluation.episode_seed`, the
-domain's place among the run's domains included), for the domain's episode length, stopping at
-the first success as evaluation does. Prints, per run, the recorded and the do-nothing success
+replayed by the evaluation itself (`salctl.evaluation.evaluate_units`, on the run's schedule and
+reset seeds: keyed on the domain's place among the run's domains for a run recorded before they
+were keyed on its name) with an actor whose action is always zero. Prints, per run, the recorded and the do-nothing success
 counts per evaluation, and whether they are the same.
 """
 
@@ -17,36 +17,47 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def null_successes(spec, domain_index: int, task: str, cfg, epochs: list[int]) -> list[int]:
-    """Successes of the zero action in each of ``epochs``' evaluations of ``task``."""
-    from salctl.envs import make_env
-    from salctl.evaluation import episode_seed
+class DoNothing(torch.nn.Module):
+    """An actor (`salctl.networks.Actor`'s call) whose mean action is zero for every observation:
+    ``tanh(0)``, the zero action, acting deterministically."""
 
-    domain, name = task.split("/", 1)
-    env = make_env(domain, name, seed=cfg.seed, reward_version=cfg.reward_versions.get(domain))
-    t = cfg.train
-    steps = spec.max_episode_steps  # the run's episode length of the domain (salctl.plan)
-    zero = np.zeros(env.action_space.shape, np.float32)
+    def __init__(self, specs):
+        super().__init__()
+        self.dims = {s.name: s.action_dim for s in specs}
+        self.anchor = torch.nn.Parameter(torch.zeros(()))  # where evaluation finds the device
+
+    def forward(self, batches):
+        return [(torch.zeros(len(obs), self.dims[name]), torch.zeros(len(obs), self.dims[name]))
+                for name, obs, _task in batches]
+
+
+def null_successes(specs, domain_index: int, task: str, cfg, epochs: list[int],
+                   by_place: bool) -> list[int]:
+    """Successes of the zero action in each of ``epochs``' evaluations of ``task``, by the
+    evaluation itself (`salctl.evaluation.evaluate_units`) on the run's schedule."""
+    import dataclasses
+
+    from salctl.evaluation import EvalSchedule, evaluate_units, open_envs, task_units
+
+    units = [u for u in task_units(specs, cfg.train.eval_episodes)
+             if (u.domain_index, specs[u.domain_index].task_keys[u.task_index])
+             == (domain_index, task)]
+    envs = open_envs(specs, units, cfg.seed)
+    actor = DoNothing(specs)
     out = []
-    for epoch in epochs:
-        n = 0
-        for ep in range(t.eval_episodes):
-            options = {"goal_index": ep} if t.eval_goals == "cycle" else None
-            env.reset(seed=episode_seed(cfg.seed, epoch, domain_index, ep), options=options)
-            for _ in range(steps):
-                _, _, terminated, truncated, info = env.step(zero)
-                if float(info["success"]) > 0:
-                    n += 1
-                    break
-                if terminated or truncated:
-                    break
-        out.append(n)
-    env.close()
+    try:
+        for epoch in epochs:
+            sched = dataclasses.replace(EvalSchedule.of_epoch(cfg, specs, epoch, by_place),
+                                        deterministic=True, keep_states=0)
+            out.append(evaluate_units(actor, specs, units, envs, sched).successes[task])
+    finally:
+        for env in envs.values():
+            env.close()
     return out
 
 
@@ -54,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     from salctl.config import RunConfig
     from salctl.db import ResultsDB
     from salctl.plan import plan_run
+    from salctl.seeds import eval_by_place
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--db", required=True)
@@ -73,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
                     if a.task and task != a.task:
                         continue
                     recorded = [e["tasks"][task]["successes"] for e in epochs]
-                    null = null_successes(spec, d, task, cfg, [e["epoch"] for e in epochs])
+                    null = null_successes(list(plan.domains), d, task, cfg,
+                                          [e["epoch"] for e in epochs],
+                                          eval_by_place(run["versions"]))
                     rows.append({"run_id": r["run_id"], "arch": r["arch"], "seed": r["seed"],
                                  "task": task, "recorded": recorded, "do_nothing": null,
                                  "same": recorded == null})

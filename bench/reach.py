@@ -58,7 +58,7 @@ def measure(run_id: str, db: str, episodes: int = 5, score_as: str | None = None
                 dists, near, progress, completed, rewards = [], [], [], [], []
                 terms = {"grasp_reward": [], "in_place_reward": []}
                 for e in range(episodes):
-                    obs, _ = env.reset(seed=episode_seed(cfg.seed, 10_000, d, e))
+                    obs, _ = env.reset(seed=episode_seed(cfg.seed, 10_000, spec.name, e, place=d))
                     dmin, close, pmax, comp = np.inf, 0, 0.0, False
                     for _ in range(spec.max_episode_steps):
                         x = torch.as_tensor(np.asarray(obs, np.float32)[None])

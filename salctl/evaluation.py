@@ -5,12 +5,17 @@ An evaluation runs ``eval_episodes`` episodes of every task (paper appendix D; t
 seed, never on which process runs it, how many there are, or what else they evaluate:
 
 - every task is evaluated on its own environment (`salctl.envs.make_env`, seeded as the training
-  envs are), episode ``ep`` of domain ``i`` reset with ``episode_seed(seed, epoch, i, ep)``;
+  envs are), episode ``ep`` of a task of domain ``d`` reset with ``episode_seed(seed, epoch, d,
+  ep)``, keyed on the domain's name (`salctl.seeds.domain_key`), not its place among the run's
+  domains: a task's evaluation episodes start from the same states whichever domains share
+  its run, so single-domain and SAL runs of one seed are compared episode for episode;
 - every action is computed for one task's observation alone (a forward pass of one row: on a
   CPU the rows of a batched matrix product can differ from it in the last bit, so the batch a
   task would share with others must not matter);
 - a stochastic evaluation (``eval_deterministic: false``) draws its noise from a generator of
-  its own per (epoch, task, episode), not from the learner's.
+  its own per (epoch, domain, task, episode), not from the learner's;
+- with ``stop_at_success`` (``train.eval_stop_at_success``, the default) an episode stops
+  counting at its first success: its return is the sum up to and including that step.
 
 `evaluate_units` is that computation for a list of ``(task, first episode, episodes)`` units;
 `ParallelEvaluator` runs it in ``eval_workers`` processes, each with its own environments and a
@@ -32,17 +37,30 @@ import torch
 
 from salctl.acting import action
 from salctl.records import TaskEpoch
-from salctl.seeds import seed_of
+from salctl.seeds import domain_key, seed_of
 from salctl.specs import DomainSpec, task_offsets
 from salctl.workers import WorkerPool, report_failure, serve
 
 __all__ = ["EvalSchedule", "EvalResult", "InlineEvaluator", "ParallelEvaluator", "deal_units",
-           "episode_seed", "evaluate_units", "open_evaluator", "seed_of", "task_units"]
+           "episode_seed", "evaluate_units", "noise_seed", "open_evaluator", "seed_of",
+           "task_units"]
 
-def episode_seed(seed: int, epoch: int, domain_index: int, episode: int) -> int:
-    """Reset seed of evaluation episode ``episode`` of every task of the run's domain
-    ``domain_index`` after epoch ``epoch``."""
-    return seed_of(seed, 4, epoch, domain_index, episode)
+def episode_seed(seed: int, epoch: int, domain: str, episode: int, *,
+                 place: int | None = None) -> int:
+    """Reset seed of evaluation episode ``episode`` of every task of domain ``domain`` after
+    epoch ``epoch``. ``place``: the domain's index among the run's domains, which a run recorded
+    before evaluation was keyed on names (`salctl.seeds.eval_by_place`) used instead."""
+    return seed_of(seed, 4, epoch, domain_key(domain) if place is None else place, episode)
+
+
+def noise_seed(seed: int, epoch: int, domain: str, task: int, episode: int, *,
+               place: int | None = None) -> int:
+    """Seed of the action noise of a stochastic evaluation's episode ``episode`` of task index
+    ``task`` of ``domain``. ``place``: as for `episode_seed`, but the task's global index
+    (`salctl.specs.task_offsets` plus ``task``), which such a run used."""
+    if place is not None:
+        return seed_of(seed, 5, epoch, place, episode)
+    return seed_of(seed, 5, epoch, domain_key(domain), task, episode)
 
 
 @dataclass(frozen=True)
@@ -59,9 +77,13 @@ class EvalSchedule:
     stop_at_success: bool
     keep_states: int
     """States of episode 0 kept per task for the latents (0: none)."""
+    by_place: bool = False
+    """Seeds keyed on the domain's place among the run's (a run recorded before they were keyed
+    on its name: `salctl.seeds.eval_by_place`)."""
 
     @classmethod
-    def of_epoch(cls, cfg, specs: Sequence[DomainSpec], epoch: int) -> EvalSchedule:
+    def of_epoch(cls, cfg, specs: Sequence[DomainSpec], epoch: int,
+                 by_place: bool = False) -> EvalSchedule:
         """The evaluation after epoch ``epoch`` of a run of config ``cfg`` (a
         `salctl.config.RunConfig`): its ``train`` fields, and the states of the latents kept
         after the first and the last epoch."""
@@ -72,7 +94,7 @@ class EvalSchedule:
                    goals=t.eval_goals, deterministic=t.eval_deterministic,
                    stop_at_success=t.eval_stop_at_success,
                    keep_states=min(t.latent_states, *(s.max_episode_steps for s in specs))
-                   if capture else 0)
+                   if capture else 0, by_place=by_place)
 
 
 @dataclass(frozen=True)
@@ -185,8 +207,9 @@ def _one_thread(actor):
 def evaluate_units(actor, specs: Sequence[DomainSpec], units: Sequence[Unit], envs: dict,
                    sched: EvalSchedule, global_offsets: Sequence[int] | None = None) -> EvalResult:
     """Run ``units`` with ``actor`` on ``envs`` (``(domain index, task index)`` -> env; see the
-    module docstring for what makes the result independent of where it runs). Noise is drawn
-    per global task index (``global_offsets``, default `salctl.specs.task_offsets`)."""
+    module docstring for what makes the result independent of where it runs). A run evaluated
+    by place (``sched.by_place``) draws noise per global task index (``global_offsets``,
+    default `salctl.specs.task_offsets`)."""
     offsets = task_offsets(specs) if global_offsets is None else global_offsets
     with _one_thread(actor):
         return _evaluate(actor, specs, units, envs, sched, offsets)
@@ -209,12 +232,14 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
             keep = sched.keep_states if ep == 0 else 0
             kept = []
             options = {"goal_index": ep} if sched.goals == "cycle" else None
-            obs, _ = env.reset(seed=episode_seed(sched.seed, sched.epoch, u.domain_index, ep),
-                               options=options)
+            place = u.domain_index if sched.by_place else None
+            obs, _ = env.reset(seed=episode_seed(sched.seed, sched.epoch, spec.name, ep,
+                                                 place=place), options=options)
             gen = None
             if not sched.deterministic:
-                gen = torch.Generator().manual_seed(seed_of(
-                    sched.seed, 5, sched.epoch, global_offsets[u.domain_index] + u.task_index, ep))
+                gen = torch.Generator().manual_seed(noise_seed(
+                    sched.seed, sched.epoch, spec.name, u.task_index, ep,
+                    place=None if place is None else global_offsets[u.domain_index] + u.task_index))
             live, solved, raised = True, False, set()
             for k in range(min(sched.max_episode_steps, spec.max_episode_steps)):
                 if k < keep:

@@ -30,6 +30,7 @@ from salctl.config import RunConfig
 from salctl.db import DatabaseBusy, ResultsDB, new_run_id
 from salctl.errors import SalctlError
 from salctl.plan import RunPlan, check_device, check_memory, plan_run
+from salctl.seeds import EVAL_SEEDS, eval_by_place
 from salctl.settings import Settings
 from salctl.status import RunStatus
 
@@ -70,7 +71,7 @@ def create_run(
         alignment_ids=dict(plan.alignment_ids),
         run_dir=str(run_dir),
         device=plan.device,
-        versions={**versions(), **(settings or Settings()).recorded()},
+        versions={**versions(), **(settings or Settings()).recorded(), "eval_seeds": EVAL_SEEDS},
         epochs_planned=cfg.train.epochs,
         run_id=run_id,
         if_absent=if_absent,
@@ -196,7 +197,8 @@ def execute_run(
             ids = infer_ids(db, run_id, cfg, device or row["device"], Path(row["run_dir"]), notice,
                             settings)
         plan = plan_run(cfg, device or row["device"], alignment_ids=ids)
-        trainer = Trainer(plan, Path(row["run_dir"]), settings=settings)
+        trainer = Trainer(plan, Path(row["run_dir"]), settings=settings,
+                          eval_by_place=eval_by_place(row["versions"]))
         ckpt = trainer.resume(notice)
         if ckpt is not None:
             notice(f"resuming run {run_id} from {ckpt.name} (epoch {trainer.epoch})")

@@ -72,11 +72,14 @@ class Trainer:
 
     ``run_dir`` receives the checkpoints (``checkpoint-EEEE.pt``) and what the observers write.
     ``settings`` (default `Settings()`): the replay copies written and the collector workers'
-    stall limit.
+    stall limit. ``eval_by_place``: evaluate as a run recorded before evaluation seeds were keyed
+    on domain names did (`salctl.seeds.eval_by_place`).
     """
 
-    def __init__(self, plan: RunPlan, run_dir: Path, settings: Settings | None = None):
+    def __init__(self, plan: RunPlan, run_dir: Path, settings: Settings | None = None,
+                 eval_by_place: bool = False):
         self.settings = settings or Settings()
+        self.eval_by_place = eval_by_place
         self.plan = plan
         self.cfg = cfg = plan.config
         self.device = plan.torch_device()
@@ -365,7 +368,7 @@ class Trainer:
         workers (returns at once), or here (returns when done). A CPU copy of the policy is
         kept when an observer asked for it."""
         epoch = self._pending["epoch"]
-        sched = EvalSchedule.of_epoch(self.cfg, self.specs, epoch)
+        sched = EvalSchedule.of_epoch(self.cfg, self.specs, epoch, self.eval_by_place)
         wanted = any(o.wants_policy(self.plan, epoch, sched.keep_states > 0) for o in self._observers)
         self._policy = (copy.deepcopy(self.learner.actor).cpu().requires_grad_(False)
                         if wanted else None)

@@ -248,7 +248,7 @@ class _StoppedTrainer:
 
     epoch = recorded_epoch = env_steps = 0
 
-    def __init__(self, plan, run_dir, settings=None):
+    def __init__(self, plan, run_dir, settings=None, eval_by_place=False):
         self.tasks = list(plan.task_keys)
 
     def resume(self, notice):

@@ -6,8 +6,10 @@ from __future__ import annotations
 
 import dataclasses
 
+import gymnasium
 import numpy as np
 import pytest
+import torch
 
 from salctl.alignments import load_alignment
 from salctl.errors import SalctlError
@@ -135,3 +137,85 @@ def test_seed_streams_differ_in_the_number_of_parts():
     assert seed_of(3, 6, 5) != seed_of(3, 6, 5, 0)
     assert seed_of(3, 6, 5) == seed_of(3, 6, 5)
     assert len({seed_of(3, tag, 1, 0) for tag in range(1, 10)}) == 9
+
+
+class _Zero(torch.nn.Module):
+    """An actor whose mean action is zero: evaluation's call, nothing learned."""
+
+    def __init__(self, specs):
+        super().__init__()
+        self.dims = {s.name: s.action_dim for s in specs}
+        self.anchor = torch.nn.Parameter(torch.zeros(()))
+
+    def forward(self, batches):
+        return [(torch.zeros(len(o), self.dims[n]), torch.zeros(len(o), self.dims[n]))
+                for n, o, _t in batches]
+
+
+class _Starts(gymnasium.Wrapper):
+    """Keeps the observation of every reset."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.starts = []
+
+    def reset(self, **kw):
+        obs, info = self.env.reset(**kw)
+        self.starts.append(np.asarray(obs).copy())
+        return obs, info
+
+
+def _starts(tasks, key, by_place, deterministic=True):
+    """The start observations of ``key``'s evaluation episodes (2 epochs, 3 episodes) in a run
+    of ``tasks``."""
+    from salctl.evaluation import EvalSchedule, evaluate_units, open_envs, task_units
+
+    cfg = dataclasses.replace(config(eval_deterministic=deterministic), tasks=tasks)
+    specs = list(plan_run(cfg, "cpu", load_alignment("manual").ids).domains)
+    units = [u for u in task_units(specs, 3) if specs[u.domain_index].task_keys[u.task_index] == key]
+    envs = {k: _Starts(e) for k, e in open_envs(specs, units, cfg.seed).items()}
+    try:
+        for epoch in (1, 2):
+            sched = dataclasses.replace(EvalSchedule.of_epoch(cfg, specs, epoch, by_place),
+                                        max_episode_steps=2, keep_states=0)
+            evaluate_units(_Zero(specs), specs, units, envs, sched)
+        (env,) = envs.values()
+        return np.stack(env.starts)
+    finally:
+        for e in envs.values():
+            e.close()
+
+
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_a_task_is_evaluated_from_the_same_starts_whichever_domains_share_its_run(deterministic):
+    # The kitchen is the first domain of a kitchen-only run and the second of a SAL run: its
+    # evaluation episodes must start alike in both, so the two are compared episode for episode.
+    alone = _starts(("fk/microwave",), "fk/microwave", False, deterministic)
+    shared = _starts(("mw/reach-v3", "fk/microwave"), "fk/microwave", False, deterministic)
+    assert len(alone) == 6 and np.array_equal(alone, shared)
+    assert not np.array_equal(alone[:3], alone[3:])  # each epoch's episodes start anew
+    # Meta-World's start states are its own: its place among the run's domains is the same.
+    assert np.array_equal(_starts(("mw/reach-v3",), "mw/reach-v3", False),
+                          _starts(("mw/reach-v3", "fk/microwave"), "mw/reach-v3", False))
+
+
+def test_a_run_recorded_before_keys_its_evaluation_on_the_domain_place():
+    from salctl.launch import versions as current
+    from salctl.seeds import EVAL_SEEDS, eval_by_place
+
+    assert eval_by_place({"salctl": "0.1.0"}) and eval_by_place(None)
+    assert not eval_by_place({**current(), "eval_seeds": EVAL_SEEDS})
+    # Resumed so, such a run goes on being evaluated from the starts it was.
+    alone = _starts(("fk/microwave",), "fk/microwave", True)
+    shared = _starts(("mw/reach-v3", "fk/microwave"), "fk/microwave", True)
+    assert not np.array_equal(alone, shared)
+
+
+def test_a_new_run_records_its_evaluation_seeding(tmp_path):
+    from salctl.db import ResultsDB
+    from salctl.launch import create_run
+    from salctl.seeds import eval_by_place
+
+    with ResultsDB(tmp_path / "r.db") as db:
+        run_id = create_run(db, config(), tmp_path / "runs", "cpu")
+        assert not eval_by_place(db.get_run(run_id)["versions"])
