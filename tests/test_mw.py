@@ -62,3 +62,37 @@ def test_evaluation_goals_cycle_through_the_tasks_fifty_goals():
     assert goals[50] == goals[0]  # then again in the same order
     again = tuple(np.round(env.reset(seed=1, options={"goal_index": 7})[0][36:], 6))
     assert again == goals[7]  # the index, not the seed, picks the goal
+
+
+@pytest.mark.slow
+def test_the_goal_cache_gives_metaworlds_own_goals_and_survives_a_damaged_file(tmp_path, monkeypatch):
+    import pickle
+
+    import metaworld
+
+    from salctl.envs import mw
+
+    fresh = metaworld.MT10(seed=7).train_tasks
+    built = mw._benchmark(7, tmp_path)
+    path = mw.goal_cache_file(7, tmp_path)
+    assert built.train_tasks == fresh and path.exists()
+    assert list(built.train_classes) == list(metaworld.MT10.__init__.__globals__["_env_dict"].MT10_V3)
+
+    calls = []
+
+    class Counted:  # metaworld.MT10 that counts its builds and gives the goals built above
+        def __init__(self, seed=None):
+            calls.append(seed)
+            self.train_tasks = fresh
+
+    mw._benchmark.cache_clear()
+    monkeypatch.setattr(metaworld, "MT10", Counted)
+    assert mw._benchmark(7, tmp_path).train_tasks == fresh and calls == []  # read, not built
+    for damage in (path.read_bytes()[:1000], b"", b"not a pickle"):
+        path.write_bytes(damage)
+        mw._benchmark.cache_clear()
+        assert mw._benchmark(7, tmp_path).train_tasks == fresh
+        assert path.read_bytes() == pickle.dumps(fresh)  # written whole again
+    assert calls == [7, 7, 7]
+    assert mw.goal_cache_file(8, tmp_path) != path  # each seed's goals have their own file
+    mw._benchmark.cache_clear()

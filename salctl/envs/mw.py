@@ -14,7 +14,12 @@ Two upstream behaviours are fixed here:
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -39,12 +44,54 @@ for _row in TASK_TABLE.values():
     _row["proof"] = ("Meta-World's scripted policy solves it through make_env "
                      "(tests/test_scripted.py)")
 
-@functools.lru_cache(maxsize=4)
-def _benchmark(seed: int):
-    """The MT10 benchmark for ``seed``: which 50 goals each task has. Cached, it is pure data."""
-    import metaworld
+GOALS_FORMAT = 1
+"""The goal cache's file format (`goal_cache_file`); a file of another is built again."""
 
-    return metaworld.MT10(seed=seed)
+
+def goal_cache_file(seed: int, root: Path | None = None) -> Path:
+    """Where the MT10 goals of ``seed`` are cached: ``~/.cache/salctl/metaworld`` (``root``
+    in tests), one file per metaworld version and seed."""
+    from importlib.metadata import version
+
+    root = root or Path.home() / ".cache" / "salctl" / "metaworld"
+    return root / f"mt10-{version('metaworld')}-f{GOALS_FORMAT}-seed{seed}.pkl"
+
+
+@dataclass(frozen=True)
+class Benchmark:
+    """What salctl needs of ``metaworld.MT10(seed)``: its task classes and the 50 goal
+    variations of each task (``metaworld.Task`` records, pure data)."""
+
+    train_classes: dict
+    train_tasks: list
+
+
+@functools.lru_cache(maxsize=4)
+def _benchmark(seed: int, root: Path | None = None) -> Benchmark:
+    """The MT10 benchmark for ``seed``. Building it costs seconds (``metaworld.MT10`` makes all
+    ten environments and resets each 50 times to draw its goals) and every process that makes a
+    Meta-World environment needs it: evaluation and collector workers, sweep workers, every
+    command. Its goals are pure data, so they are kept in `goal_cache_file` once built and read
+    back in a millisecond; a file that is missing, damaged or not writable means building them
+    (the same goals: ``tests/test_envs.py`` checks it)."""
+    import metaworld
+    import metaworld.env_dict
+
+    classes = metaworld.env_dict.MT10_V3
+    path = goal_cache_file(seed, root)
+    with contextlib.suppress(OSError, pickle.UnpicklingError, EOFError, AttributeError,
+                             ValueError, TypeError):
+        tasks = pickle.loads(path.read_bytes())
+        if isinstance(tasks, list) and {t.env_name for t in tasks} == set(classes) \
+                and len(tasks) == 50 * len(classes):
+            return Benchmark(classes, tasks)
+    tasks = list(metaworld.MT10(seed=seed).train_tasks)
+    with contextlib.suppress(OSError):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps(tasks))
+        os.replace(tmp, path)  # whole or not at all: processes race to write the same bytes
+    return Benchmark(classes, tasks)
 
 
 class MetaWorldTask(gym.Env):
