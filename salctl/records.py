@@ -85,3 +85,20 @@ class Progress:
     updates_per_s: float
     mean_success: float | None
     phase: str
+
+    @classmethod
+    def of_step(cls, epoch: int, epochs: int, step: int, steps: int, tasks: int,
+                updates: int, elapsed_s: float) -> Progress | None:
+        """The progress after vector step ``step`` (from 0) of ``steps``, ``tasks`` env steps
+        each, ``updates`` gradient steps and ``elapsed_s`` into the epoch: about 50 an epoch,
+        None between them."""
+        if (step + 1) % max(1, steps // 50):
+            return None
+        return cls(epoch, epochs, step + 1, steps, (step + 1) * tasks / elapsed_s,
+                   updates / elapsed_s, None, "train")
+
+    @classmethod
+    def of_end(cls, epoch: int, epochs: int, steps: int, phase: str,
+               mean_success: float | None = None) -> Progress:
+        """The progress of epoch ``epoch``'s end: its evaluation (``eval``), or done."""
+        return cls(epoch, epochs, steps, steps, 0.0, 0.0, mean_success, phase)

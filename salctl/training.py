@@ -336,7 +336,10 @@ class Trainer:
             store(coll.land(step, tm))
             if due and not filled and coll.late:
                 self.gradient_steps.take(epoch, self.env_steps, acc, tm)
-            self._report(on_progress, epoch, step, start, acc)
+            if on_progress is not None and (p := Progress.of_step(
+                    epoch, t.epochs, step, steps, len(self.task_keys), acc["updates"],
+                    clock() - start)) is not None:
+                on_progress(p)
         store(coll.end(tm))
         self.epoch = epoch
         n_updates = acc["updates"]
@@ -351,17 +354,6 @@ class Trainer:
             "samples": {k: int(v) for k, v in samples.items()},
             "affinity": self.gradient_steps.affinity_copy(),
         }
-
-    def _report(self, on_progress, epoch: int, step: int, start: float, acc: dict) -> None:
-        """Training progress after vector step ``step``, about 50 times an epoch."""
-        t = self.cfg.train
-        if on_progress is None or (step + 1) % max(1, t.steps_per_epoch // 50):
-            return
-        el = time.perf_counter() - start
-        on_progress(Progress(
-            epoch, t.epochs, step + 1, t.steps_per_epoch,
-            (step + 1) * len(self.task_keys) / el, acc["updates"] / el, None, "train",
-        ))
 
     def _submit(self) -> None:
         """Start the evaluation of the pending epoch on the learner's current policy: in the
@@ -387,7 +379,7 @@ class Trainer:
         tm = self._timings()
         clock = time.perf_counter
         if on_progress is not None:
-            on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, None, "eval"))
+            on_progress(Progress.of_end(epoch, t.epochs, t.steps_per_epoch, "eval"))
         t0 = clock()
         res = self._evaluator.collect()
         t1 = clock()
@@ -419,6 +411,6 @@ class Trainer:
             on_epoch(rec)
         tm["database"] += clock() - t2
         if on_progress is not None:
-            mean = float(np.mean([x.success_rate for x in tasks]))
-            on_progress(Progress(epoch, t.epochs, t.steps_per_epoch, t.steps_per_epoch, 0.0, 0.0, mean, "done"))
+            on_progress(Progress.of_end(epoch, t.epochs, t.steps_per_epoch, "done",
+                                        float(np.mean([x.success_rate for x in tasks]))))
         return rec

@@ -734,3 +734,15 @@ def test_the_stopping_rule_is_recorded_and_leaves_the_hash():
     stopped, full = toy_config(stop_after_held=2), toy_config()
     assert stopped.config_hash() == full.config_hash()
     assert RunConfig.from_dict(json.loads(stopped.to_json())).train.stop_after_held == 2
+
+
+def test_progress_is_sent_about_fifty_times_an_epoch_with_its_rates():
+    from salctl.records import Progress
+
+    sent = [p for step in range(1000)
+            if (p := Progress.of_step(3, 8, step, 1000, 20, 2 * (step + 1), 4.0)) is not None]
+    assert len(sent) == 50 and [p.step for p in sent[:2]] == [20, 40] and sent[-1].step == 1000
+    assert (sent[0].env_steps_per_s, sent[0].updates_per_s, sent[0].phase) == (100.0, 10.0, "train")
+    assert len([s for s in range(7) if Progress.of_step(1, 1, s, 7, 1, 1, 1.0)]) == 7  # short epochs
+    end = Progress.of_end(3, 8, 1000, "done", 0.5)
+    assert (end.step, end.steps, end.mean_success, end.phase) == (1000, 1000, 0.5, "done")
