@@ -218,6 +218,10 @@ def test_the_reachable_threshold_is_the_weakest_cells_best_seed():
     md = render_peaks(t)
     assert "| `mw/b` | 0.2, 0.7, 0.5 | - |" in md
     assert md.rstrip().endswith("0.7 (`mw/b` under S).")
+    # A study still running says the threshold holds for the cells trained so far.
+    assert "every trained cell (3 of 4) reaches on at least one seed: 0.7" in md
+    t.peaks[("mw/b", "H")] = [0.8]
+    assert "Highest threshold every cell reaches on at least one seed: 0.7" in render_peaks(t)
 
 
 @pytest.mark.slow

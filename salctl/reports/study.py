@@ -231,7 +231,10 @@ def render_peaks(t: StudyTable) -> str:
         lines.append(f"| `{task}` | " + " | ".join(cells) + " |")
     level, cell = t.reachable()
     if cell is not None:
-        lines += ["", f"Highest threshold every cell reaches on at least one seed: {level:.1f} "
+        trained = sum(bool(t.peaks.get((task, h))) for _, task in t.rows for h in t.headers)
+        cells = len(t.rows) * len(t.headers)
+        which = "every cell" if trained == cells else f"every trained cell ({trained} of {cells})"
+        lines += ["", f"Highest threshold {which} reaches on at least one seed: {level:.1f} "
                       f"(`{cell[0]}` under {cell[1]})."]
     return "\n".join(lines) + "\n"
 
