@@ -192,6 +192,8 @@ def test_status_counts_the_planned_runs_not_the_rows_found(cli, tmp_path, monkey
     assert (got["planned"], got["completed"], got["not_created"]) == (15, 1, 14)
     cell = next(p for p in got["procedures"] if p["procedure"] == proc.key)
     assert [r["seed"] for r in cell["runs"]] == [1] and cell["missing_seeds"] == [0, 2]
+    # Completed before its last epoch: what train.stop_after_held does, and status says so.
+    assert cell["runs"][0]["held"] and "0/2, held" in res.out and "\nheld: completed before" in res.out
     res = cli("study", "status", "table1", "--db", db, "--seeds", "2")
     assert "1/10 runs completed (5 procedures x 2 seed(s)); 9 not created" in res.out
 

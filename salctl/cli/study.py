@@ -286,7 +286,8 @@ def status(
             {"procedure": p.key, "label": p.label,
              "runs": [{"run_id": r["run_id"], "seed": r["seed"], "status": r["status"],
                        "epochs_done": r["epochs_done"], "epochs_planned": r["epochs_planned"],
-                       "mean_success": r["mean_success"]} for r in runs[p.key]],
+                       "held": _held(r), "mean_success": r["mean_success"]}
+                      for r in runs[p.key]],
              "missing_seeds": [s for s in range(n) if s not in found]}
         )
     # A cell is a procedure at a seed: planned (seeds 0..n-1), or found at another seed.
@@ -306,7 +307,7 @@ def status(
         t.add_column(col, no_wrap=col == "run_id")
     for row in rows:
         label = f"{row['label']} ({row['procedure']})"
-        cells_of = [(r["seed"], [r["run_id"], r["status"], f"{r['epochs_done']}/{r['epochs_planned']}",
+        cells_of = [(r["seed"], [r["run_id"], r["status"], _epochs(r),
                                  "-" if r["mean_success"] is None else f"{r['mean_success']:.3f}"])
                     for r in row["runs"]]
         cells_of += [(s, ["-", "not created", "-", "-"]) for s in row["missing_seeds"]]
@@ -318,6 +319,18 @@ def status(
             f"{'' if seeds is None else f' --seeds {n}'} creates them)" if missing else "")
     out.print(f"{done}/{len(cells)} runs completed ({len(study.procedures)} procedures x {n} "
               f"seed(s)){tail}", soft_wrap=True, highlight=False)
+    if any(_held(r) for row in rows for r in row["runs"]):
+        out.print("held: completed before its last epoch, once every task had held 90% for "
+                  "train.stop_after_held evaluations in a row", soft_wrap=True, highlight=False)
+
+
+def _held(run: dict) -> bool:
+    """Whether a run completed before its planned last epoch: `train.stop_after_held` ended it."""
+    return run["status"] == "completed" and run["epochs_done"] < run["epochs_planned"]
+
+
+def _epochs(run: dict) -> str:
+    return f"{run['epochs_done']}/{run['epochs_planned']}" + (", held" if _held(run) else "")
 
 
 @app.command("report")
