@@ -140,7 +140,7 @@ class VideoWriter:
 
         return [("video", path, meta) for path, meta in
                 film_epoch(end.policy, end.plan.domains, end.plan.config, end.epoch, end.run_dir,
-                           self.clips)]
+                           self.clips, end.eval_by_place)]
 
 
 def run_observers(clips: Sequence[ClipSink] = ()) -> list[EpochObserver]:

@@ -71,6 +71,9 @@ class EpochEnd:
     """Task key -> the evaluation states kept (a capture epoch; else None)."""
     affinity: dict[str, Any] | None
     """The TAG sums up to this epoch (``train.affinity_every``; else None)."""
+    eval_by_place: bool = False
+    """The run's evaluation seeds are keyed on the domains' places (a run recorded before they
+    were keyed on names, `salctl.seeds.eval_by_place`): what a filmed evaluation episode uses."""
 
 
 @dataclass(frozen=True)

@@ -385,7 +385,8 @@ class Trainer:
         t1 = clock()
         tm["evaluation"] += t1 - t0
         end = EpochEnd(epoch, self.plan, self.run_dir, self._policy,
-                       res.states if self._keeps_states else None, part.get("affinity"))
+                       res.states if self._keeps_states else None, part.get("affinity"),
+                       self.eval_by_place)
         self._policy = None
         for obs in self._observers:
             t2 = clock()

@@ -285,6 +285,41 @@ def test_a_run_is_rendered_acting_as_its_evaluation(cli, tmp_path):
 @pytest.mark.slow
 @pytest.mark.sim
 @needs_gl
+def test_a_run_recorded_before_paired_evaluation_is_rendered_as_it_was_evaluated(cli, tmp_path):
+    """A run whose versions lack ``eval_seeds`` was evaluated with seeds keyed on each domain's
+    place (salctl/seeds.py): it resumes so, and its film replays those episodes. The kitchen is
+    its second domain, where the two keyings give other start states."""
+    import contextlib
+    import sqlite3
+
+    from salctl.db import ResultsDB
+    from salctl.launch import create_run
+    from salctl.presets import config_from_mapping
+
+    db = str(tmp_path / "r.db")
+    cfg = config_from_mapping({"preset": "mini", "tasks": ["mw/reach-v3", "fk/microwave"],
+                               "train": {"epochs": 1}}, "test")
+    with ResultsDB(db) as store:
+        run_id = create_run(store, cfg, tmp_path / "runs", "cpu")
+        versions = store.get_run(run_id)["versions"]
+    del versions["eval_seeds"]
+    with contextlib.closing(sqlite3.connect(db)) as conn, conn:
+        conn.execute("UPDATE runs SET versions_json = ? WHERE run_id = ?",
+                     (json.dumps(versions), run_id))
+    assert cli("worker", run_id, "--db", db, "--device", "cpu").code == 0
+    res = cli("render", run_id, "--db", db, "--tasks", "fk/microwave", "--size", "48x32",
+              "--out", str(tmp_path / "run.gif"), "--json")
+    assert res.code == 0, res.err
+    got = json.loads(res.out)
+    [epoch] = json.loads(cli("runs", "show", run_id, "--db", db, "--json").out)["epochs"]
+    rec = epoch["tasks"]["fk/microwave"]
+    assert rec["successes"] == got["successes"]["fk/microwave"] == 0  # mini learns nothing
+    assert got["returns"]["fk/microwave"][0] == pytest.approx(rec["mean_return"], rel=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+@needs_gl
 def test_the_command_chooses_a_headless_backend_itself_and_exits_cleanly(tmp_path):
     """With $MUJOCO_GL unset, `salctl render` picks one before MuJoCo loads, and its renderers
     are closed before exit (an unclosed one prints errors from its teardown)."""

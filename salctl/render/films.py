@@ -15,6 +15,7 @@ from salctl.render.camera import Recorder, Track
 from salctl.render.encoding import DEFAULT_FPS, check_output, write_video
 from salctl.render.gl import headless_gl
 from salctl.render.tiling import DEFAULT_SIZE, compose, grid_shape
+from salctl.seeds import eval_by_place
 
 
 @dataclass(frozen=True)
@@ -133,20 +134,22 @@ def render_scripted(
 def film_actor(
     actor, specs: Sequence, cfg, epoch: int, keys: Sequence[str], *, episodes: int = 1,
     steps: int | None = None, every: int = 1, size: tuple[int, int] = DEFAULT_SIZE,
-    notice: Callable[[str], None] | None = None,
+    notice: Callable[[str], None] | None = None, by_place: bool = False,
 ) -> list[Track]:
     """Film evaluation episodes ``0 .. episodes - 1`` of ``epoch`` of ``actor`` (an
     `salctl.networks.Actor` on the CPU, of a run with domain specs ``specs`` and `RunConfig`
     ``cfg``) on each task of ``keys``, acting deterministically, ``steps`` steps each (default
     the run's episode length): one `Track` per task. Only its own environments and the
-    evaluation's seeds are used, so filming changes nothing of a run that films."""
+    evaluation's seeds are used, so filming changes nothing of a run that films (``by_place``:
+    those of a run recorded before evaluation seeds were keyed on domain names,
+    `salctl.seeds.eval_by_place`)."""
     from salctl.evaluation import EvalSchedule, evaluate_units, open_envs, task_units
 
     longest = max(s.max_episode_steps for s in specs)
     sched = EvalSchedule(seed=cfg.seed, epoch=epoch, episodes=episodes,
                          max_episode_steps=steps or longest,
                          goals=cfg.train.eval_goals, deterministic=True, stop_at_success=False,
-                         keep_states=0)
+                         keep_states=0, by_place=by_place)
     units = {specs[u.domain_index].task_keys[u.task_index]: u
              for u in task_units(specs, episodes)}
     tracks = []
@@ -181,7 +184,7 @@ def video_path(run_dir: Path, epoch: int, domain: str) -> Path:
 
 
 def film_epoch(actor, specs: Sequence, cfg, epoch: int, run_dir: Path,
-               clips: Sequence[Callable] = ()) -> list[tuple[Path, dict]]:
+               clips: Sequence[Callable] = (), by_place: bool = False) -> list[tuple[Path, dict]]:
     """The clips of a training run's ``epoch`` (``train.video_every``): for each domain, one
     episode of ``train.video_steps`` steps of each of its tasks, every second step a frame, in
     one grid written to `video_path`. Returns each clip's path and meta (domain, tasks, frames,
@@ -189,7 +192,8 @@ def film_epoch(actor, specs: Sequence, cfg, epoch: int, run_dir: Path,
     out = []
     for s in specs:
         tracks = film_actor(actor, specs, cfg, epoch, list(s.task_keys), episodes=1,
-                            steps=cfg.train.video_steps, every=2, size=VIDEO_SIZE)
+                            steps=cfg.train.video_steps, every=2, size=VIDEO_SIZE,
+                            by_place=by_place)
         res = _finish(tracks, video_path(run_dir, epoch, s.name), DEFAULT_FPS, None, epoch,
                       clips, s.name)
         out.append((Path(res.out), {"domain": s.name, "tasks": list(res.tasks),
@@ -301,5 +305,5 @@ def render_run(
     specs = list(plan.domains)
     cfg = plan.config
     tracks = film_actor(actor, specs, cfg, n, keys, episodes=episodes, steps=steps, every=every,
-                        size=size, notice=notice)
+                        size=size, notice=notice, by_place=eval_by_place(row["versions"]))
     return _finish(tracks, out, fps, cols, n)
