@@ -72,11 +72,12 @@ def test_the_goal_cache_gives_metaworlds_own_goals_and_survives_a_damaged_file(t
 
     from salctl.envs import mw
 
-    fresh = metaworld.MT10(seed=7).train_tasks
+    mt10 = metaworld.MT10(seed=7)
+    fresh = mt10.train_tasks
     built = mw._benchmark(7, tmp_path)
     path = mw.goal_cache_file(7, tmp_path)
     assert built.train_tasks == fresh and path.exists()
-    assert list(built.train_classes) == list(metaworld.MT10.__init__.__globals__["_env_dict"].MT10_V3)
+    assert list(built.train_classes) == list(mt10.train_classes)
 
     calls = []
 
