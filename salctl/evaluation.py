@@ -13,7 +13,7 @@ seed, never on which process runs it, how many there are, or what else they eval
   CPU the rows of a batched matrix product can differ from it in the last bit, so the batch a
   task would share with others must not matter);
 - a stochastic evaluation (``eval_deterministic: false``) draws its noise from a generator of
-  its own per (epoch, domain, task, episode), not from the learner's;
+  its own per (epoch, task, episode), keyed on the task's name, not from the learner's;
 - with ``stop_at_success`` (``train.eval_stop_at_success``, the default) an episode stops
   counting at its first success: its return is the sum up to and including that step.
 
@@ -53,14 +53,13 @@ def episode_seed(seed: int, epoch: int, domain: str, episode: int, *,
     return seed_of(seed, 4, epoch, domain_key(domain) if place is None else place, episode)
 
 
-def noise_seed(seed: int, epoch: int, domain: str, task: int, episode: int, *,
+def noise_seed(seed: int, epoch: int, task: str, episode: int, *,
                place: int | None = None) -> int:
-    """Seed of the action noise of a stochastic evaluation's episode ``episode`` of task index
-    ``task`` of ``domain``. ``place``: as for `episode_seed`, but the task's global index
-    (`salctl.specs.task_offsets` plus ``task``), which such a run used."""
-    if place is not None:
-        return seed_of(seed, 5, epoch, place, episode)
-    return seed_of(seed, 5, epoch, domain_key(domain), task, episode)
+    """Seed of the action noise of a stochastic evaluation's episode ``episode`` of ``task`` (its
+    key, ``domain/name``: whatever other tasks the run trains). ``place``: as for
+    `episode_seed`, but the task's global index (`salctl.specs.task_offsets` plus its index in
+    its domain), which such a run used."""
+    return seed_of(seed, 5, epoch, domain_key(task) if place is None else place, episode)
 
 
 @dataclass(frozen=True)
@@ -238,7 +237,7 @@ def _evaluate(actor, specs, units, envs, sched, global_offsets) -> EvalResult:
             gen = None
             if not sched.deterministic:
                 gen = torch.Generator().manual_seed(noise_seed(
-                    sched.seed, sched.epoch, spec.name, u.task_index, ep,
+                    sched.seed, sched.epoch, key, ep,
                     place=None if place is None else global_offsets[u.domain_index] + u.task_index))
             live, solved, raised = True, False, set()
             for k in range(min(sched.max_episode_steps, spec.max_episode_steps)):

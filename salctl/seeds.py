@@ -4,10 +4,10 @@ Each stream has a tag of its own as the second part: 1 learner, 2 loop (warm-up 
 training resets, 4 evaluation resets, 5 evaluation noise, 6 and 7 decoupled noise and warm-up,
 8 TAG's lookahead, 9 inference probes. No salctl imports.
 
-Evaluation's streams (4 and 5) are keyed on the domain's name (`domain_key`), never on its place
-among the run's domains, so a task is evaluated on the same start states and noise whichever
-domains share its run: a single-domain run and a SAL run of the same seed are compared episode
-for episode. Runs recorded before this (their recorded versions lack ``eval_seeds``, see
+Evaluation's streams are keyed on names (`domain_key`): resets (4) on the domain's, noise (5)
+on the task's, never on their places among the run's domains or tasks, so a task is evaluated
+from the same start states, with the same noise, whichever tasks share its run: a
+single-domain run and a SAL run of the same seed are compared episode for episode. Runs recorded before this (their recorded versions lack ``eval_seeds``, see
 `eval_by_place`) were keyed on the place, and are resumed and replayed so.
 """
 
@@ -34,8 +34,8 @@ def seed_of(*parts: int) -> int:
 
 
 def domain_key(name: str) -> int:
-    """A 31-bit integer that depends only on the domain's ``name`` (CRC-32: the same in every
-    process and on every machine, unlike `hash`)."""
+    """A 31-bit integer that depends only on ``name``, a domain's or a task's key (CRC-32: the
+    same in every process and on every machine, unlike `hash`)."""
     return zlib.crc32(name.encode()) & 0x7FFFFFFF
 
 

@@ -153,11 +153,15 @@ class _Zero(torch.nn.Module):
 
 
 class _Starts(gymnasium.Wrapper):
-    """Keeps the observation of every reset."""
+    """Keeps the observation of every reset, and every action taken."""
 
     def __init__(self, env):
         super().__init__(env)
-        self.starts = []
+        self.starts, self.actions = [], []
+
+    def step(self, action):
+        self.actions.append(np.asarray(action).copy())
+        return self.env.step(action)
 
     def reset(self, **kw):
         obs, info = self.env.reset(**kw)
@@ -180,7 +184,8 @@ def _starts(tasks, key, by_place, deterministic=True):
                                         max_episode_steps=2, keep_states=0)
             evaluate_units(_Zero(specs), specs, units, envs, sched)
         (env,) = envs.values()
-        return np.stack(env.starts)
+        return np.stack(env.starts) if deterministic else (np.stack(env.starts),
+                                                            np.stack(env.actions))
     finally:
         for e in envs.values():
             e.close()
@@ -192,6 +197,12 @@ def test_a_task_is_evaluated_from_the_same_starts_whichever_domains_share_its_ru
     # evaluation episodes must start alike in both, so the two are compared episode for episode.
     alone = _starts(("fk/microwave",), "fk/microwave", False, deterministic)
     shared = _starts(("mw/reach-v3", "fk/microwave"), "fk/microwave", False, deterministic)
+    if not deterministic:  # the zero mean's actions are tanh(noise): the noise is the same too
+        (alone, noise), (shared, shared_noise) = alone, shared
+        assert np.array_equal(noise, shared_noise) and np.abs(noise).max() > 0
+        # Another task of the kitchen beside it in the run changes neither.
+        _, beside = _starts(("fk/light-switch", "fk/microwave"), "fk/microwave", False, False)
+        assert np.array_equal(noise, beside)
     assert len(alone) == 6 and np.array_equal(alone, shared)
     assert not np.array_equal(alone[:3], alone[3:])  # each epoch's episodes start anew
     # Meta-World's start states are its own: its place among the run's domains is the same.
