@@ -95,5 +95,10 @@ def test_the_goal_cache_gives_metaworlds_own_goals_and_survives_a_damaged_file(t
         assert mw._benchmark(7, tmp_path).train_tasks == fresh
         assert path.read_bytes() == pickle.dumps(fresh)  # written whole again
     assert calls == [7, 7, 7]
+    assert not list(tmp_path.glob(".*.tmp"))  # no write leaves a partial file behind
+    blocked = tmp_path / "a-file"  # a cache folder that cannot be made: built, not kept
+    blocked.write_text("")
+    mw._benchmark.cache_clear()
+    assert mw._benchmark(7, blocked / "cache").train_tasks == fresh and calls == [7, 7, 7, 7]
     assert mw.goal_cache_file(8, tmp_path) != path  # each seed's goals have their own file
     mw._benchmark.cache_clear()

@@ -73,7 +73,7 @@ def _benchmark(seed: int, root: Path | None = None) -> Benchmark:
     Meta-World environment needs it: evaluation and collector workers, sweep workers, every
     command. Its goals are pure data, so they are kept in `goal_cache_file` once built and read
     back in a millisecond; a file that is missing, damaged or not writable means building them
-    (the same goals: ``tests/test_envs.py`` checks it)."""
+    (the same goals: ``tests/test_mw.py`` checks it)."""
     import metaworld
     import metaworld.env_dict
 
@@ -86,11 +86,14 @@ def _benchmark(seed: int, root: Path | None = None) -> Benchmark:
                 and len(tasks) == 50 * len(classes):
             return Benchmark(classes, tasks)
     tasks = list(metaworld.MT10(seed=seed).train_tasks)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with contextlib.suppress(OSError):
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_bytes(pickle.dumps(tasks))
-        os.replace(tmp, path)  # whole or not at all: processes race to write the same bytes
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp.write_bytes(pickle.dumps(tasks))
+            os.replace(tmp, path)  # whole or not at all: processes race to write the same bytes
+        finally:
+            tmp.unlink(missing_ok=True)  # a write cut short (a full disk) leaves nothing behind
     return Benchmark(classes, tasks)
 
 
