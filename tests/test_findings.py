@@ -8,7 +8,9 @@ from types import SimpleNamespace
 import pandas as pd
 import pytest
 
-from salctl.reports.findings import CLAIMS, findings, render_md
+from salctl.reports.findings import CLAIMS, CONTROLS, claims_for, findings, render_md
+from salctl.reports.selection import RunInfo
+from salctl.studies import get_study
 
 TASKS = ["mw/drawer-close-v3", "fk/slide-cabinet"]
 SAMPLES = {"high-fk": 0.5}
@@ -16,9 +18,10 @@ SAMPLES = {"high-fk": 0.5}
 Meta-World task fewer."""
 
 
-def _sel(curves: dict[tuple[str, int], dict[str, list[float]]]):
+def _sel(curves: dict[tuple[str, int], dict[str, list[float]]], completed: set[str] = frozenset()):
     """A selection of runs: (procedure, seed) -> task -> success per epoch (return = 100 x,
-    samples updated `SAMPLES` million per epoch)."""
+    samples updated `SAMPLES` million per epoch); the procedures in ``completed`` have completed
+    their runs, the others are still training."""
     rows, procedure_of = [], {}
     for (proc, seed), tasks in curves.items():
         run_id = f"{proc}-{seed}"
@@ -29,7 +32,10 @@ def _sel(curves: dict[tuple[str, int], dict[str, list[float]]]):
                              "success_rate": v, "mean_return": 100 * v,
                              "samples_updated": epoch * 1_000_000 * SAMPLES.get(proc, 1),
                              "task_env_steps": epoch * 1000})
-    return SimpleNamespace(frame=pd.DataFrame(rows), tasks=TASKS), procedure_of
+    runs = [RunInfo(r, int(r.rsplit("-", 1)[1]), "completed" if p in completed else "running",
+                    tuple(curves[(p, int(r.rsplit("-", 1)[1]))])) for r, p in procedure_of.items()]
+    columns = [SimpleNamespace(runs=runs)]
+    return SimpleNamespace(frame=pd.DataFrame(rows), tasks=TASKS, columns=columns), procedure_of
 
 
 def _by(rows, claim_key, metric="success AUC"):
@@ -145,4 +151,65 @@ def test_samples_to_the_threshold_count_only_seeds_that_reached_it_and_fewer_is_
     assert (sc.treated_seeds, sc.single_seeds) == ([0, 1], [0, 1, 2, 3, 4])
     # A procedure with no run says so by every measure, not that it never reached the threshold.
     assert {r.verdict for r in rows if r.treated == "50-50"} == {"no finished run of 50-50 yet"}
-    assert "| samples to 90% (M) | mw/drawer-close-v3 | 3 | high-fk 1.50 (5) | 2.20 (5) | -0.70 [" in render_md(rows)
+    assert "| samples to 90% (M) | mw/drawer-close-v3 | 3 | high-fk 1.50 (5) | single 2.20 (5) | -0.70 [" in render_md(rows)
+
+
+def test_the_joint_step_control_is_measured_against_sal_at_50_50_on_all_tasks_and_each():
+    """The control has no paper side: its verdict says which procedure is higher, and it is
+    measured against SAL at 50/50, not against the single-domain learners."""
+    curves = {}
+    for seed in range(5):
+        curves[("50-50", seed)] = {"mw/drawer-close-v3": [0.5, 0.9, 1.0 - 0.05 * seed],
+                                   "fk/slide-cabinet": [0.0, 0.1, 0.3]}
+        # One joint step: drawer-close slower on every seed, the slide cabinet the same.
+        curves[("joint-50-50", seed)] = {"mw/drawer-close-v3": [0.0, 0.2 + 0.05 * seed, 0.5],
+                                         "fk/slide-cabinet": [0.0, 0.1, 0.3]}
+        # The single learners, far below both: no part of the control.
+        curves[("single-mw", seed)] = {"mw/drawer-close-v3": [0.0, 0.0, 0.0]}
+    rows = findings(*_sel(curves), TASKS, CLAIMS + CONTROLS)
+    control = [r for r in rows if r.treated == "joint-50-50"]
+    assert {r.baseline for r in control} == {"50-50"}
+    both, = (r for r in control if r.metric == "success AUC" and len(r.tasks) == 2)
+    dc, = (r for r in control if r.metric == "success AUC" and r.tasks == ["mw/drawer-close-v3"])
+    sc, = (r for r in control if r.metric == "success AUC" and r.tasks == ["fk/slide-cabinet"])
+    assert dc.verdict == "joint-50-50 lower than 50-50" and dc.high < 0
+    assert dc.p == pytest.approx(2 / 252) and dc.single_seeds == [0, 1, 2, 3, 4]
+    assert dc.difference == pytest.approx((0.7 + 0.1) / 3 - (2.4 - 0.1) / 3, abs=1e-9)
+    assert sc.verdict.startswith("equal") and both.difference == pytest.approx(dc.difference / 2)
+    # Reach: 50/50 at 90% in epoch 2 on every seed; the joint step never on drawer-close.
+    steps, = (r for r in control if r.metric == "env steps to 90% (k)" and r.tasks == ["mw/drawer-close-v3"])
+    assert steps.verdict == "no seed of joint-50-50 reached 90% in every task"
+    assert f"| joint-50-50 {dc.treated_mean:.3f} (5) | 50-50 {dc.single_mean:.3f} (5) |" in render_md([dc])
+    # The paper's claims still measure against the single learners (the kitchen's has no run),
+    # never against the control's runs.
+    alone = _by(rows, "alignment-alone")
+    assert alone.baseline == "single" and alone.verdict == "no finished run of single yet"
+
+
+def test_a_study_measures_only_the_claims_and_controls_its_procedures_allow():
+    keys = lambda name: [p.key for p in get_study(name).procedures]  # noqa: E731
+    assert claims_for(keys("table1")) == CLAIMS
+    v2 = claims_for(keys("table1-v2"))
+    assert v2 == CLAIMS + CONTROLS and CONTROLS[0].treated == "joint-50-50"
+    assert claims_for(["single-mw", "single-fk", "high-fk"]) == tuple(
+        c for c in CLAIMS if c.treated == "high-fk")
+
+
+def test_a_run_stopped_once_it_held_keeps_its_first_reach_but_ends_the_areas():
+    """A single-domain run that stopped after epoch 2, once drawer-close had held 90%, ends the
+    areas' window there; but High FK's first evaluation at 90% in epoch 3 still counts, since
+    every compared run is complete. While High FK still trains, its last epoch ends both."""
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.9, 1.0]} for s in range(3)}
+    curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.0, 0.5, 0.9, 1.0]} for s in range(3)}
+    done = findings(*_sel(curves, completed={"single-mw", "high-fk"}), TASKS)
+    area = _by(done, "drawer-close-high-fk")
+    steps = _by(done, "drawer-close-high-fk", "env steps to 90% (k)")
+    assert area.epochs == 2
+    assert steps.epochs == 4 and (steps.treated_mean, steps.single_mean) == (3.0, 1.0)
+    assert steps.treated_seeds == [0, 1, 2]
+    going = findings(*_sel(curves, completed={"single-mw"}), TASKS)
+    assert _by(going, "drawer-close-high-fk", "env steps to 90% (k)").epochs == 4
+    curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.0, 0.5]} for s in range(3)}
+    cut = _by(findings(*_sel(curves, completed={"single-mw"}), TASKS),
+              "drawer-close-high-fk", "env steps to 90% (k)")
+    assert cut.epochs == 2 and cut.verdict == "no seed of high-fk reached 90% in every task"

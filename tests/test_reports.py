@@ -566,9 +566,13 @@ def test_compare_gives_each_procedure_against_single_with_an_interval(cli, tmp_p
     # With --threshold, the tables' measure too: SAL reaches 40% on reach at epoch 1, single at 3.
     rows = json.loads(cli("report", "compare", "--db", db, "--threshold", "0.4", "--json").out)
     samples = [r for r in rows if r["metric"] == "samples to 40% (M)"]
-    assert [(r["task"], r["procedure"]) for r in samples] == [(REACH, SAL)]  # none reached on micro
+    # None reached 40% on the microwave. High FK's run is complete after its 2 epochs, so its
+    # first evaluation at 40% counts beside single's in epoch 3 (the areas stop at its 2).
+    assert [(r["task"], r["procedure"]) for r in samples] == [(REACH, SAL), (REACH, HFK)]
     assert (samples[0]["mean"], samples[0]["single_mean"]) == (1.0, 3.0)
     assert samples[0]["verdict"].startswith("no verdict possible")  # 3 against 3 again
+    assert (samples[1]["mean"], samples[1]["epochs"]) == (1.0, 3)
+    assert samples[1]["verdict"] == "too few seeds for an interval"
     res = cli("report", "compare", "--db", db, "--threshold", "1.5")
     assert res.code == 2 and "Invalid value for '--threshold'" in res.err
     assert "less than or equal to 1" in res.err and len(res.err.strip().splitlines()) == 1

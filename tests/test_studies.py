@@ -209,6 +209,34 @@ def test_ranking_puts_the_first_learner_first_and_never_learned_last():
     assert t.agrees("mw/a")
 
 
+def test_a_mean_over_the_tasks_every_procedure_reached_cannot_reward_learning_less():
+    """H learns only mw/a, and fast; S learns both. The paper's sum adds 0 for H's mw/b and so
+    makes H look faster; the mean over the tasks both reached compares mw/a alone."""
+    from salctl.reports.study import render_md
+
+    t = StudyTable("t", "", [("Door Open", "mw/a"), ("Reach", "mw/b")], ["S", "H", "J"],
+                   ["single", "high-fk", None])
+    t.ours = {("mw/a", "S"): (3.0, 2, 2), ("mw/a", "H"): (1.0, 2, 1), ("mw/a", "J"): (None, 0, 0),
+              ("mw/b", "S"): (5.0, 2, 1), ("mw/b", "H"): (0.0, 2, 0), ("mw/b", "J"): (None, 0, 0)}
+    t.steps = {("mw/a", "S"): 30.0, ("mw/a", "H"): 10.0, ("mw/b", "S"): 50.0}
+    t.paper = {("mw/a", "S"): 6.0, ("mw/a", "H"): 2.0, ("mw/b", "S"): 10.0, ("mw/b", "H"): 12.0}
+    assert t.common() == ["mw/a"]  # J has no run yet: not one of "every procedure"
+    md = render_md([t])
+    assert "| total, the paper's sum (2 tasks) |  | 8.0 | 16.0 | 1.0 | 14.0 | 0.0 |" in md
+    assert ("| mean over the tasks every procedure with a run (2 of 3) reached (1 of 2) |  | 3.0 / 30k "
+            "| 6.0 | 1.0 / 10k | 2.0 | - |") in md
+    t.ours["mw/b", "H"] = (4.0, 2, 1)
+    t.steps["mw/b", "H"] = 40.0
+    assert t.common() == ["mw/a", "mw/b"]
+    assert "reached (2 of 2) |  | 4.0 / 40k | 8.0 | 2.5 / 25k | 7.0 |" in render_md([t])
+    t.ours["mw/a", "J"], t.ours["mw/b", "J"] = (2.0, 1, 1), (2.0, 1, 1)
+    t.steps["mw/a", "J"] = t.steps["mw/b", "J"] = 20.0
+    assert "| mean over the tasks every procedure reached (2 of 2) |" in render_md([t])
+    t.ours["mw/a", "H"] = (0.0, 2, 0)
+    t.ours["mw/b", "H"] = (0.0, 2, 0)
+    assert t.common() == [] and "every procedure reached" not in render_md([t])
+
+
 def test_the_reachable_threshold_is_the_weakest_cells_best_seed():
     from salctl.reports.study import render_peaks
 

@@ -386,7 +386,8 @@ def report(
         tables = rs.study_tables(study, sel, labels, threshold)
         written = rs.write(tables, out)
         found = rf.findings(sel, {r["run_id"]: p.key for p in study.procedures for r in runs[p.key]},
-                            list(sel.tasks), threshold=threshold)
+                            list(sel.tasks), rf.claims_for(p.key for p in study.procedures),
+                            threshold=threshold)
         (out / "findings.md").write_text(rf.render_md(found))
         (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2) + "\n")
         # Beside the paper's claims, every procedure against single on each task by itself.
@@ -401,7 +402,7 @@ def report(
             return
         header = f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n\n"
         typer.echo(header + rs.render_md(tables) + "\nFindings (areas under the learning curves and "
-                   "samples to the threshold, treated minus single):\n\n" + rf.render_md(found) + "\nEach task by itself "
+                   "samples and env steps to the threshold, treated minus its baseline):\n\n" + rf.render_md(found) + "\nEach task by itself "
                    "(procedure minus single):\n\n" + rf.render_compare_md(per_task), nl=False)
         console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
         return

@@ -18,6 +18,15 @@ on every seed (no success on either, say) the verdict says they are equal. A thi
 consumed by gradient updates up to the first evaluation at the threshold success, summed over
 the claim's tasks, over the seeds that reached it in every one (fewer is faster).
 
+Controls (`CONTROLS`) are comparisons of ours that the paper makes no claim about, so they
+have no side to agree with: ``joint-step`` measures ``table1-v2``'s SAL at 50/50 with one joint
+optimizer step against SAL at 50/50 with per-domain steps, over all tasks and task by task.
+Under per-domain updates the shared trunk takes one Adam step per domain per gradient step;
+under the joint step one, as the single-domain learner does; a SAL advantage over single that
+the joint step loses is the extra trunk steps'. A control's verdict says which side is higher
+(or needs fewer), under the same test. `claims_for` picks the claims and controls a study can
+measure.
+
 `compare` asks the same of any runs, with no claim to test: every procedure against the
 single-domain learner, task by task (``salctl report compare``).
 """
@@ -31,8 +40,10 @@ import numpy as np
 
 from salctl.reports.exact import compare_seeds, no_verdict
 from salctl.reports.tables import PAPER_THRESHOLD, check_threshold, first_reach
+from salctl.status import RunStatus
 
-__all__ = ["CLAIMS", "METRICS", "Claim", "Comparison", "Finding", "compare", "findings", "render_md"]
+__all__ = ["CLAIMS", "CONTROLS", "METRICS", "Claim", "Comparison", "Finding", "claims_for", "compare",
+           "findings", "render_md"]
 
 METRICS = {"success_rate": "success AUC", "mean_return": "return AUC"}
 
@@ -48,7 +59,16 @@ class Claim:
     tasks: tuple[str, ...]
     """Task keys, or domain names standing for every task of that domain the study trains."""
     sign: int
-    """+1: the paper has the treated procedure learn faster than single; -1: slower."""
+    """+1: the paper has the treated procedure learn faster than the baseline; -1: slower; 0: a
+    control of ours, on which the paper says nothing."""
+    baseline: str | None = None
+    """The baseline procedure's key; None: the single-domain learner of each task's domain."""
+    per_task: bool = False
+    """Also measure the claim on each of its tasks by itself."""
+
+    @property
+    def baseline_name(self) -> str:
+        return self.baseline or "single"
 
 
 CLAIMS = (
@@ -61,6 +81,31 @@ CLAIMS = (
     Claim("drawer-close-high-fk", "drawer-close learns fastest under High FK (2.4M against 6.4M)",
           "Table 4", "high-fk", ("mw/drawer-close-v3",), +1),
 )
+
+CONTROLS = (
+    Claim("joint-step", "one joint optimizer step against per-domain steps (SAL at 50/50)",
+          "control, ours", "joint-50-50", ("mw", "fk"), 0, baseline="50-50", per_task=True),
+)
+
+
+def claims_for(procedures) -> tuple[Claim, ...]:
+    """The paper's claims and our controls whose procedures are all among ``procedures`` (a
+    study's procedure keys); the paper's claims on single-domain baselines need only their
+    treated procedure (a study without a domain's single learner says so in its findings)."""
+    keys = set(procedures)
+    return tuple(c for c in (*CLAIMS, *CONTROLS)
+                 if c.treated in keys and (c.baseline is None or c.baseline in keys))
+
+
+def _expand(claim: Claim, study_tasks: list[str]) -> list[tuple[Claim, list[str]]]:
+    """The claim on its tasks among ``study_tasks``, then, with ``per_task``, on each alone."""
+    tasks = [t for t in study_tasks if t in claim.tasks or t.split("/", 1)[0] in claim.tasks]
+    if not tasks:
+        return []
+    out = [(claim, tasks)]
+    if claim.per_task and len(tasks) > 1:
+        out += [(replace(claim, claim=f"{claim.claim}: {t}"), [t]) for t in tasks]
+    return out
 
 
 @dataclass(frozen=True)
@@ -86,6 +131,9 @@ class Finding:
     """The least p-value the two seed counts allow (0.10 for 3 against 3)."""
     note: str = ""
     """On a samples-to-the-threshold row: where env steps to it point the other way, and why."""
+    baseline: str = "single"
+    """What the treated procedure is measured against: ``single`` (the single-domain learner of
+    each task's domain) or a procedure's key (a control's)."""
 
 
 def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
@@ -122,6 +170,28 @@ def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str],
     return {s: float(sum(v)) for s, v in out.items() if len(v) == len(tasks)}
 
 
+def _completed(sel) -> set[str]:
+    """The run ids of ``sel`` whose runs are complete (trained to their end, or stopped once
+    every task had held the threshold: `salctl.status.RunStatus`)."""
+    return {r.run_id for c in getattr(sel, "columns", ()) for r in c.runs
+            if r.status == RunStatus.COMPLETED}
+
+
+def _windows(frame, ids: list[str], completed: set[str]) -> tuple[int, int]:
+    """The last epoch the areas cover and the last the steps to the threshold may count, for
+    the compared runs ``ids``.
+
+    Areas cover the epochs every compared run has, so a run still training, or one that
+    stopped early once every task held the threshold (``train.stop_after_held``), ends the
+    window for all. A first evaluation at the threshold is final once a run is complete: an
+    early stop comes after it, so only the runs still training end the second window."""
+    last = frame[frame["run_id"].isin(ids)].groupby("run_id")["epoch"].max()
+    if not len(last):
+        return 0, 0
+    going = last[[r not in completed for r in last.index]]
+    return int(last.min()), int(going.min() if len(going) else last.max())
+
+
 def _samples_name(threshold: float) -> str:
     return f"samples to {threshold * 100:g}% (M)"
 
@@ -152,7 +222,8 @@ def _disagree(rows: list) -> None:
             continue
         faster = "samples" if s.difference < 0 else "env steps"
         note = (f"the measures disagree: fewer {faster} but more "
-                f"{'env steps' if faster == 'samples' else 'samples'} than single; a ratio that "
+                f"{'env steps' if faster == 'samples' else 'samples'} than "
+                f"{s.baseline}; a ratio that "
                 f"gives this domain a smaller share of each batch consumes fewer of its samples "
                 f"per env step")
         rows[names["samples"]] = replace(s, note=note)
@@ -193,29 +264,27 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
              claims: tuple[Claim, ...] = CLAIMS, threshold: float = PAPER_THRESHOLD) -> list[Finding]:
     """Every claim, by each metric, on the runs of ``sel`` (`salctl.reports.tables.Selection`);
     ``procedure_of`` maps each run id to its procedure key in the study. Beside the two areas,
-    the samples to ``threshold`` success (the tables' own measure; fewer is faster), over the
-    seeds that reached it in every task of the claim."""
+    the samples to ``threshold`` success (the tables' own measure; fewer is faster) and the env
+    steps to it, over the seeds that reached it in every task of the claim."""
     frame = sel.frame
     seeds = frame.groupby("run_id")["seed"].first().to_dict()
     runs = {r: (p, int(seeds[r])) for r, p in procedure_of.items() if r in seeds}
     ran = {p for p, _ in runs.values()}
+    completed = _completed(sel)
     out = []
-    for claim in claims:
-        tasks = [t for t in study_tasks
-                 if t in claim.tasks or t.split("/", 1)[0] in claim.tasks]
-        if not tasks:
-            continue
-        singles = {f"single-{t.split('/', 1)[0]}" for t in tasks}
-        # Areas over the epochs every compared run has, while some runs are still going.
+    for claim, tasks in (e for c in claims for e in _expand(c, study_tasks)):
+        singles = ({claim.baseline} if claim.baseline else
+                   {f"single-{t.split('/', 1)[0]}" for t in tasks})
         ids = [r for r, (p, _) in runs.items() if p in singles | {claim.treated}]
-        last = frame[frame["run_id"].isin(ids)].groupby("run_id")["epoch"].max()
-        upto = int(last.min()) if len(last) else 0
+        area_upto, reach_upto = _windows(frame, ids, completed)
         for metric, name in [*METRICS.items(), *_reach_metrics(threshold)]:
             if metric not in METRICS:  # samples or env steps to the threshold: fewer is faster
+                upto = reach_upto
                 treated = _reach_scores(frame, runs, {claim.treated}, tasks, threshold, upto, metric)
                 single = _reach_scores(frame, runs, singles, tasks, threshold, upto, metric)
                 faster = -1
             else:
+                upto = area_upto
                 treated = _scores(frame, runs, {claim.treated}, tasks, metric, upto)
                 single = _scores(frame, runs, singles, tasks, metric, upto)
                 faster = 1
@@ -223,20 +292,36 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
             diff = float(t.mean() - c.mean()) if t.size and c.size else None
             low = high = p = least = None
             if not t.size or not c.size:
-                lacking, keys = (claim.treated, {claim.treated}) if not t.size else ("single", singles)
+                lacking, keys = ((claim.treated, {claim.treated}) if not t.size
+                                 else (claim.baseline_name, singles))
                 verdict = (f"no seed of {lacking} reached {threshold * 100:g}% in every task"
                            if metric not in METRICS and keys & ran else f"no finished run of {lacking} yet")
             else:
                 j = _judge(t, c)
                 low, high, p, least = j.low, j.high, j.p, j.smallest_p
-                verdict = j.verdict or ("agrees with the paper" if j.side * claim.sign * faster > 0
-                                        else "against the paper")
+                verdict = j.verdict or _side(claim, j.side, faster, name)
             out.append(Finding(
                 claim.claim, claim.source, name, tasks, upto, claim.treated, sorted(treated), sorted(single),
                 float(t.mean()) if t.size else None, float(c.mean()) if c.size else None,
-                diff, low, high, verdict, p, least))
+                diff, low, high, verdict, p, least, baseline=claim.baseline_name))
     _disagree(out)
     return out
+
+
+def _side(claim: Claim, side: int, faster: int, metric: str) -> str:
+    """The verdict of a test that came down on ``side`` (+1: the treated side higher): against
+    the paper's direction, or for a control (no direction) which side is higher or needs fewer;
+    ``faster`` is +1 where higher is faster (an area), -1 where fewer is (steps to a threshold)."""
+    if claim.sign:
+        return "agrees with the paper" if side * claim.sign * faster > 0 else "against the paper"
+    return f"{claim.treated} {_more_less(side, faster, metric)} than {claim.baseline_name}"
+
+
+def _more_less(side: int, faster: int, metric: str) -> str:
+    """``higher`` / ``lower`` for an area, ``more`` / ``fewer`` and the unit for a count."""
+    if faster > 0:
+        return "higher" if side > 0 else "lower"
+    return f"{'more' if side > 0 else 'fewer'} {metric.split(' to ')[0]}"
 
 
 def _f(v: float | None, metric: str) -> str:
@@ -264,14 +349,14 @@ def _p(r: Finding | Comparison) -> str:
 def render_md(rows: list[Finding]) -> str:
     """The findings as one Markdown table."""
     lines = [
-        "| claim (source) | metric | tasks | epochs | treated (seeds) | single (seeds) | difference [95% CI] | p | verdict |",
+        "| claim (source) | metric | tasks | epochs | treated (seeds) | baseline (seeds) | difference [95% CI] | p | verdict |",
         "|---|---|---|---:|---|---|---|---:|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r.claim} ({r.source}) | {r.metric} | {', '.join(r.tasks)} | {r.epochs} | "
             f"{r.treated} {_f(r.treated_mean, r.metric)} ({len(r.treated_seeds)}) | "
-            f"{_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | {_difference(r)} | {_p(r)} | "
+            f"{r.baseline} {_f(r.single_mean, r.metric)} ({len(r.single_seeds)}) | {_difference(r)} | {_p(r)} | "
             f"{_verdict(r)} |")
     return "\n".join(lines) + "\n"
 
@@ -303,6 +388,8 @@ class Comparison:
     """The least p-value the two seed counts allow."""
     note: str = ""
     """On a samples-to-the-threshold row: where env steps to it point the other way, and why."""
+    baseline: str = "single"
+    """The baseline's architecture."""
 
 
 def compare(sel, baseline: str = "single", threshold: float | None = None) -> list[Comparison]:
@@ -315,6 +402,7 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
         check_threshold(threshold)
     frame = sel.frame
     base = [c for c in sel.columns if c.arch == baseline]
+    completed = _completed(sel)
     out = []
     for task in sel.tasks:
         singles = [r for c in base for r in c.runs_with(task)]
@@ -326,10 +414,10 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
                 continue
             runs = {r.run_id: ("treated", r.seed) for r in mine}
             runs.update({r.run_id: ("single", r.seed) for r in singles})
-            last = frame[frame["run_id"].isin(list(runs)) & (frame["task"] == task)]
-            upto = int(last.groupby("run_id")["epoch"].max().min())
+            area_upto, reach_upto = _windows(frame[frame["task"] == task], list(runs), completed)
             metrics = [*METRICS.items()] + (_reach_metrics(threshold) if threshold else [])
             for metric, name in metrics:
+                upto = area_upto if metric in METRICS else reach_upto
                 if metric not in METRICS:
                     t = _reach_scores(frame, runs, {"treated"}, [task], threshold, upto, metric)
                     c = _reach_scores(frame, runs, {"single"}, [task], threshold, upto, metric)
@@ -340,14 +428,12 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
                     c = _scores(frame, runs, {"single"}, [task], metric, upto)
                 tv, cv = np.array(list(t.values())), np.array(list(c.values()))
                 j = _judge(tv, cv)
-                unit = name.split(" to ")[0]
-                more, less = (f"more {unit}", f"fewer {unit}") if metric not in METRICS else ("higher", "lower")
-                verdict = j.verdict or (f"{more} than {baseline}" if j.side > 0
-                                        else f"{less} than {baseline}")
+                verdict = j.verdict or (
+                    f"{_more_less(j.side, 1 if metric in METRICS else -1, name)} than {baseline}")
                 out.append(Comparison(task, name, upto, col.label, sorted(t), sorted(c),
                                       float(tv.mean()), float(cv.mean()),
                                       float(tv.mean() - cv.mean()), j.low, j.high, verdict, j.p,
-                                      j.smallest_p))
+                                      j.smallest_p, baseline=baseline))
     _disagree(out)
     return out
 

@@ -101,6 +101,17 @@ class StudyTable:
                 values.append((v, h))
         return [h for _, h in sorted(values)]
 
+    def common(self) -> list[str]:
+        """The tasks that every procedure with a run reached on some seed: a mean over these
+        cannot reward a procedure for learning less, as a sum that adds 0 for a task never
+        reached does."""
+        trained = self.trained_headers()
+        return [t for _, t in self.rows if trained and all(self.ours[t, h][2] for h in trained)]
+
+    def trained_headers(self) -> list[str]:
+        """The headers with a run of some task of the table."""
+        return [h for h in self.headers if any(self.ours[t, h][0] is not None for _, t in self.rows)]
+
     def agrees(self, task: str) -> bool:
         """Our first learner is the paper's (both: none learned it)."""
         ours, theirs = self.ranking(task, False), self.ranking(task, True)
@@ -217,6 +228,20 @@ def render_md(tables: list[StudyTable]) -> str:
         reached_row += ["", "", "", ""]
         lines.append("| " + " | ".join(total) + " |")
         lines.append("| " + " | ".join(reached_row) + " |")
+        common = t.common()
+        if common:
+            n = len(t.trained_headers())
+            which = ("every procedure" if n == len(t.headers)
+                     else f"every procedure with a run ({n} of {len(t.headers)})")
+            mean_row = [f"mean over the tasks {which} reached ({len(common)} of {len(t.rows)})", ""]
+            for h, pc in zip(t.headers, t.paper_columns, strict=True):
+                cells = [t.ours[task, h][0] for task in common]
+                steps = [t.steps.get((task, h)) for task in common]
+                mean_row.append("-" if any(v is None for v in cells) else
+                                f"{_m(sum(cells) / len(cells))} / {sum(steps) / len(steps):.3g}k")
+                if pc:
+                    mean_row.append(_m(sum(t.paper.get((task, h), 0.0) for task in common) / len(common)))
+            lines.append("| " + " | ".join(mean_row + ["", "", "", ""]) + " |")
         parts.append("\n".join(lines) + "\n\n" + render_peaks(t))
     return "\n".join(parts)
 
