@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-__all__ = ["RunStatus"]
+__all__ = ["RunStatus", "stopped_held"]
 
 
 class RunStatus(StrEnum):
@@ -26,3 +26,9 @@ class RunStatus(StrEnum):
     """Trained to its planned epochs; never claimed again."""
     FAILED = "failed"
     """Stopped by an error (``runs.error`` says which); its finished epochs stay."""
+
+
+def stopped_held(status: str, epochs_done: int, epochs_planned: int) -> bool:
+    """Whether a run completed before its planned last epoch: what ``train.stop_after_held``
+    does once every task has held its threshold for that many evaluations in a row."""
+    return status == RunStatus.COMPLETED and epochs_done < epochs_planned

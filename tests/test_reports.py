@@ -839,6 +839,12 @@ def test_every_legend_entry_says_how_many_seeds_it_averages(tmp_path):
 
     assert "Where n is a range, not every point averages as many seeds" in caption("curves_mw")
     assert "Where n is a range" not in caption("curves_fk")
+    # The seed one epoch behind completed there (planned 3): it stopped early, and the captions
+    # of the figures it is in say what that does to the lines.
+    assert ("1 of 5 runs stopped before their last epoch, once every task had held the threshold"
+            in caption("curves_mw"))
+    assert "1 of 6 runs stopped before their last epoch" in caption("tasks")
+    assert "stopped before their last epoch" not in caption("curves_fk")
     # The task grid says which task has how many.
     assert ("Seeds differ per task: Single domain: n = 1–2 seeds on mw/reach-v3, n = 1 seed on "
             "fk/microwave.") in caption("tasks")

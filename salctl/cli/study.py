@@ -326,7 +326,9 @@ def status(
 
 def _held(run: dict) -> bool:
     """Whether a run completed before its planned last epoch: `train.stop_after_held` ended it."""
-    return run["status"] == "completed" and run["epochs_done"] < run["epochs_planned"]
+    from salctl.status import stopped_held
+
+    return stopped_held(run["status"], run["epochs_done"], run["epochs_planned"])
 
 
 def _epochs(run: dict) -> str:

@@ -195,6 +195,18 @@ def _draw(ax, lines: list[Curve], styles: dict[str, dict], names: dict[str, str]
     ax.grid(alpha=0.3, lw=0.5)
 
 
+def held_note(sel: Selection, tasks: list[str]) -> list[str]:
+    """The caption's note on the runs of ``tasks`` that stopped early once every task held its
+    threshold (``train.stop_after_held``): the points after a run's stop average the others."""
+    runs = [r for c in sel.columns for r in c.runs if set(r.tasks) & set(tasks)]
+    held = sum(r.held for r in runs)
+    if not held:
+        return []
+    return [f"{held} of {len(runs)} runs stopped before their last epoch, once every task had "
+            "held the threshold for train.stop_after_held evaluations in a row; after a run's "
+            "stop its procedure's line and band are over the seeds still training."]
+
+
 def _caption(band: str, shared: str, varies: bool, notes: list[str] = ()) -> list[str]:
     """The caption's paragraphs: what the lines and the band show, where seed counts differ,
     and the settings every procedure shares."""
@@ -290,7 +302,8 @@ def _panels(sel: Selection, panels: list[tuple[str, list[str]]], band: str, metr
             fig.suptitle(textwrap.fill(title, LEGEND_WIDTH + 10), fontsize=FONT_PT)
         handles, entries = _legend(sel, styles, names, counts)
         varies = any(min(v) != max(v) for v in counts.values())
-        _below(fig, handles, entries, _caption(band, shared, varies), top)
+        _below(fig, handles, entries, _caption(band, shared, varies,
+                                                   held_note(sel, [t for _, ts in panels for t in ts])), top)
     return fig
 
 
@@ -339,6 +352,7 @@ def task_grid(sel: Selection, band: str = "range"):
                  if len({seeds_text(n) for n in by_task.values()}) > 1]
         if notes:
             notes = ["Seeds differ per task: " + " ".join(notes)]
+        notes += held_note(sel, tasks)
         handles, entries = _legend(sel, styles, names, counts)
         varies = any(min(v) != max(v) for v in counts.values())
         _below(fig, handles, entries, _caption(band, shared, varies, notes), top)

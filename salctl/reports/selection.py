@@ -36,6 +36,7 @@ from salctl.config import config_dict_hash, results_config
 from salctl.envs.registry import DOMAINS
 from salctl.errors import SalctlError
 from salctl.reports.names import METHOD, alignment_short, procedure_label
+from salctl.status import stopped_held
 
 __all__ = [
     "Column",
@@ -61,6 +62,9 @@ class RunInfo:
     seed: int
     status: str
     tasks: tuple[str, ...]
+    held: bool = False
+    """Completed before its last epoch, once every task had held its threshold
+    (``train.stop_after_held``): its curve ends early."""
 
 
 @dataclass
@@ -177,7 +181,8 @@ def _columns(details: Iterable[Mapping[str, Any]]) -> list[Column]:
         shared = procedure_config(d["config"])
         key = config_dict_hash(shared)
         configs.setdefault(key, shared)
-        info = RunInfo(d["run_id"], int(d["seed"]), d["status"], tuple(d["tasks"]))
+        info = RunInfo(d["run_id"], int(d["seed"]), d["status"], tuple(d["tasks"]),
+                       stopped_held(d["status"], d["epochs_done"], d["epochs_planned"]))
         by_tasks.setdefault((key, frozenset(info.tasks)), []).append(info)
     slots: dict[str, list[list[RunInfo]]] = {}
     for (key, tasks), infos in by_tasks.items():
