@@ -287,6 +287,9 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     for r in rows:
         assert r["paper_value"] == values[r["task"]][columns[r["procedure"]]]
         assert r["seeds"] == 1 and r["value"] is not None
+        # Both measures: env steps wherever the seed reached the threshold.
+        assert (r["env_steps_k"] is None) == (r["seeds_reached"] == 0)
+        assert r["first_ours_env_steps"] in (None, *columns)
         assert len(r["peak_success"]) == 1 and 0.0 <= r["peak_success"][0] <= 1.0
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()
@@ -303,6 +306,13 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all", "tasks"):
         assert (tmp_path / "rep" / f"{name}.png").stat().st_size > 0
     found = json.loads((tmp_path / "rep" / "findings.json").read_text())
+    # Recomputed from the database by other code (bench/recheck.py): the same values.
+    import subprocess
+    import sys
+
+    check = subprocess.run([sys.executable, str(Path(__file__).parents[1] / "bench" / "recheck.py"),
+                            db, str(tmp_path / "rep")], capture_output=True, text=True)
+    assert check.returncode == 0 and check.stdout.endswith(" differ\n") and "differs:" not in check.stdout, check.stdout
     assert len(found) == 16  # 4 claims by success area, return area, samples and env steps to 90%
     assert all(f["verdict"] == "too few seeds for an interval" or f["verdict"].startswith("no seed of ")
                for f in found)

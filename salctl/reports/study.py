@@ -265,19 +265,23 @@ def render_peaks(t: StudyTable) -> str:
 
 
 def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
-    """One object per (table, task, procedure), with the paper's value and the rank check."""
+    """One object per (table, task, procedure): ours in both measures (``value``: millions of
+    samples; ``env_steps_k``: thousands of env steps), the paper's value and the rank check."""
     rows = []
     for t in tables:
         for paper_name, task in t.rows:
             first_ours, first_paper = t.ranking(task, False), t.ranking(task, True)
+            by_steps = t.ranking(task, False, env_steps=True)
             for h in t.headers:
                 value, seeds, reached = t.ours[task, h]
                 rows.append({
                     "table": t.name, "task": task, "paper_task": paper_name, "procedure": h,
-                    "value": value, "seeds": seeds, "seeds_reached": reached,
+                    "value": value, "env_steps_k": t.steps.get((task, h)), "seeds": seeds,
+                    "seeds_reached": reached,
                     "peak_success": t.peaks.get((task, h), []),
                     "paper_value": t.paper.get((task, h)),
                     "first_ours": first_ours[0] if first_ours else None,
+                    "first_ours_env_steps": by_steps[0] if by_steps else None,
                     "first_paper": first_paper[0] if first_paper else None,
                     "as_paper": t.agrees(task),
                 })
