@@ -32,9 +32,11 @@ __all__ = [
     "Study",
     "get_scale",
     "get_study",
+    "TimeLeft",
     "plan_procedure",
     "procedure_hash",
     "spec",
+    "time_left",
 ]
 
 
@@ -306,6 +308,11 @@ def check_seeds(seeds: int | None, study: Study) -> int:
     return seeds
 
 
+def procedure_tasks(scale: Scale, proc: Procedure) -> tuple[str, ...]:
+    """The task keys a procedure trains at a scale."""
+    return tuple(_tasks(scale, proc).split(","))
+
+
 def _tasks(scale: Scale, proc: Procedure) -> str:
     from salctl.envs.registry import DOMAINS
 
@@ -438,6 +445,51 @@ def code_versions(runs: Sequence[dict[str, Any]]) -> dict[str, list[str]]:
             code = f"{code} ({v.get('salctl_source', '?')})"
         out.setdefault(code, []).append(r["run_id"])
     return out
+
+
+@dataclass(frozen=True)
+class TimeLeft:
+    """What a study's unfinished runs will cost at the pace its recorded epochs set."""
+
+    seconds: float
+    """Run-seconds left, every unfinished run trained to its last epoch."""
+    runs: int
+    """The unfinished runs (and planned runs not created) that ``seconds`` counts."""
+    unknown: int
+    """Those of procedures with no recorded epoch on their tasks: not counted."""
+
+
+def time_left(procedures: Sequence[dict[str, Any]], walls: dict[str, list[float]],
+              tasks: dict[str, tuple[str, ...]], epochs: int | None) -> TimeLeft:
+    """The run-seconds a study still needs at its recorded pace. ``procedures`` are `salctl
+    study status`'s rows (each procedure's runs and missing seeds), ``walls`` each run's epoch
+    wall times (`ResultsDB.epoch_walls`), ``tasks`` each procedure's tasks, ``epochs`` a run's
+    planned epochs (None: not known, and the runs not created are not counted). A run's pace is its own mean epoch where it has one, else its
+    procedure's, else that of every recorded epoch of runs on the same tasks (the procedures of
+    one study at one scale share networks and batch sizes, so the tasks set the cost). A run
+    trained to its end is assumed, so a run that stops once its tasks hold costs less."""
+    def mean(values: list[float]) -> float | None:
+        return sum(values) / len(values) if values else None
+
+    by_proc = {row["procedure"]: [w for r in row["runs"] for w in walls.get(r["run_id"], [])]
+               for row in procedures}
+    by_tasks: dict[tuple[str, ...], list[float]] = {}
+    for key, values in by_proc.items():
+        by_tasks.setdefault(tasks[key], []).extend(values)
+    seconds, counted, unknown = 0.0, 0, 0
+    for row in procedures:
+        key = row["procedure"]
+        pace = mean(by_proc[key]) or mean(by_tasks[tasks[key]])
+        left = [(r["epochs_planned"] - r["epochs_done"], mean(walls.get(r["run_id"], [])))
+                for r in row["runs"] if r["status"] != "completed"]
+        left += [(epochs, None)] * len(row["missing_seeds"])
+        for n, own in left:
+            if (own or pace) is None or n is None:
+                unknown += 1
+                continue
+            seconds += n * (own or pace)
+            counted += 1
+    return TimeLeft(seconds, counted, unknown)
 
 
 def estimate_study(study: Study, scale: Scale, seeds: int, workers: int = 1,

@@ -298,6 +298,16 @@ def test_delete_epochs_after(tmp_path):
         assert db.delete_epochs_after(run_id, 0) == 3 and db.last_epoch(run_id) == 0
 
 
+def test_epoch_walls_are_each_runs_epoch_times_in_order(tmp_path):
+    with ResultsDB(str(tmp_path / "r.db")) as db:
+        run_id, other, empty = _create(db), _create(db, seed=1), _create(db, seed=2)
+        for e in (3, 1, 2):  # written out of order, read in epoch order
+            db.record_epoch(run_id, _record(e))
+        db.record_epoch(other, _record(1))
+        assert db.epoch_walls([run_id, other, empty]) == {run_id: [1.5, 3.0, 4.5], other: [1.5]}
+        assert db.epoch_walls([other]) == {other: [1.5]}
+
+
 # -- claims ---------------------------------------------------------------------------------------
 
 

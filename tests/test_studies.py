@@ -194,8 +194,35 @@ def test_status_counts_the_planned_runs_not_the_rows_found(cli, tmp_path, monkey
     assert [r["seed"] for r in cell["runs"]] == [1] and cell["missing_seeds"] == [0, 2]
     # Completed before its last epoch: what train.stop_after_held does, and status says so.
     assert cell["runs"][0]["held"] and "0/2, held" in res.out and "\nheld: completed before" in res.out
+    # No epoch recorded anywhere: what is left cannot be timed, and status says so.
+    assert got["left"] == {"run_hours": 0.0, "runs": 0, "runs_not_counted": 14}
+    assert "left: 14 run(s) not counted, of procedures with no epoch on their tasks yet" in res.out
     res = cli("study", "status", "table1", "--db", db, "--seeds", "2")
     assert "1/10 runs completed (5 procedures x 2 seed(s)); 9 not created" in res.out
+
+
+def test_time_left_is_each_unfinished_runs_epochs_at_its_own_or_its_tasks_pace():
+    def run(rid, status, done, planned=4):
+        return {"run_id": rid, "status": status, "epochs_done": done, "epochs_planned": planned}
+
+    rows = [
+        # Single: one run complete (not counted), one at epoch 1 of 4 at 100 s an epoch.
+        {"procedure": "single", "runs": [run("a", "completed", 4), run("b", "running", 1)],
+         "missing_seeds": [2]},
+        # SAL: a run pending; its procedure has no epoch, but High FK trains the same tasks.
+        {"procedure": "sal", "runs": [run("c", "pending", 0)], "missing_seeds": []},
+        {"procedure": "high-fk", "runs": [run("d", "running", 2)], "missing_seeds": []},
+        # Fetch: no epoch on its tasks anywhere: not counted.
+        {"procedure": "fetch", "runs": [], "missing_seeds": [0, 1]},
+    ]
+    walls = {"a": [10.0, 30.0, 20.0, 20.0], "b": [100.0], "d": [300.0, 100.0]}
+    tasks = {"single": ("mw/a",), "sal": ("mw/a", "fk/b"), "high-fk": ("mw/a", "fk/b"),
+             "fetch": ("fetch/c",)}
+    left = studies.time_left(rows, walls, tasks, 4)
+    # b: 3 x 100; single seed 2: 4 x its procedure's mean (180 / 5 = 36); c: 4 x 200; d: 2 x 200.
+    assert (left.seconds, left.runs, left.unknown) == (3 * 100 + 4 * 36 + 4 * 200 + 2 * 200, 4, 2)
+    # Planned epochs not known: the runs not created are not counted.
+    assert studies.time_left(rows, walls, tasks, None).unknown == 3
 
 
 def test_ranking_puts_the_first_learner_first_and_never_learned_last():

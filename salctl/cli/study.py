@@ -296,9 +296,12 @@ def status(
     done = len({(row["procedure"], r["seed"]) for row in rows for r in row["runs"]
                 if r["status"] == "completed"})
     missing = sum(len(row["missing_seeds"]) for row in rows)
+    left = _time_left(study, sc, rows, db)
     if json_out:
         print_json({"study": study.name, "scale": sc.name, "seeds": n, "planned": len(cells),
-                    "completed": done, "not_created": missing, "procedures": rows})
+                    "completed": done, "not_created": missing, "procedures": rows,
+                    "left": {"run_hours": round(left.seconds / 3600, 2), "runs": left.runs,
+                             "runs_not_counted": left.unknown}})
         return
     from rich.table import Table
 
@@ -322,6 +325,26 @@ def status(
     if any(_held(r) for row in rows for r in row["runs"]):
         out.print("held: completed before its last epoch, once every task had held 90% for "
                   "train.stop_after_held evaluations in a row", soft_wrap=True, highlight=False)
+    if left.runs or left.unknown:
+        counted = (f"left: about {left.seconds / 3600:.1f} run-hours for {left.runs} run(s) at the "
+                   f"pace of the epochs recorded so far, each trained to its last epoch (a run "
+                   f"that stops once its tasks hold costs less)" if left.runs else "left:")
+        unknown = (f"{';' if left.runs else ''} {left.unknown} run(s) not counted, of procedures "
+                   f"with no epoch on their tasks yet (salctl study plan {study.name} --scale "
+                   f"{sc.name} estimates them)" if left.unknown else "")
+        out.print(counted + unknown, soft_wrap=True, highlight=False)
+
+
+def _time_left(study, sc, rows: list[dict], db: str):
+    """`salctl.studies.time_left` of the status rows, from the runs' recorded epochs."""
+    from salctl.db import ResultsDB
+    from salctl.studies import procedure_tasks, time_left
+
+    ids = [r["run_id"] for row in rows for r in row["runs"]]
+    with ResultsDB(db, read_only=True) as store:
+        walls = store.epoch_walls(ids) if ids else {}
+    planned = next((r["epochs_planned"] for row in rows for r in row["runs"]), None)
+    return time_left(rows, walls, {p.key: procedure_tasks(sc, p) for p in study.procedures}, planned)
 
 
 def _held(run: dict) -> bool:

@@ -238,6 +238,18 @@ class RunQueries(Connection):
             out[t["epoch"]]["tasks"][t["task"]] = fields
         return list(out.values())
 
+    def epoch_walls(self, run_ids: Iterable[str]) -> dict[str, list[float]]:
+        """Run id -> the wall time in seconds of each of its finished epochs, in epoch order
+        (runs with none are left out)."""
+        ids = list(run_ids)
+        stmt = (sa.select(_epochs.c.run_id, _epochs.c.wall_time_s)
+                .where(_epochs.c.run_id.in_(ids)).order_by(_epochs.c.run_id, _epochs.c.epoch))
+        out: dict[str, list[float]] = {}
+        with self._guard(), self._engine.connect() as conn:
+            for run_id, wall in conn.execute(stmt):
+                out.setdefault(run_id, []).append(float(wall))
+        return out
+
     def task_epochs_frame(self, run_ids: Iterable[str] | None = None) -> Any:
         """A long-form pandas DataFrame, one row per (run, epoch, task), for reports.
 
