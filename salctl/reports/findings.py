@@ -14,9 +14,11 @@ agrees with the paper when p <= 0.05 and the difference lies on the paper's side
 it on the other side, and is inconclusive when p > 0.05. Seed counts that cannot reach p <=
 0.05 (3 against 3: the smallest exact p is 0.10) get no verdict, and the text says so. With
 fewer than two seeds on either side there is no interval, and where both sides score the same
-on every seed (no success on either, say) the verdict says they are equal. A third measure is the tables' own: the samples
-consumed by gradient updates up to the first evaluation at the threshold success, summed over
-the claim's tasks, over the seeds that reached it in every one (fewer is faster).
+on every seed (no success on either, say) the verdict says they are equal. The third and fourth
+measures are the tables' own: the samples consumed by gradient updates up to the first
+evaluation at the threshold success, and the env steps of the task to it, each summed over the
+claim's tasks, over the seeds that reached it in every one (fewer is faster). A run stopped once
+every task held the threshold ends the areas' window, not the steps' (`_windows`).
 
 Controls (`CONTROLS`) are comparisons of ours that the paper makes no claim about, so they
 have no side to agree with: ``joint-step`` measures ``table1-v2``'s SAL at 50/50 with one joint
