@@ -363,8 +363,8 @@ def test_the_critic_target_is_the_soft_bellman_backup_computed_by_hand():
             y = float(g["rew"][i]) + 0.9 * (1 - float(g["term"][i])) * soft
             q = agent.critics["mw"](torch.cat([g["x"][i:i + 1], g["act"][i:i + 1]], 1), task)
             total += sum((float(qj) - y) ** 2 for qj in q.reshape(-1))
-    assert float(loss) == pytest.approx(total / 6, rel=1e-4)
+    assert loss.item() == pytest.approx(total / 6, rel=1e-4)
     # The terminated rows' targets are the reward alone: with gamma 0 only they keep their loss.
     zero = learner(sac=dataclasses.replace(SAC, gamma=0.0))
     zero.critics.load_state_dict(agent.critics.state_dict())
-    assert float(zero._critic_loss(("mw",), gs, eps, alpha)[0]) != pytest.approx(float(loss))
+    assert zero._critic_loss(("mw",), gs, eps, alpha)[0].item() != pytest.approx(loss.item())
