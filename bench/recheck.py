@@ -172,6 +172,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("db")
     ap.add_argument("report", type=Path, help="the directory salctl study report wrote")
     args = ap.parse_args(argv)
+    for path in (Path(args.db), args.report / "findings.json", args.report / "tables.json"):
+        if not path.is_file():
+            ap.error(f"no file {path}: give a study's database and the directory its "
+                     "salctl study report wrote")
     runs, rows = load(args.db)
     found = json.loads((args.report / "findings.json").read_text())
     bad = checked = 0

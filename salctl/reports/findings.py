@@ -175,8 +175,7 @@ def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str],
 def _completed(sel) -> set[str]:
     """The run ids of ``sel`` whose runs are complete (trained to their end, or stopped once
     every task had held the threshold: `salctl.status.RunStatus`)."""
-    return {r.run_id for c in getattr(sel, "columns", ()) for r in c.runs
-            if r.status == RunStatus.COMPLETED}
+    return {r.run_id for c in sel.columns for r in c.runs if r.status == RunStatus.COMPLETED}
 
 
 def _windows(frame, ids: list[str], completed: set[str]) -> tuple[int, int]:
