@@ -20,7 +20,8 @@ themselves:
 
 And for every cell of `REPORT_DIR/tables.json` (a table row's procedure, by its label), the mean
 over the seeds that reached the threshold of the samples and env steps at the first
-evaluation there, and how many seeds trained and reached it.
+evaluation there, and how many seeds trained and reached it; and for every row, the procedures
+tied for first by each measure and in the paper, and whether ours is the paper's.
 
 It prints one line per finding or cell that differs (a field, ours, the report's) and a count; the exit
 status is 1 when any differs. Use it on a study's database and report before citing them.
@@ -155,6 +156,29 @@ def recheck_cell(cell: dict, runs: dict, rows: dict) -> dict:
             "env_steps_k": float(np.mean(steps)) if steps else None}
 
 
+def recheck_ranks(cells: list[dict]) -> dict:
+    """(table, task) -> the procedures tied for first by samples, by env steps and in the
+    paper (in the cells' order; a value of 0 or none never ranks), and whether ours is the
+    paper's: ``yes`` (ours alone, or neither learned it), ``tied`` (the paper's shares our first
+    place) or ``no``."""
+    by_row: dict[tuple[str, str], list[dict]] = {}
+    for cell in cells:
+        by_row.setdefault((cell["table"], cell["task"]), []).append(cell)
+
+    def least(row: list[dict], key: str) -> list[str]:
+        got = [(c[key], c["procedure"]) for c in row if c.get(key)]
+        low = min((v for v, _ in got), default=None)
+        return [p for v, p in got if abs(v - low) <= TOL * max(1.0, abs(low))]
+
+    out = {}
+    for key, row in by_row.items():
+        ours, paper = least(row, "value"), least(row, "paper_value")
+        agree = ("yes" if ours == paper else "tied" if paper and set(paper) <= set(ours) else "no")
+        out[key] = {"first_ours": ours, "first_ours_env_steps": least(row, "env_steps_k"),
+                    "first_paper": paper, "as_paper": agree}
+    return out
+
+
 def _differs(what: str, ours: dict, theirs: dict) -> int:
     bad = 0
     for key, value in ours.items():
@@ -193,6 +217,11 @@ def main(argv: list[str] | None = None) -> int:
             ours.pop("env_steps_k")
         checked += len(ours)
         bad += _differs(f"{cell['table']} | {cell['task']} | {cell['procedure']}", ours, cell)
+    ranks = recheck_ranks(cells) if all(isinstance(c.get("first_ours"), list) for c in cells) else {}
+    for cell in cells:  # a report written before ties were named gives one first, or none
+        ours = ranks.get((cell["table"], cell["task"]), {})
+        checked += len(ours)
+        bad += _differs(f"{cell['table']} | {cell['task']} | {cell['procedure']} | rank", ours, cell)
     print(f"{len(found)} findings and {len(cells)} table cells, {checked} values recomputed, {bad} differ")
     return 1 if bad else 0
 

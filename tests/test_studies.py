@@ -12,7 +12,7 @@ import pytest
 from salctl import studies
 from salctl.db import ResultsDB
 from salctl.presets import PRESETS
-from salctl.reports.study import StudyTable, paper_tables
+from salctl.reports.study import StudyTable, long_form, paper_tables, render_md
 
 PAPER_TEXT = Path(__file__).parent / "data" / "paper_tables_4_5.txt"
 """The lines of the paper's Tables 4 and 5 as its text prints them (appendix H)."""
@@ -236,6 +236,32 @@ def test_ranking_puts_the_first_learner_first_and_never_learned_last():
     assert t.agrees("mw/a")
 
 
+def test_procedures_that_reach_the_threshold_at_the_same_evaluation_tie_for_first():
+    """E's label sorts before S's: a tie must name both, in the study's order, and say the
+    paper's first (S) only shares our first place."""
+    t = StudyTable("t", "", [("Door Open", "mw/a")], ["S", "E", "H"], ["single", "50-50", "high-fk"])
+    t.ours = {("mw/a", "S"): (2.43, 3, 3), ("mw/a", "E"): (2.43, 2, 2), ("mw/a", "H"): (4.0, 2, 1)}
+    t.steps = {("mw/a", "S"): 20.0, ("mw/a", "E"): 20.0, ("mw/a", "H"): 20.0}
+    t.paper = {("mw/a", "S"): 32.0, ("mw/a", "E"): 168.5, ("mw/a", "H"): 46.9}
+    assert t.firsts("mw/a", paper=False) == ["S", "E"]
+    assert t.firsts("mw/a", paper=False, env_steps=True) == ["S", "E", "H"]
+    assert t.firsts("mw/a", paper=True) == ["S"]
+    assert t.agreement("mw/a") == "tied" and not t.agrees("mw/a")
+    md = render_md([t])
+    assert "| S = E | S = E = H | S | tied |" in md and "| 0/1 (1 tied) |" in md
+    (row,) = [r for r in long_form([t]) if r["procedure"] == "H"]
+    assert row["first_ours"] == ["S", "E"] and row["as_paper"] == "tied"
+    # The paper's first ahead alone: yes; behind a tie it is not part of: no.
+    t.ours["mw/a", "E"] = (2.5, 2, 2)
+    assert t.agreement("mw/a") == "yes"
+    t.ours["mw/a", "S"], t.ours["mw/a", "H"] = (3.0, 3, 3), (2.5, 2, 1)
+    assert t.firsts("mw/a", paper=False) == ["E", "H"] and t.agreement("mw/a") == "no"
+    # Neither side learned it: they agree.
+    t.ours = {k: (0.0, 2, 0) for k in t.ours}
+    t.paper = {}
+    assert t.firsts("mw/a", paper=False) == [] and t.agreement("mw/a") == "yes"
+
+
 def test_a_mean_over_the_tasks_every_procedure_reached_cannot_reward_learning_less():
     """H learns only mw/a, and fast; S learns both. The paper's sum adds 0 for H's mw/b and so
     makes H look faster; the mean over the tasks both reached compares mw/a alone."""
@@ -316,7 +342,7 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
         assert r["seeds"] == 1 and r["value"] is not None
         # Both measures: env steps wherever the seed reached the threshold.
         assert (r["env_steps_k"] is None) == (r["seeds_reached"] == 0)
-        assert r["first_ours_env_steps"] in (None, *columns)
+        assert set(r["first_ours_env_steps"]) <= set(columns) and r["as_paper"] in ("yes", "tied", "no")
         assert len(r["peak_success"]) == 1 and 0.0 <= r["peak_success"][0] <= 1.0
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()

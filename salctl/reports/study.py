@@ -14,6 +14,7 @@ procedures (the paper's), not the generic labels.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from functools import cache
 from importlib import resources
@@ -93,13 +94,38 @@ class StudyTable:
     def ranking(self, task: str, paper: bool, env_steps: bool = False) -> list[str]:
         """Headers ordered by who learned ``task`` first (ours ``env_steps``: by env steps, not
         samples); those that never did (0) are left out."""
+        return [h for _, h in sorted(self._values(task, paper, env_steps))]
+
+    def _values(self, task: str, paper: bool, env_steps: bool) -> list[tuple[float, str]]:
         values = []
         for h in self.headers:
             v = (self.paper.get((task, h)) if paper else self.steps.get((task, h)) if env_steps
                  else self.ours[task, h][0])
             if v:
                 values.append((v, h))
-        return [h for _, h in sorted(values)]
+        return values
+
+    def firsts(self, task: str, paper: bool, env_steps: bool = False) -> list[str]:
+        """Every header tied for the least value of ``task`` (in the study's order; empty: none
+        learned it). Evaluations come every few thousand env steps, so procedures often reach
+        the threshold at the same evaluation: a tie must not be broken by the labels' order."""
+        values = self._values(task, paper, env_steps)
+        if not values:
+            return []
+        least = min(v for v, _ in values)
+        return [h for v, h in values if math.isclose(v, least, rel_tol=1e-9)]
+
+    def agreement(self, task: str) -> str:
+        """``yes``: our sole first learner (by the paper's measure) is the paper's, or neither
+        side learned it; ``tied``: the paper's first ties with others for our first; ``no``."""
+        ours, theirs = self.firsts(task, False), self.firsts(task, True)
+        if ours == theirs:
+            return "yes"
+        return "tied" if theirs and set(theirs) <= set(ours) else "no"
+
+    def agrees(self, task: str) -> bool:
+        """Our first learner is the paper's, alone (both: none learned it)."""
+        return self.agreement(task) == "yes"
 
     def common(self) -> list[str]:
         """The tasks that every procedure with a run reached on some seed: a mean over these
@@ -111,11 +137,6 @@ class StudyTable:
     def trained_headers(self) -> list[str]:
         """The headers with a run of some task of the table."""
         return [h for h in self.headers if any(self.ours[t, h][0] is not None for _, t in self.rows)]
-
-    def agrees(self, task: str) -> bool:
-        """Our first learner is the paper's (both: none learned it)."""
-        ours, theirs = self.ranking(task, False), self.ranking(task, True)
-        return ours[:1] == theirs[:1]
 
 
 def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) -> list[StudyTable]:
@@ -210,10 +231,8 @@ def render_md(tables: list[StudyTable]) -> str:
                 if pc:
                     row.append(_m(t.paper.get((task, h))))
                     sums[h][1] += t.paper.get((task, h), 0.0)
-            ours, theirs = t.ranking(task, False), t.ranking(task, True)
-            by_steps = t.ranking(task, False, env_steps=True)
-            row += [ours[0] if ours else "none", by_steps[0] if by_steps else "none",
-                    theirs[0] if theirs else "none", "yes" if t.agrees(task) else "no"]
+            row += [_names(t.firsts(task, False)), _names(t.firsts(task, False, env_steps=True)),
+                    _names(t.firsts(task, True)), t.agreement(task)]
             lines.append("| " + " | ".join(row) + " |")
         total = [f"total, the paper's sum ({len(t.rows)} task{'s' * (len(t.rows) != 1)})", ""]
         reached_row = ["tasks reached", ""]
@@ -224,7 +243,8 @@ def render_md(tables: list[StudyTable]) -> str:
                 total.append(_m(sums[h][1]))
                 reached_row.append(str(sum(bool(t.paper.get((task, h))) for _, task in t.rows)))
         agree = sum(t.agrees(task) for _, task in t.rows)
-        total += ["", "", "", f"{agree}/{len(t.rows)}"]
+        tied = sum(t.agreement(task) == "tied" for _, task in t.rows)
+        total += ["", "", "", f"{agree}/{len(t.rows)}" + (f" ({tied} tied)" if tied else "")]
         reached_row += ["", "", "", ""]
         lines.append("| " + " | ".join(total) + " |")
         lines.append("| " + " | ".join(reached_row) + " |")
@@ -244,6 +264,11 @@ def render_md(tables: list[StudyTable]) -> str:
             lines.append("| " + " | ".join(mean_row + ["", "", "", ""]) + " |")
         parts.append("\n".join(lines) + "\n\n" + render_peaks(t))
     return "\n".join(parts)
+
+
+def _names(headers: list[str]) -> str:
+    """A rank cell: the first learner, those tied for first joined by ``=``, or ``none``."""
+    return " = ".join(headers) or "none"
 
 
 def render_peaks(t: StudyTable) -> str:
@@ -266,12 +291,14 @@ def render_peaks(t: StudyTable) -> str:
 
 def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
     """One object per (table, task, procedure): ours in both measures (``value``: millions of
-    samples; ``env_steps_k``: thousands of env steps), the paper's value and the rank check."""
+    samples; ``env_steps_k``: thousands of env steps), the paper's value and the rank check
+    (``first_*``: every procedure tied for first, empty where none learned the task;
+    ``as_paper``: `StudyTable.agreement`)."""
     rows = []
     for t in tables:
         for paper_name, task in t.rows:
-            first_ours, first_paper = t.ranking(task, False), t.ranking(task, True)
-            by_steps = t.ranking(task, False, env_steps=True)
+            first_ours, first_paper = t.firsts(task, False), t.firsts(task, True)
+            by_steps = t.firsts(task, False, env_steps=True)
             for h in t.headers:
                 value, seeds, reached = t.ours[task, h]
                 rows.append({
@@ -280,10 +307,8 @@ def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
                     "seeds_reached": reached,
                     "peak_success": t.peaks.get((task, h), []),
                     "paper_value": t.paper.get((task, h)),
-                    "first_ours": first_ours[0] if first_ours else None,
-                    "first_ours_env_steps": by_steps[0] if by_steps else None,
-                    "first_paper": first_paper[0] if first_paper else None,
-                    "as_paper": t.agrees(task),
+                    "first_ours": first_ours, "first_ours_env_steps": by_steps,
+                    "first_paper": first_paper, "as_paper": t.agreement(task),
                 })
     return rows
 
