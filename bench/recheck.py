@@ -158,15 +158,17 @@ def recheck_cell(cell: dict, runs: dict, rows: dict) -> dict:
 
 def recheck_ranks(cells: list[dict]) -> dict:
     """(table, task) -> the procedures tied for first by samples, by env steps and in the
-    paper (in the cells' order; a value of 0 or none never ranks), and whether ours is the
-    paper's: ``yes`` (ours alone, or neither learned it), ``tied`` (the paper's shares our first
+    paper (in the cells' order), among the paper's procedures with runs of the task (a value of
+    0, never reached, ranks nowhere), and whether ours is the paper's: ``yes`` (ours alone, or neither learned it), ``tied`` (the paper's shares our first
     place) or ``no``."""
     by_row: dict[tuple[str, str], list[dict]] = {}
     for cell in cells:
         by_row.setdefault((cell["table"], cell["task"]), []).append(cell)
 
     def least(row: list[dict], key: str) -> list[str]:
-        got = [(c[key], c["procedure"]) for c in row if c.get(key)]
+        # Only the paper's procedures (a paper value) that have runs of the task (a value).
+        got = [(c[key], c["procedure"]) for c in row
+               if c.get(key) and c["paper_value"] is not None and c["value"] is not None]
         low = min((v for v, _ in got), default=None)
         return [p for v, p in got if abs(v - low) <= TOL * max(1.0, abs(low))]
 

@@ -3,12 +3,22 @@ a bootstrap interval over seeds, and the verdict against the paper's direction."
 
 from __future__ import annotations
 
+import json
 from types import SimpleNamespace
 
 import pandas as pd
 import pytest
 
-from salctl.reports.findings import CLAIMS, CONTROLS, claims_for, findings, render_md
+from salctl.errors import SalctlError
+from salctl.reports.findings import (
+    CLAIMS,
+    CONTROLS,
+    NOT_FINITE,
+    claims_for,
+    findings,
+    render_md,
+    to_dicts,
+)
 from salctl.reports.selection import RunInfo
 from salctl.studies import get_study
 
@@ -18,10 +28,12 @@ SAMPLES = {"high-fk": 0.5}
 Meta-World task fewer."""
 
 
-def _sel(curves: dict[tuple[str, int], dict[str, list[float]]], completed: set[str] = frozenset()):
+def _sel(curves: dict[tuple[str, int], dict[str, list[float]]], completed: set[str] = frozenset(),
+         held: set[str] = frozenset()):
     """A selection of runs: (procedure, seed) -> task -> success per epoch (return = 100 x,
     samples updated `SAMPLES` million per epoch); the procedures in ``completed`` have completed
-    their runs, the others are still training."""
+    their runs (those in ``held`` too, before their last epoch, once they held 90%), the others
+    are still training."""
     rows, procedure_of = [], {}
     for (proc, seed), tasks in curves.items():
         run_id = f"{proc}-{seed}"
@@ -32,8 +44,9 @@ def _sel(curves: dict[tuple[str, int], dict[str, list[float]]], completed: set[s
                              "success_rate": v, "mean_return": 100 * v,
                              "samples_updated": epoch * 1_000_000 * SAMPLES.get(proc, 1),
                              "task_env_steps": epoch * 1000})
-    runs = [RunInfo(r, int(r.rsplit("-", 1)[1]), "completed" if p in completed else "running",
-                    tuple(curves[(p, int(r.rsplit("-", 1)[1]))])) for r, p in procedure_of.items()]
+    runs = [RunInfo(r, int(r.rsplit("-", 1)[1]), "completed" if p in completed | held else "running",
+                    tuple(curves[(p, int(r.rsplit("-", 1)[1]))]), p in held)
+            for r, p in procedure_of.items()]
     columns = [SimpleNamespace(runs=runs)]
     return SimpleNamespace(frame=pd.DataFrame(rows), tasks=TASKS, columns=columns), procedure_of
 
@@ -71,7 +84,7 @@ def test_a_faster_treated_procedure_agrees_and_a_slower_one_goes_against():
     assert (dc.treated_seeds, dc.single_seeds) == ([0, 1, 2, 3, 4], [0, 1, 2, 3, 4])
     # 50/50 was not run: its finding says so.
     assert {r.verdict for r in rows if r.treated == "50-50"} == {"no finished run of 50-50 yet"}
-    assert "| drawer-close learns fastest under High FK" in render_md(rows)
+    assert "| drawer-close learns faster under High FK than single" in render_md(rows)
 
 
 def test_three_seeds_against_three_cannot_reach_a_verdict_and_say_so():
@@ -154,6 +167,23 @@ def test_samples_to_the_threshold_count_only_seeds_that_reached_it_and_fewer_is_
     assert "| samples to 90% (M) | mw/drawer-close-v3 | 3 | high-fk 1.50 (5) | single 2.20 (5) | -0.70 [" in render_md(rows)
 
 
+def test_more_samples_but_fewer_env_steps_is_put_down_to_a_larger_share(monkeypatch):
+    """The other way round from High FK on drawer-close: High MW reaches 90% on the slide
+    cabinet at its first evaluation, single at its second, but High MW's larger share of each
+    batch has consumed 3M of the task's samples by then, single's 2M."""
+    monkeypatch.setitem(SAMPLES, "high-mw", 3.0)
+    curves = {("single-fk", s): {"fk/slide-cabinet": [0.0, 0.9, 1.0]} for s in range(3)}
+    curves |= {("single-mw", s): {"mw/drawer-close-v3": [0.9, 1.0, 1.0]} for s in range(3)}
+    curves |= {("high-mw", s): {"mw/drawer-close-v3": [0.9, 1.0, 1.0],
+                                "fk/slide-cabinet": [0.9, 1.0, 1.0]} for s in range(3)}
+    rows = findings(*_sel(curves), TASKS)
+    sc = _by(rows, "slide-cabinet-high-mw", "samples to 90% (M)")
+    assert (sc.treated_mean, sc.single_mean) == (3.0, 2.0)
+    assert _by(rows, "slide-cabinet-high-mw", "env steps to 90% (k)").difference == -1.0
+    assert sc.note.startswith("the measures disagree: more samples but fewer env steps than single")
+    assert "larger share of each batch consumes more of the task's samples per env step" in sc.note
+
+
 def test_the_joint_step_control_is_measured_against_sal_at_50_50_on_all_tasks_and_each():
     """The control has no paper side: its verdict says which procedure is higher, and it is
     measured against SAL at 50/50, not against the single-domain learners."""
@@ -213,3 +243,44 @@ def test_a_run_stopped_once_it_held_keeps_its_first_reach_but_ends_the_areas():
     cut = _by(findings(*_sel(curves, completed={"single-mw"}), TASKS),
               "drawer-close-high-fk", "env steps to 90% (k)")
     assert cut.epochs == 2 and cut.verdict == "no seed of high-fk reached 90% in every task"
+
+
+def test_above_90_percent_a_run_that_stopped_once_it_held_90_is_read_as_still_training():
+    """Single stopped after epoch 2, holding 0.9 and 0.95: at a threshold of 1.0 it had not had
+    its chance, so its last epoch ends the steps' window (High FK's reach at epoch 4 does not
+    count against it), and the selection's warning says so; at 90% nothing changes."""
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.9, 0.95]} for s in range(3)}
+    curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.0, 0.5, 0.9, 1.0]} for s in range(3)}
+    sel, procs = _sel(curves, completed={"high-fk"}, held={"single-mw"})
+    top = next(r for r in findings(sel, procs, TASKS, threshold=1.0)
+               if r.claim.startswith("drawer-close") and r.metric == "env steps to 100% (k)")
+    assert top.epochs == 2 and top.verdict == "no seed of high-fk reached 100% in every task"
+    at90 = _by(findings(sel, procs, TASKS), "drawer-close-high-fk", "env steps to 90% (k)")
+    assert at90.epochs == 4 and (at90.treated_mean, at90.single_mean) == (3.0, 1.0)
+
+
+def test_two_runs_of_one_seed_on_one_task_are_refused_not_merged():
+    curves = {("single-mw", 0): {"mw/drawer-close-v3": [0.9, 1.0]},
+              ("high-fk", 0): {"mw/drawer-close-v3": [0.9, 1.0]},
+              ("high-fk", 1): {"mw/drawer-close-v3": [0.5, 1.0]}}
+    sel, procs = _sel(curves, completed={"single-mw", "high-fk"})
+    findings(sel, procs, TASKS)  # one run per seed: fine
+    # A second run of seed 0 (another configuration mapped to the same procedure).
+    extra = sel.frame[sel.frame["run_id"] == "high-fk-0"].assign(run_id="high-fk-0b", success_rate=0.0)
+    sel.frame = pd.concat([sel.frame, extra], ignore_index=True)
+    with pytest.raises(SalctlError, match=r"runs high-fk-0, high-fk-0b are both seed 0 of "
+                                          r"mw/drawer-close-v3 on one side"):
+        findings(sel, {**procs, "high-fk-0b": "high-fk"}, TASKS)
+
+
+def test_a_score_that_is_not_finite_gets_no_test_and_no_nan_in_the_json():
+    curves = {("single-mw", s): {"mw/drawer-close-v3": [0.2 * s, 0.5]} for s in range(3)}
+    curves |= {("high-fk", s): {"mw/drawer-close-v3": [0.5, 0.9 - 0.1 * s]} for s in range(3)}
+    sel, procs = _sel(curves, completed={"single-mw", "high-fk"})
+    sel.frame.loc[sel.frame["run_id"] == "high-fk-1", "mean_return"] = float("nan")
+    row = _by(findings(sel, procs, TASKS), "drawer-close-high-fk", "return AUC")
+    assert row.verdict == NOT_FINITE and row.p is None and row.treated_mean is None
+    assert row.difference is None and row.single_mean is not None
+    json.dumps(to_dicts([row]), allow_nan=False)
+    # The success area of the same runs is finite and tested as before.
+    assert _by(findings(sel, procs, TASKS), "drawer-close-high-fk").p is not None

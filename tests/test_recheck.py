@@ -29,6 +29,9 @@ def test_the_ranks_recomputed_from_the_cells_name_ties_and_catch_a_broken_one(ca
     broken = {**ranks, "first_ours": ["FK&MW(50/50)"]}
     assert recheck._differs("table4 | mw/a", ranks, broken) == 1
     assert "first_ours: recomputed ['Single domain', 'FK&MW(50/50)'], report ['FK&MW(50/50)']" in capsys.readouterr().out
+    # A control of ours (no paper value) and a procedure with no run rank nowhere.
+    cells += [_cell("FK&MW(50/50), joint step", 1.0, 10.0, None), _cell("High MW", None, None, 1.0)]
+    assert recheck.recheck_ranks(cells)["table4", "mw/a"] == ranks
     # The paper's first sharing our first place is a tie, not an agreement.
     cells[0]["paper_value"] = 1.0
     (ranks,) = recheck.recheck_ranks(cells).values()

@@ -969,3 +969,24 @@ def test_a_wide_table_is_printed_in_parts_that_fit_80_columns(cli):
     assert sum(h.count(" | ") for h in headers) == 4  # four procedures, each in one part
     for part in t1.split("| task |")[1:]:
         assert "| mw/drawer-close-v3 |" in part and "| tasks reached |" in part
+
+
+def test_env_steps_past_a_million_print_in_thousands_not_in_scientific_notation():
+    from salctl.reports.tables import thousands
+
+    assert [thousands(v) for v in (20.0, 53.333, 999.0, 1050.0, 2000.0)] == [
+        "20k", "53.3k", "999k", "1,050k", "2,000k"]
+
+
+def test_a_report_above_90_percent_warns_of_the_runs_that_stopped_once_they_held_90():
+    from salctl.reports.selection import Column, RunInfo, Selection
+
+    def sel(*held):
+        runs = [RunInfo(f"r{i}", i, "completed", ("mw/reach-v3",), h) for i, h in enumerate(held)]
+        col = Column("Single domain", "single", "unique", "50-50", "cpu", runs)
+        return Selection("x.db", [col], None, ["mw/reach-v3"])
+
+    assert sel(True, False).held_warning(0.9) is None
+    assert sel(False, False).held_warning(1.0) is None
+    text = sel(True, False, True).held_warning(1.0)
+    assert text.startswith("warning: 2 run(s) stopped once every task had held 90%") and "reach 100%" in text

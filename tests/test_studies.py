@@ -256,6 +256,16 @@ def test_procedures_that_reach_the_threshold_at_the_same_evaluation_tie_for_firs
     assert t.agreement("mw/a") == "yes"
     t.ours["mw/a", "S"], t.ours["mw/a", "H"] = (3.0, 3, 3), (2.5, 2, 1)
     assert t.firsts("mw/a", paper=False) == ["E", "H"] and t.agreement("mw/a") == "no"
+    # A control of ours (no paper column) ranks in neither order, however fast; nor does a
+    # procedure of the paper's with no run of the task yet, in the paper's.
+    c = StudyTable("t", "", [("Door Open", "mw/a")], ["S", "E", "H", "J"], ["single", "50-50", "high-fk", None])
+    c.ours = {("mw/a", "S"): (3.0, 3, 3), ("mw/a", "E"): (2.0, 3, 3), ("mw/a", "H"): (None, 0, 0),
+              ("mw/a", "J"): (1.0, 3, 3)}
+    c.paper = {("mw/a", "S"): 32.0, ("mw/a", "E"): 168.5, ("mw/a", "H"): 2.4}
+    assert c.firsts("mw/a", paper=False) == ["E"] and c.firsts("mw/a", paper=True) == ["S"]
+    assert c.agreement("mw/a") == "no"
+    c.ours["mw/a", "E"] = (4.0, 3, 3)
+    assert c.agreement("mw/a") == "yes"
     # Neither side learned it: they agree.
     t.ours = {k: (0.0, 2, 0) for k in t.ours}
     t.paper = {}

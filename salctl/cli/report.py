@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 from salctl.cli._options import DB_OPTION, json_option
-from salctl.cli._out import print_json
+from salctl.cli._out import console, print_json
 
 app = typer.Typer(rich_markup_mode="markdown", help="Tables 1, 4 and 5 and success curves from the results database.", no_args_is_help=True)
 
@@ -49,6 +49,7 @@ def tables(
         raise SalctlError(f"--json writes JSON; it does not take --format {fmt}")
     fmt = "json" if json_out else fmt
     sel = select(db, runs=runs, arch=arch, alignment=alignment, ratio=ratio)
+    _warn_held(sel, threshold)
     built = build_tables(sel, threshold)
     if out is None:
         typer.echo(render_all(built, fmt), nl=False)
@@ -123,6 +124,8 @@ def compare(
     if not any(c.arch == baseline for c in sel.columns):
         raise SalctlError(f"no run of architecture {baseline!r} among the selected runs of {db}: "
                           "nothing to compare with")
+    if threshold is not None:
+        _warn_held(sel, threshold)
     rows = compare_runs(sel, baseline, threshold)
     if not rows:
         raise SalctlError(f"no task of the selected runs of {db} was trained both by {baseline} "
@@ -135,3 +138,9 @@ def compare(
     short = dict(zip((c.label for c in sel.columns), names, strict=True))
     rows = [dataclasses.replace(r, procedure=short[r.procedure]) for r in rows]
     typer.echo((f"All procedures: {shared}.\n\n" if shared else "") + render_compare_md(rows, baseline), nl=False)
+
+
+def _warn_held(sel, threshold: float) -> None:
+    """Say on stderr when runs that stopped at 90% are read at a higher threshold."""
+    if (text := sel.held_warning(threshold)) is not None:
+        console(stderr=True).print(text, soft_wrap=True, markup=False, highlight=False)

@@ -403,6 +403,8 @@ def report(
         return
     sel = select(db, runs=finished)
     rs.relabel(sel, labels)
+    if study.report in ("tables", "learning") and (text := sel.held_warning(threshold)) is not None:
+        console(stderr=True).print(text, soft_wrap=True, markup=False, highlight=False)
     from salctl.reports.curves import plot_curves, plot_task_grid
 
     if study.report == "tables":
@@ -414,11 +416,11 @@ def report(
                             list(sel.tasks), rf.claims_for(p.key for p in study.procedures),
                             threshold=threshold)
         (out / "findings.md").write_text(rf.render_md(found))
-        (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2) + "\n")
+        (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2, allow_nan=False) + "\n")
         # Beside the paper's claims, every procedure against single on each task by itself.
         per_task = rf.compare(sel, threshold=threshold)
         (out / "compare.md").write_text(rf.render_compare_md(per_task))
-        (out / "compare.json").write_text(json.dumps(rf.to_dicts(per_task), indent=2) + "\n")
+        (out / "compare.json").write_text(json.dumps(rf.to_dicts(per_task), indent=2, allow_nan=False) + "\n")
         written += [out / "findings.md", out / "findings.json", out / "compare.md", out / "compare.json"]
         written += plot_curves(sel, out, "range") + plot_curves(sel, out, "range", "mean_return")
         written += plot_task_grid(sel, out, "range")

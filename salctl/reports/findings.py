@@ -18,7 +18,8 @@ on every seed (no success on either, say) the verdict says they are equal. The t
 measures are the tables' own: the samples consumed by gradient updates up to the first
 evaluation at the threshold success, and the env steps of the task to it, each summed over the
 claim's tasks, over the seeds that reached it in every one (fewer is faster). A run stopped once
-every task held the threshold ends the areas' window, not the steps' (`_windows`).
+every task held the threshold ends the areas' window, not the steps' (`_windows`), unless the
+threshold is above the 90% it stopped at (`_completed`).
 
 Controls (`CONTROLS`) are comparisons of ours that the paper makes no claim about, so they
 have no side to agree with: ``joint-step`` measures ``table1-v2``'s SAL at 50/50 with one joint
@@ -40,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from salctl.errors import SalctlError
 from salctl.reports.exact import compare_seeds, no_verdict
 from salctl.reports.tables import PAPER_THRESHOLD, check_threshold, first_reach
 from salctl.status import RunStatus
@@ -78,9 +80,9 @@ CLAIMS = (
           "section 4.4", "50-50", ("mw", "fk"), -1),
     Claim("high-fk-kitchen", "High FK speeds the kitchen (159.9M samples in all against 582.4M single)",
           "Table 5", "high-fk", ("fk",), +1),
-    Claim("slide-cabinet-high-mw", "the slide cabinet learns fastest under High MW (4.3M against 14.9M)",
+    Claim("slide-cabinet-high-mw", "the slide cabinet learns faster under High MW than single (fastest of the four: 4.3M against 14.9M)",
           "Table 5", "high-mw", ("fk/slide-cabinet",), +1),
-    Claim("drawer-close-high-fk", "drawer-close learns fastest under High FK (2.4M against 6.4M)",
+    Claim("drawer-close-high-fk", "drawer-close learns faster under High FK than single (fastest of the four: 2.4M against 6.4M)",
           "Table 4", "high-fk", ("mw/drawer-close-v3",), +1),
 )
 
@@ -138,13 +140,30 @@ class Finding:
     each task's domain) or a procedure's key (a control's)."""
 
 
+def _side_rows(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
+               upto: int):
+    """The rows of one side of a comparison (the runs of ``procedures``) on ``tasks`` through
+    epoch ``upto``. A seed's score joins its runs' tasks (single-domain learners: one run per
+    domain), so two runs of one seed on one task would be averaged or added as one seed: that is
+    refused."""
+    ids = [r for r, (p, _) in runs.items() if p in procedures]
+    f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks) & (frame["epoch"] <= upto)]
+    twice = f.groupby(["seed", "task"])["run_id"].unique()
+    twice = twice[twice.map(len) > 1]
+    if len(twice):
+        (seed, task), ids = next(iter(twice.items()))
+        raise SalctlError(f"runs {', '.join(sorted(ids))} are both seed {seed} of {task} on one "
+                          f"side of a comparison ({', '.join(sorted(procedures))}): select one "
+                          "run per seed and task")
+    return f
+
+
 def _scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str], tasks: list[str],
             metric: str, upto: int) -> dict[int, float]:
     """Seed -> the mean over ``tasks`` of each task's area under the curve up to epoch
     ``upto``, for the runs of ``procedures`` (a seed counts only when every task has a run of
     that seed)."""
-    ids = [r for r, (p, _) in runs.items() if p in procedures]
-    f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks) & (frame["epoch"] <= upto)]
+    f = _side_rows(frame, runs, procedures, tasks, upto)
     if f.empty:
         return {}
     area = f.groupby(["seed", "task"])[metric].mean()
@@ -163,7 +182,7 @@ def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str],
     runs of ``procedures`` through epoch ``upto``; a seed counts only when it reached the
     threshold in every task."""
     ids = [r for r, (p, _) in runs.items() if p in procedures]
-    f = frame[frame["run_id"].isin(ids) & frame["task"].isin(tasks) & (frame["epoch"] <= upto)]
+    f = _side_rows(frame, runs, procedures, tasks, upto)
     reach = first_reach(f, threshold, measure)
     seeds = {r: s for r, (_, s) in runs.items() if r in ids}
     out: dict[int, list[float]] = {}
@@ -172,10 +191,14 @@ def _reach_scores(frame, runs: dict[str, tuple[str, int]], procedures: set[str],
     return {s: float(sum(v)) for s, v in out.items() if len(v) == len(tasks)}
 
 
-def _completed(sel) -> set[str]:
-    """The run ids of ``sel`` whose runs are complete (trained to their end, or stopped once
-    every task had held the threshold: `salctl.status.RunStatus`)."""
-    return {r.run_id for c in sel.columns for r in c.runs if r.status == RunStatus.COMPLETED}
+def _completed(sel, threshold: float | None = None) -> set[str]:
+    """The run ids of ``sel`` whose first evaluations at ``threshold`` are final: runs trained
+    to their end, and those stopped once every task had held 90% (`salctl.status.RunStatus`),
+    unless ``threshold`` is above 90%: such a run stopped before it could reach it, so it counts
+    as a run still training, whose last epoch ends the window."""
+    above = threshold is not None and threshold > PAPER_THRESHOLD
+    return {r.run_id for c in sel.columns for r in c.runs
+            if r.status == RunStatus.COMPLETED and not (above and r.held)}
 
 
 def _windows(frame, ids: list[str], completed: set[str]) -> tuple[int, int]:
@@ -221,16 +244,19 @@ def _disagree(rows: list) -> None:
         s, e = rows[names["samples"]], rows[names["env steps"]]
         if s.difference is None or e.difference is None or s.difference * e.difference >= 0:
             continue
-        faster = "samples" if s.difference < 0 else "env steps"
-        note = (f"the measures disagree: fewer {faster} but more "
-                f"{'env steps' if faster == 'samples' else 'samples'} than "
-                f"{s.baseline}; a ratio that "
-                f"gives this domain a smaller share of each batch consumes fewer of its samples "
-                f"per env step")
+        # Both sides take one gradient step per env step, so a task's samples per env step
+        # is its share of each batch: fewer samples but more env steps means a smaller share.
+        fewer = s.difference < 0
+        share = "smaller" if fewer else "larger"
+        note = (f"the measures disagree: {'fewer' if fewer else 'more'} samples but "
+                f"{'more' if fewer else 'fewer'} env steps than {s.baseline}; its "
+                f"{share} share of each batch consumes {'fewer' if fewer else 'more'} of the "
+                f"task's samples per env step")
         rows[names["samples"]] = replace(s, note=note)
 
 
 EQUAL = "equal: every seed of both sides scores the same"
+NOT_FINITE = "no test: a seed's score is not finite (a NaN or infinite value in its records)"
 
 
 @dataclass(frozen=True)
@@ -250,6 +276,8 @@ def _judge(t: np.ndarray, c: np.ndarray) -> _Judged:
     none: too few seeds, both sides the same number on every seed (no success on either side,
     say, where a zero-width interval is no evidence either way), seed counts that cannot reach
     p <= 0.05, or a p-value above it."""
+    if not (np.isfinite(t).all() and np.isfinite(c).all()):
+        return _Judged(verdict=NOT_FINITE)
     if t.size < 2 or c.size < 2:
         return _Judged(verdict="too few seeds for an interval")
     if np.all(t == t[0]) and np.all(c == t[0]):
@@ -271,7 +299,7 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
     seeds = frame.groupby("run_id")["seed"].first().to_dict()
     runs = {r: (p, int(seeds[r])) for r, p in procedure_of.items() if r in seeds}
     ran = {p for p, _ in runs.values()}
-    completed = _completed(sel)
+    completed = _completed(sel, threshold)
     out = []
     for claim, tasks in (e for c in claims for e in _expand(c, study_tasks)):
         singles = ({claim.baseline} if claim.baseline else
@@ -290,7 +318,7 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
                 single = _scores(frame, runs, singles, tasks, metric, upto)
                 faster = 1
             t, c = np.array(list(treated.values())), np.array(list(single.values()))
-            diff = float(t.mean() - c.mean()) if t.size and c.size else None
+            diff = _mean(t) - _mean(c) if _mean(t) is not None and _mean(c) is not None else None
             low = high = p = least = None
             if not t.size or not c.size:
                 lacking, keys = ((claim.treated, {claim.treated}) if not t.size
@@ -303,10 +331,15 @@ def findings(sel, procedure_of: dict[str, str], study_tasks: list[str],
                 verdict = j.verdict or _side(claim, j.side, faster, name)
             out.append(Finding(
                 claim.claim, claim.source, name, tasks, upto, claim.treated, sorted(treated), sorted(single),
-                float(t.mean()) if t.size else None, float(c.mean()) if c.size else None,
-                diff, low, high, verdict, p, least, baseline=claim.baseline_name))
+                _mean(t), _mean(c), diff, low, high, verdict, p, least, baseline=claim.baseline_name))
     _disagree(out)
     return out
+
+
+def _mean(x: np.ndarray) -> float | None:
+    """The mean of the seeds' scores; None where there are none, or one is not finite (the
+    JSON the reports write has no NaN)."""
+    return float(x.mean()) if x.size and np.isfinite(x).all() else None
 
 
 def _side(claim: Claim, side: int, faster: int, metric: str) -> str:
@@ -377,9 +410,10 @@ class Comparison:
     procedure: str
     seeds: list[int]
     single_seeds: list[int]
-    mean: float
-    single_mean: float
-    difference: float
+    mean: float | None
+    single_mean: float | None
+    difference: float | None
+    """None where a score is not finite (``NOT_FINITE``)."""
     low: float | None
     high: float | None
     verdict: str
@@ -403,7 +437,7 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
         check_threshold(threshold)
     frame = sel.frame
     base = [c for c in sel.columns if c.arch == baseline]
-    completed = _completed(sel)
+    completed = _completed(sel, threshold)
     out = []
     for task in sel.tasks:
         singles = [r for c in base for r in c.runs_with(task)]
@@ -432,8 +466,8 @@ def compare(sel, baseline: str = "single", threshold: float | None = None) -> li
                 verdict = j.verdict or (
                     f"{_more_less(j.side, 1 if metric in METRICS else -1, name)} than {baseline}")
                 out.append(Comparison(task, name, upto, col.label, sorted(t), sorted(c),
-                                      float(tv.mean()), float(cv.mean()),
-                                      float(tv.mean() - cv.mean()), j.low, j.high, verdict, j.p,
+                                      _mean(tv), _mean(cv),
+                                      None if j.verdict == NOT_FINITE else _mean(tv) - _mean(cv), j.low, j.high, verdict, j.p,
                                       j.smallest_p, baseline=baseline))
     _disagree(out)
     return out

@@ -224,6 +224,21 @@ class Selection:
     def domain_tasks(self, domain: str) -> list[str]:
         return [t for t in self.tasks if t.split("/", 1)[0] == domain]
 
+    def held_warning(self, threshold: float) -> str | None:
+        """What a report at ``threshold`` above 90% must say of the runs that stopped once
+        every task had held 90% (``train.stop_after_held``): they stopped before they could
+        reach it, so a cell of theirs that never did is not a failure (None: nothing to say)."""
+        from salctl.config import PAPER_THRESHOLD
+
+        held = sum(r.held for c in self.columns for r in c.runs)
+        if threshold <= PAPER_THRESHOLD or not held:
+            return None
+        return (f"warning: {held} run(s) stopped once every task had held "
+                f"{PAPER_THRESHOLD * 100:g}% (train.stop_after_held), before they could reach "
+                f"{threshold * 100:g}%: in the tables a seed of theirs that had not reached it "
+                "counts as never reaching it, and in the findings their last epoch ends the "
+                "window of the steps to it")
+
 
 def _split(value: str | None) -> list[str] | None:
     if value is None:

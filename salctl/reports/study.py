@@ -93,12 +93,17 @@ class StudyTable:
 
     def ranking(self, task: str, paper: bool, env_steps: bool = False) -> list[str]:
         """Headers ordered by who learned ``task`` first (ours ``env_steps``: by env steps, not
-        samples); those that never did (0) are left out."""
+        samples), among those `_values` ranks; those that never did (0) are left out."""
         return [h for _, h in sorted(self._values(task, paper, env_steps))]
 
     def _values(self, task: str, paper: bool, env_steps: bool) -> list[tuple[float, str]]:
+        """(value, header) of the procedures both sides can rank on ``task``: the paper's (a
+        control of ours has no place in its order) with a run of the task (one not trained yet
+        has no place in ours); a value of 0 (never learned) ranks nowhere."""
         values = []
-        for h in self.headers:
+        for h, pc in zip(self.headers, self.paper_columns, strict=True):
+            if pc is None or self.ours.get((task, h), (None,))[0] is None:
+                continue
             v = (self.paper.get((task, h)) if paper else self.steps.get((task, h)) if env_steps
                  else self.ours[task, h][0])
             if v:
@@ -202,6 +207,12 @@ def _m(v: float | None) -> str:
     return millions(v)
 
 
+def _k(v: float) -> str:
+    from salctl.reports.tables import thousands
+
+    return thousands(v)
+
+
 def render_md(tables: list[StudyTable]) -> str:
     """Markdown: per procedure our value (n/N) and the paper's; the rank columns last."""
     parts = []
@@ -224,7 +235,7 @@ def render_md(tables: list[StudyTable]) -> str:
                 elif not reached:
                     row.append(f"- ({reached}/{seeds})")
                 else:
-                    row.append(f"{_m(value)} / {t.steps[task, h]:.3g}k ({reached}/{seeds})")
+                    row.append(f"{_m(value)} / {_k(t.steps[task, h])} ({reached}/{seeds})")
                 sums[h][0] += value or 0.0
                 trained_tasks[h] += value is not None
                 reached_tasks[h] += bool(reached)
@@ -258,7 +269,7 @@ def render_md(tables: list[StudyTable]) -> str:
                 cells = [t.ours[task, h][0] for task in common]
                 steps = [t.steps.get((task, h)) for task in common]
                 mean_row.append("-" if any(v is None for v in cells) else
-                                f"{_m(sum(cells) / len(cells))} / {sum(steps) / len(steps):.3g}k")
+                                f"{_m(sum(cells) / len(cells))} / {_k(sum(steps) / len(steps))}")
                 if pc:
                     mean_row.append(_m(sum(t.paper.get((task, h), 0.0) for task in common) / len(common)))
             lines.append("| " + " | ".join(mean_row + ["", "", "", ""]) + " |")

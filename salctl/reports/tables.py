@@ -314,6 +314,12 @@ def _prose(text: str, width: int = PROSE_WIDTH) -> str:
     return "\n".join(" ".join(line) for line in out)
 
 
+def thousands(v: float) -> str:
+    """Thousands of env steps, ``k`` appended: 3 significant digits (53.3k), whole thousands
+    with separators from 1,000k on (a paper-scale run's 1,050k, never ``1.05e+03k``)."""
+    return f"{v:.3g}k" if abs(v) < 1000 else f"{v:,.0f}k"
+
+
 def millions(v: float | None) -> str:
     """1 decimal as the paper (2.133M per epoch); small CPU-run values keep 3 digits."""
     if v is None:
@@ -355,14 +361,14 @@ def _display_rows(table: Table, bold: tuple[str, str]) -> list[list[str]]:
             text = millions(c.value)
             if c.bold:
                 text = f"{bold[0]}{text}{bold[1]}"
-            row.append(f"{text} / {c.steps:.3g}k ({c.reached}/{c.seeds})")
+            row.append(f"{text} / {thousands(c.steps)} ({c.reached}/{c.seeds})")
         rows.append(row)
     rows.append(["total (the paper's sum)", *[millions(table.totals[h][0]) for h in table.headers]])
     rows.append(["tasks reached", *[f"{table.totals[h][2]}/{table.totals[h][1]}"
                                     for h in table.headers]])
     if table.common:
         rows.append([f"mean, {len(table.common)} task(s) all reached",
-                     *[f"{millions(table.common_mean[h][0])} / {table.common_mean[h][1]:.3g}k"
+                     *[f"{millions(table.common_mean[h][0])} / {thousands(table.common_mean[h][1])}"
                        for h in table.headers]])
     return rows
 
