@@ -23,6 +23,9 @@ over the seeds that reached the threshold of the samples and env steps at the fi
 evaluation there, and how many seeds trained and reached it; and for every row, the procedures
 tied for first by each measure and in the paper, and whether ours is the paper's.
 
+And for every row of `REPORT_DIR/compare.json` (each procedure against the single-domain
+learner on one task), the same as for a finding on that task alone.
+
 It prints one line per finding or cell that differs (a field, ours, the report's) and a count; the exit
 status is 1 when any differs. Use it on a study's database and report before citing them.
 """
@@ -156,6 +159,15 @@ def recheck_cell(cell: dict, runs: dict, rows: dict) -> dict:
             "env_steps_k": float(np.mean(steps)) if steps else None}
 
 
+def recheck_comparison(row: dict, runs: dict, rows: dict) -> dict:
+    """One row of `compare.json`: the procedure against the single-domain learner on one task,
+    recomputed as a finding on that task alone."""
+    ours = recheck({"tasks": [row["task"]], "metric": row["metric"],
+                    "treated": LABELS[row["procedure"]], "baseline": "single"}, runs, rows)
+    names = {"treated_mean": "mean", "treated_seeds": "seeds"}
+    return {names.get(k, k): v for k, v in ours.items()}
+
+
 def recheck_ranks(cells: list[dict]) -> dict:
     """(table, task) -> the procedures tied for first by samples, by env steps and in the
     paper (in the cells' order), among the paper's procedures with runs of the task (a value of
@@ -224,7 +236,15 @@ def main(argv: list[str] | None = None) -> int:
         ours = ranks.get((cell["table"], cell["task"]), {})
         checked += len(ours)
         bad += _differs(f"{cell['table']} | {cell['task']} | {cell['procedure']} | rank", ours, cell)
-    print(f"{len(found)} findings and {len(cells)} table cells, {checked} values recomputed, {bad} differ")
+    compared = []
+    if (args.report / "compare.json").is_file():  # each procedure against single, task by task
+        compared = json.loads((args.report / "compare.json").read_text())
+    for row in compared:
+        ours = recheck_comparison(row, runs, rows)
+        checked += len(ours)
+        bad += _differs(f"{row['task']} | {row['procedure']} | {row['metric']}", ours, row)
+    print(f"{len(found)} findings, {len(cells)} table cells and {len(compared)} per-task "
+          f"comparisons, {checked} values recomputed, {bad} differ")
     return 1 if bad else 0
 
 

@@ -376,6 +376,17 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     check = subprocess.run([sys.executable, str(Path(__file__).parents[1] / "bench" / "recheck.py"),
                             db, str(tmp_path / "rep")], capture_output=True, text=True)
     assert check.returncode == 0 and check.stdout.endswith(" differ\n") and "differs:" not in check.stdout, check.stdout
+    assert " per-task comparisons, " in check.stdout
+    # A per-task comparison altered in the report is named.
+    per_task_path = tmp_path / "rep" / "compare.json"
+    altered = json.loads(per_task_path.read_text())
+    altered[0]["mean"] += 0.5
+    per_task_path.write_text(json.dumps(altered))
+    check = subprocess.run([sys.executable, str(Path(__file__).parents[1] / "bench" / "recheck.py"),
+                            db, str(tmp_path / "rep")], capture_output=True, text=True)
+    assert check.returncode == 1 and check.stdout.count("differs:") == 1, check.stdout
+    assert f"differs: {altered[0]['task']} | {altered[0]['procedure']} | {altered[0]['metric']} | mean:" in check.stdout
+    per_task_path.write_text(json.dumps([{**altered[0], "mean": altered[0]["mean"] - 0.5}, *altered[1:]]))
     assert len(found) == 16  # 4 claims by success area, return area, samples and env steps to 90%
     assert all(f["verdict"] == "too few seeds for an interval" or f["verdict"].startswith("no seed of ")
                for f in found)
