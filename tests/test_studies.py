@@ -369,6 +369,11 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
     for name in ("curves_mw", "curves_fk", "returns_mw", "returns_fk", "returns_all", "tasks"):
         assert (tmp_path / "rep" / f"{name}.png").stat().st_size > 0
     found = json.loads((tmp_path / "rep" / "findings.json").read_text())
+    # Each Markdown file says what its columns mean, for a reader who opens it alone.
+    for name, title in (("findings.md", "# Findings: "), ("compare.md", "# Each procedure against")):
+        text = (tmp_path / "rep" / name).read_text()
+        assert text.startswith(title) and "exact two-sided permutation p-value" in text
+        assert "`env steps to 90% (k)`" in text and "\n\n| " in text
     # Recomputed from the database by other code (bench/recheck.py): the same values.
     import subprocess
     import sys

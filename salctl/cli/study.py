@@ -415,11 +415,17 @@ def report(
         found = rf.findings(sel, {r["run_id"]: p.key for p in study.procedures for r in runs[p.key]},
                             list(sel.tasks), rf.claims_for(p.key for p in study.procedures),
                             threshold=threshold)
-        (out / "findings.md").write_text(rf.render_md(found))
+        (out / "findings.md").write_text(
+            rf.preamble("Findings: the paper's claims and our controls", threshold,
+                        "its baseline (single: the single-domain learner of each task's domain)")
+            + rf.render_md(found))
         (out / "findings.json").write_text(json.dumps(rf.to_dicts(found), indent=2, allow_nan=False) + "\n")
         # Beside the paper's claims, every procedure against single on each task by itself.
         per_task = rf.compare(sel, threshold=threshold)
-        (out / "compare.md").write_text(rf.render_compare_md(per_task))
+        (out / "compare.md").write_text(
+            rf.preamble("Each procedure against the single-domain learner, task by task",
+                        threshold, "the single-domain learner of the task's domain")
+            + rf.render_compare_md(per_task))
         (out / "compare.json").write_text(json.dumps(rf.to_dicts(per_task), indent=2, allow_nan=False) + "\n")
         written += [out / "findings.md", out / "findings.json", out / "compare.md", out / "compare.json"]
         written += plot_curves(sel, out, "range") + plot_curves(sel, out, "range", "mean_return")

@@ -380,6 +380,23 @@ def _p(r: Finding | Comparison) -> str:
     return "-" if r.p is None else f"{r.p:.3f}"
 
 
+def preamble(title: str, threshold: float, baseline: str) -> str:
+    """What a findings or comparison file's columns mean, above its table: a reader may open
+    the file alone."""
+    pct = f"{threshold * 100:g}%"
+    return (f"# {title}\n\n"
+            f"Each row: the treated procedure minus {baseline} by one measure. `success AUC` and "
+            f"`return AUC` are the means over evaluations of the success rate and the mean "
+            f"return, through the `epochs` every compared run has; `samples to {pct} (M)` and "
+            f"`env steps to {pct} (k)` count the task's samples consumed by gradient updates "
+            f"(the paper's measure) and its env steps up to its first evaluation at {pct}, "
+            f"summed over the row's tasks, over the seeds that reached it in every one (fewer is "
+            f"faster). The interval is the exact 95% bootstrap over seeds, each procedure's "
+            f"seeds resampled apart; p is the exact two-sided permutation p-value. A verdict "
+            f"needs p <= 0.05, which 3 seeds against 3 cannot reach (the smallest exact p is "
+            f"0.10). salctl's docs/protocol.md, \"The paper's studies\", gives every rule.\n\n")
+
+
 def render_md(rows: list[Finding]) -> str:
     """The findings as one Markdown table."""
     lines = [
