@@ -408,7 +408,8 @@ def missing_fields(config: dict[str, Any], stored: dict[str, Any], prefix: str =
     return out
 
 
-def runs_by_scale(store, study: Study) -> dict[str, dict[str, list[dict[str, Any]]]]:
+def runs_by_scale(store, study: Study, aside: dict[str, list[dict[str, Any]]] | None = None
+                  ) -> dict[str, dict[str, list[dict[str, Any]]]]:
     """Scale -> procedure key -> the runs of ``store`` that belong to it at that scale
     (`salctl.db.ResultsDB.get_run` dicts, in creation order), for every scale at which the
     store holds at least one run of ``study``. Each run's configuration is read once.
@@ -418,19 +419,35 @@ def runs_by_scale(store, study: Study) -> dict[str, dict[str, list[dict[str, Any
     ``train.ratio_ramp_steps``) still belongs to the study it was run for, and trained as
     `salctl.config.RunConfig.from_dict` reads it (`missing_fields` names what it lacks). Runs
     that store a field with another value never match, and reports never put runs of different
-    stored configurations in one column."""
+    stored configurations in one column.
+
+    Once the store holds a run of the study at a scale that stores today's configuration whole
+    (what `salctl study run` trains: it never resumes an older one), the study at that scale is
+    those runs alone, and the older ones are set aside (listed in ``aside[scale]`` when
+    ``aside`` is given): one measurement of the study, never two mixed."""
     wanted = {scale: procedure_configs(study, SCALES[scale]) for scale in SCALES}
-    out: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    exact: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    older: dict[str, dict[str, list[dict[str, Any]]]] = {}
     for summary in store.list_runs():
         run = store.get_run(summary["run_id"])
         h = procedure_hash(run["config"])
         for scale, configs in wanted.items():
             for key, config in configs.items():
                 if procedure_hash(_as_stored(config, run["config"])) == h:
-                    procs = out.setdefault(scale, {p.key: [] for p in study.procedures})
+                    whole = procedure_hash(config) == h
+                    procs = (exact if whole else older).setdefault(
+                        scale, {p.key: [] for p in study.procedures})
                     procs[key].append(run)
                     break
-    return {s: out[s] for s in SCALES if s in out}
+    out = {}
+    for s in SCALES:
+        if s in exact:
+            out[s] = exact[s]
+            if aside is not None and s in older:
+                aside[s] = [r for runs in older[s].values() for r in runs]
+        elif s in older:
+            out[s] = older[s]
+    return out
 
 
 def code_versions(runs: Sequence[dict[str, Any]]) -> dict[str, list[str]]:

@@ -484,3 +484,71 @@ def test_study_list_fits_80_columns_with_every_procedure_key_at_a_line_start(cli
         assert all(p.key in keys for p in s.procedures), s.name
     text = " ".join(res.out.split())  # folded, nothing lost
     assert "single / unique / 50-50 (fk/right-hinge-cabinet only)" in text
+
+
+class _Store:
+    """`runs_by_scale`'s view of a database: run summaries and each run's stored config."""
+
+    def __init__(self, configs: dict[str, dict]):
+        self.configs = configs
+
+    def list_runs(self):
+        return [{"run_id": r} for r in self.configs]
+
+    def get_run(self, run_id):
+        return {"run_id": run_id, "config": self.configs[run_id]}
+
+
+def test_a_study_is_its_older_runs_until_runs_of_todays_configuration_replace_them():
+    """Runs stored before a field existed belong to the study they were run for; but
+    `study run` never resumes them and trains today's configuration as new runs, so once one
+    of those exists status and report read today's runs alone, and say which are set aside."""
+    import copy
+
+    study = studies.get_study("table1")
+    today = studies.procedure_configs(study, studies.SCALES["mini"])
+    old = {}
+    for key, cfg in today.items():
+        stored = copy.deepcopy(cfg)
+        del stored["reward_versions"], stored["train"]["ratio_ramp_steps"]
+        old[f"old-{key}"] = stored
+    aside: dict = {}
+    found = studies.runs_by_scale(_Store(old), study, aside)
+    assert list(found) == ["mini"] and not aside
+    assert {k: [r["run_id"] for r in v] for k, v in found["mini"].items()} == {
+        k: [f"old-{k}"] for k in today}
+    # A run of today's configuration (High FK, seed 1): the study is today's runs now.
+    new = {**old, "new-high-fk": {**today["high-fk"], "seed": 1}}
+    found = studies.runs_by_scale(_Store(new), study, aside)
+    assert {k: [r["run_id"] for r in v] for k, v in found["mini"].items()} == {
+        k: (["new-high-fk"] if k == "high-fk" else []) for k in today}
+    assert sorted(r["run_id"] for r in aside["mini"]) == sorted(old)
+    # A run that stores a field with another value never belongs.
+    other = {"x": {**today["high-fk"], "reward_versions": {"fk": "1"}}}
+    assert studies.runs_by_scale(_Store(other), study) == {}
+
+
+@pytest.mark.slow
+def test_study_run_says_it_does_not_resume_an_older_run_and_status_then_sets_it_aside(cli, tmp_path):
+    import copy
+
+    study = studies.get_study("table1")
+    stored = copy.deepcopy(studies.procedure_configs(study, studies.SCALES["mini"])["high-fk"])
+    del stored["reward_versions"]  # a run stored before reward versions existed
+    db = str(tmp_path / "r.db")
+    with ResultsDB(db) as store:
+        old = store.create_run(stored, alignment_ids={}, run_dir=str(tmp_path / "old"),
+                               device="cpu", versions={}, epochs_planned=2)
+    res = cli("study", "status", "table1", "--db", db, "--json")
+    assert res.code == 0 and "set aside" not in res.err
+    (row,) = [p for p in json.loads(res.out)["procedures"] if p["procedure"] == "high-fk"]
+    assert [r["run_id"] for r in row["runs"]] == [old]
+    res = cli("study", "run", "table1", "--scale", "mini", "--procedure", "high-fk", "--seed", "0",
+              "--db", db, "--device", "cpu", "--workers", "1", "--json")
+    assert res.code == 0, res.err
+    assert ("note: 1 older run(s) of study table1 at scale mini (stored before reward_versions "
+            "existed) are not resumed") in res.err
+    res = cli("study", "status", "table1", "--db", db, "--json")
+    assert "1 older run(s) of study table1 at scale mini" in res.err and "are set aside" in res.err
+    (row,) = [p for p in json.loads(res.out)["procedures"] if p["procedure"] == "high-fk"]
+    assert [r["status"] for r in row["runs"]] == ["completed"] and row["runs"][0]["run_id"] != old

@@ -233,6 +233,7 @@ def run(
         grid["seed"] = [seed]
         source += f" --seed {seed}"
     plans = sw.plan(sw.parse_spec(grid, source), source, device, allow_oversize)
+    _note_older(study, sc.name, db)
     run_sweep(plans, source, db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
@@ -250,8 +251,9 @@ def _open_study(name: str, scale: str | None, db: str):
         get_scale(scale)
     if "://" not in db and not Path(db).expanduser().exists():
         raise SalctlError(f"no database {db}; run the study with salctl study run {name}")
+    aside: dict[str, list[dict]] = {}
     with ResultsDB(db, read_only=True) as store:
-        found = runs_by_scale(store, study)
+        found = runs_by_scale(store, study, aside)
         present = list(found)
         if scale is None:
             if not present:
@@ -262,7 +264,49 @@ def _open_study(name: str, scale: str | None, db: str):
             scale = present[0]
     sc = get_scale(scale)
     runs = found.get(scale, {p.key: [] for p in study.procedures})
+    if aside.get(scale):
+        console(stderr=True).print(_aside_note(study.name, sc.name, aside[scale]),
+                                   soft_wrap=True, markup=False, highlight=False)
     return study, sc, runs
+
+
+def _note_older(study, scale: str, db: str) -> None:
+    """Before a study runs: say that its older runs in ``db`` (`_aside_note`) are not resumed."""
+    from salctl.db import ResultsDB
+    from salctl.studies import runs_by_scale
+
+    if "://" not in db and not Path(db).expanduser().exists():
+        return
+    aside: dict[str, list[dict]] = {}
+    with ResultsDB(db, read_only=True) as store:
+        found = runs_by_scale(store, study, aside)
+    older = aside.get(scale) or [r for runs in found.get(scale, {}).values() for r in runs
+                                 if _missing_of(r)]
+    if older:
+        console(stderr=True).print(_aside_note(study.name, scale, older, running=True),
+                                   soft_wrap=True, markup=False, highlight=False)
+
+
+def _aside_note(name: str, scale: str, older: list[dict], running: bool = False) -> str:
+    """Why runs of a study stored before some of today's fields existed are left out (or,
+    ``running``, are not resumed)."""
+    fields = sorted({f for r in older for f in _missing_of(r)})
+    head = (f"note: {len(older)} older run(s) of study {name} at scale {scale} (stored before "
+            f"{', '.join(fields) or 'some fields'} existed)")
+    if running:
+        return (head + " are not resumed: this trains today's configuration as new runs, which "
+                "salctl study status and report then read instead")
+    return (head + " are set aside: the runs of today's configuration, which salctl study run "
+            "trains, are the study now")
+
+
+def _missing_of(run: dict) -> list[str]:
+    """The fields of today's configuration that ``run``'s stored one lacks (those that decide
+    its records: observers, such as videos, are left out)."""
+    from salctl.config import RunConfig, results_config
+    from salctl.studies import missing_fields
+
+    return missing_fields(results_config(RunConfig.from_dict(run["config"]).to_dict()), run["config"])
 
 
 @app.command("status")
