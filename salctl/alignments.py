@@ -111,7 +111,8 @@ def parse_alignment(text: str, source: str, name: str) -> Alignment:
     missing = [k for d in DOMAINS.values() if d.name in named for k in d.task_keys()
                if k not in ids]
     if missing:
-        raise SalctlError(f"{source}: missing task {missing[0]!r} ({len(missing)} missing in all)")
+        raise SalctlError(f"{source}: missing task {missing[0]!r} ({len(missing)} missing in all; "
+                          "a file gives an ID to every task of each domain it names, trained or not)")
     ids = _fill_unique(ids)
     return Alignment(
         name=str(data.get("name") or name),

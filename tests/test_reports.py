@@ -229,6 +229,9 @@ def test_csv_parses_back(cli, db, tmp_path):
     assert [r["task"] for r in rows] == [REACH, PUSH, "total", "tasks reached", common]
     assert float(rows[0][SAL]) == 0.75 and rows[0][f"{SAL} seeds"] == "2/3"
     assert float(rows[1][SD]) == 0.0 and rows[1][f"{SD} seeds"] == "0/2"
+    # Both measures: the env steps (thousands) beside the samples; none where none reached.
+    assert float(rows[0][f"{SAL} env steps (k)"]) > 0 and rows[1][f"{SD} env steps (k)"] == ""
+    assert float(rows[4][f"{SAL} env steps (k)"]) == float(rows[0][f"{SAL} env steps (k)"])
     assert float(rows[2][HFK]) == 4.0
     # The honest totals beside the paper's sum, as in the markdown: tasks reached, and the
     # mean over the tasks every column reached (reach: 1.5, 0.75, 3.0).
@@ -396,8 +399,8 @@ def test_the_settings_every_column_shares_are_said_once_above_each_table(cli, tm
     first, body = (out / "table4.csv").read_text().split("\n", 1)
     assert first == f"# All procedures: {shared}"
     t4 = list(csv.DictReader(io.StringIO(body)))
-    assert list(t4[0]) == ["task", SD, f"{SD} seeds", SAL, f"{SAL} seeds", half, f"{half} seeds",
-                           quarter, f"{quarter} seeds"]  # fmt: skip
+    assert list(t4[0]) == ["task", *[x for h in (SD, SAL, half, quarter)
+                                     for x in (h, f"{h} env steps (k)", f"{h} seeds")]]
     assert (t4[0]["task"], float(t4[0][SAL])) == (REACH, 1.0)
     assert cli("report", "tables", "--db", path, "--format", "latex", "--out", str(out)).code == 0
     tex = (out / "table1.tex").read_text()

@@ -285,7 +285,8 @@ def test_a_mean_over_the_tasks_every_procedure_reached_cannot_reward_learning_le
     t.paper = {("mw/a", "S"): 6.0, ("mw/a", "H"): 2.0, ("mw/b", "S"): 10.0, ("mw/b", "H"): 12.0}
     assert t.common() == ["mw/a"]  # J has no run yet: not one of "every procedure"
     md = render_md([t])
-    assert "| total, the paper's sum (2 tasks) |  | 8.0 | 16.0 | 1.0 | 14.0 | 0.0 |" in md
+    # J has no run: no sum, not a 0 that reads as fastest.
+    assert "| total, the paper's sum (2 tasks) |  | 8.0 | 16.0 | 1.0 | 14.0 | - |" in md
     assert ("| mean over the tasks every procedure with a run (2 of 3) reached (1 of 2) |  | 3.0 / 30k "
             "| 6.0 | 1.0 / 10k | 2.0 | - |") in md
     t.ours["mw/b", "H"] = (4.0, 2, 1)
@@ -315,6 +316,10 @@ def test_the_reachable_threshold_is_the_weakest_cells_best_seed():
     assert "every trained cell (3 of 4) reaches on at least one seed: 0.7" in md
     t.peaks[("mw/b", "H")] = [0.8]
     assert "Highest threshold every cell reaches on at least one seed: 0.7" in render_peaks(t)
+    # A cell that never succeeded: said in words, not as a threshold of 0.0.
+    t.peaks[("mw/b", "H")] = [0.0, 0.0]
+    assert render_peaks(t).rstrip().endswith(
+        "`mw/b` under H never succeeded on any seed, so no threshold above 0 is reached by every cell.")
 
 
 @pytest.mark.slow

@@ -480,7 +480,9 @@ def report(
         header = f"study {study.name} at scale {sc.name} ({len(finished)} runs in {db})\n\n"
         typer.echo(header + rs.render_md(tables) + "\nFindings (areas under the learning curves and "
                    "samples and env steps to the threshold, treated minus its baseline):\n\n" + rf.render_md(found) + "\nEach task by itself "
-                   "(procedure minus single):\n\n" + rf.render_compare_md(per_task), nl=False)
+                   "(procedure minus single):\n\n" + (rf.render_compare_md(per_task) if per_task else
+                   "none: no task was trained both by a single-domain learner and by another "
+                   "procedure\n"), nl=False)
         console(stderr=True).print(f"wrote {', '.join(str(p) for p in written)}", soft_wrap=True)
         return
 

@@ -248,7 +248,7 @@ def render_md(tables: list[StudyTable]) -> str:
         total = [f"total, the paper's sum ({len(t.rows)} task{'s' * (len(t.rows) != 1)})", ""]
         reached_row = ["tasks reached", ""]
         for h, pc in zip(t.headers, t.paper_columns, strict=True):
-            total.append(_m(sums[h][0]))
+            total.append(_m(sums[h][0]) if trained_tasks[h] else "-")  # no run: no sum
             reached_row.append(f"{reached_tasks[h]}/{trained_tasks[h]}")
             if pc:
                 total.append(_m(sums[h][1]))
@@ -296,7 +296,9 @@ def render_peaks(t: StudyTable) -> str:
         cells = len(t.rows) * len(t.headers)
         which = "every cell" if trained == cells else f"every trained cell ({trained} of {cells})"
         lines += ["", f"Highest threshold {which} reaches on at least one seed: {level:.1f} "
-                      f"(`{cell[0]}` under {cell[1]})."]
+                      f"(`{cell[0]}` under {cell[1]})." if level > 0 else
+                  f"`{cell[0]}` under {cell[1]} never succeeded on any seed, so no threshold "
+                  f"above 0 is reached by {which}."]
     return "\n".join(lines) + "\n"
 
 

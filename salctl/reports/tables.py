@@ -21,7 +21,8 @@ in thousands: ``1.1 / 16.7k (3/3)``. Where no run reached it the cell reads ``- 
 the procedure did not train the task ``-``. A task never reached counts 0 in the paper's total,
 which sums each column (so it rewards learning less); below it every table says how many tasks
 each column reached and the mean over the tasks every column reached. JSON and CSV give a
-never-reached task's value as the paper's 0 with its 0/N.
+never-reached task's value as the paper's 0 with its 0/N (and no env steps); CSV gives each
+column's env steps (thousands) in a column of its own, ``<label> env steps (k)``.
 
 JSON (long form, for scripts) is one list of objects. Every row, in every table, names its
 column: ``procedure`` (the column's whole label), ``config_hash``, ``arch``, ``alignment`` and
@@ -468,19 +469,21 @@ def _csv(table: Table) -> str:
                     row += ["", "", "", ""] if a is None else [repr(a["value"]), repr(a["ci_low"]), repr(a["ci_high"]), a["seeds"]]
                 w.writerow(row)
         return buf.getvalue()
-    w.writerow(["task", *[x for h in names for x in (h, f"{h} seeds")]])
+    w.writerow(["task", *[x for h in names for x in (h, f"{h} env steps (k)", f"{h} seeds")]])
     for task in table.tasks:
         row = [task]
         for h in table.headers:
             c = table.cells[task, h]
-            row += ["", ""] if c.value is None else [repr(c.value), f"{c.reached}/{c.seeds}"]
+            row += (["", "", ""] if c.value is None else
+                    [repr(c.value), "" if c.steps is None else repr(c.steps), f"{c.reached}/{c.seeds}"])
         w.writerow(row)
-    w.writerow(["total", *[x for h in table.headers for x in (repr(table.totals[h][0]), "")]])
+    w.writerow(["total", *[x for h in table.headers for x in (repr(table.totals[h][0]), "", "")]])
     w.writerow(["tasks reached", *[x for h in table.headers
-                                   for x in (table.totals[h][2], f"{table.totals[h][2]}/{table.totals[h][1]}")]])
+                                   for x in (table.totals[h][2], "", f"{table.totals[h][2]}/{table.totals[h][1]}")]])
     if table.common:
         w.writerow([f"mean, {len(table.common)} task(s) all reached",
-                    *[x for h in table.headers for x in (repr(table.common_mean[h][0]), "")]])
+                    *[x for h in table.headers for x in (repr(table.common_mean[h][0]),
+                                                        repr(table.common_mean[h][1]), "")]])
     return buf.getvalue()
 
 
