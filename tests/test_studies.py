@@ -548,8 +548,18 @@ def test_study_run_says_it_does_not_resume_an_older_run_and_status_then_sets_it_
     assert res.code == 0 and "set aside" not in res.err
     (row,) = [p for p in json.loads(res.out)["procedures"] if p["procedure"] == "high-fk"]
     assert [r["run_id"] for r in row["runs"]] == [old]
-    res = cli("study", "run", "table1", "--scale", "mini", "--procedure", "high-fk", "--seed", "0",
-              "--db", db, "--device", "cpu", "--workers", "1", "--json")
+    cell = ("study", "run", "table1", "--scale", "mini", "--procedure", "high-fk", "--seed", "0",
+            "--db", db, "--device", "cpu", "--workers", "1")
+    # A dry run says what it would do and leaves the database as it was.
+    before = Path(db).read_bytes()
+    res = cli(*cell, "--dry-run")
+    assert res.code == 0 and "(dry run): 1 run(s): 1 to create, 0 to start or resume, 0 complete" in res.err
+    assert Path(db).read_bytes() == before
+    fresh = str(tmp_path / "none.db")
+    res = cli(*cell[:-6], "--db", fresh, "--dry-run", "--json")
+    assert res.code == 0 and [r["would"] for r in json.loads(res.out)] == ["new"]
+    assert not Path(fresh).exists()
+    res = cli(*cell, "--json")
     assert res.code == 0, res.err
     assert ("note: 1 older run(s) of study table1 at scale mini (stored before reward_versions "
             "existed) are not resumed") in res.err
@@ -557,3 +567,5 @@ def test_study_run_says_it_does_not_resume_an_older_run_and_status_then_sets_it_
     assert "1 older run(s) of study table1 at scale mini" in res.err and "are set aside" in res.err
     (row,) = [p for p in json.loads(res.out)["procedures"] if p["procedure"] == "high-fk"]
     assert [r["status"] for r in row["runs"]] == ["completed"] and row["runs"][0]["run_id"] != old
+    res = cli(*cell, "--dry-run", "--json")
+    assert [(r["run_id"], r["would"]) for r in json.loads(res.out)] == [(row["runs"][0]["run_id"], "completed")]

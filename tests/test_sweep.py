@@ -84,10 +84,16 @@ def test_bad_specs_fail_before_any_run(cli, tmp_path):
 def test_local_sweep_runs_the_grid_once(cli, tmp_path):
     db = str(tmp_path / "r.db")
     spec = spec_file(tmp_path, seed=[0, 1])
+    # A dry run first: both would be created; no database is made.
+    res = cli("sweep", spec, "--db", db, "--dry-run")
+    assert res.code == 0 and "2 run(s): 2 to create, 0 to start or resume, 0 complete" in res.err
+    assert not (tmp_path / "r.db").exists()
     res = cli("sweep", spec, "--db", db, "--workers", "2", "--device", "cpu", "--json")
     assert res.code == 0, res.err
     out = json.loads(res.out)
     assert [o["status"] for o in out] == ["completed", "completed"]
+    dry = cli("sweep", spec, "--db", db, "--dry-run", "--json")
+    assert [r["would"] for r in json.loads(dry.out)] == ["completed", "completed"]
     assert all(o["exit_code"] == 0 and o["epochs_done"] == 2 for o in out)
     assert "2 runs (2 new), 2 to run on local" in res.err
     # Again: nothing new, nothing to run.

@@ -91,3 +91,6 @@ NO_CALIBRATE_OPTION = typer.Option(
     help="Measure nothing: sizes, parameters and memory only, no times (answers at once).",
 )
 
+DRY_RUN_OPTION = typer.Option(
+    False, "--dry-run", help="Say what the sweep would do (runs new, to run, complete, held by a "
+    "live worker) and stop: nothing is created or started.")

@@ -13,6 +13,7 @@ from salctl.cli._options import (
     BACKEND_OPTION,
     CPUS_PER_RUN_OPTION,
     DB_OPTION,
+    DRY_RUN_OPTION,
     GPUS_PER_RUN_OPTION,
     NO_CALIBRATE_OPTION,
     OVERSIZE_OPTION,
@@ -208,6 +209,7 @@ def run(
     procedure: str | None = typer.Option(None, "--procedure", help="Only this procedure (its key, see `salctl study list`): with --seed, one cell of the study."),
     seed: int | None = seed_option(None, "Only this seed, instead of 0..N-1 (--seeds)."),
     tensorboard: Path | None = TENSORBOARD_OPTION,
+    dry_run: bool = DRY_RUN_OPTION,
     json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
     """Run the study: its sweep, idempotent and resumable (a second call adds no run and
@@ -234,6 +236,11 @@ def run(
         source += f" --seed {seed}"
     plans = sw.plan(sw.parse_spec(grid, source), source, device, allow_oversize)
     _note_older(study, sc.name, db)
+    if dry_run:
+        from salctl.cli.sweep import preview
+
+        preview(plans, source, db, stale_after, retry_failed, json_out)
+        return
     run_sweep(plans, source, db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,

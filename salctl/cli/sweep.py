@@ -14,6 +14,7 @@ from salctl.cli._options import (
     CPUS_PER_RUN_OPTION,
     DB_OPTION,
     DEVICE_OPTION,
+    DRY_RUN_OPTION,
     GPUS_PER_RUN_OPTION,
     OVERSIZE_OPTION,
     RETRY_FAILED_OPTION,
@@ -46,6 +47,7 @@ def sweep(
     retry_failed: bool = RETRY_FAILED_OPTION,
     allow_oversize: bool = OVERSIZE_OPTION,
     tensorboard: Path | None = TENSORBOARD_OPTION,
+    dry_run: bool = DRY_RUN_OPTION,
     json_out: bool = SWEEP_JSON_OPTION,
 ) -> None:
     """Create the spec's runs that are not in the database yet, then run every unfinished one."""
@@ -53,10 +55,57 @@ def sweep(
 
     sw.check_backend(backend)  # before planning, which may take a while
     plans = sw.plan(sw.read_spec(spec), str(spec), device, allow_oversize)
+    if dry_run:
+        preview(plans, str(spec), db, stale_after, retry_failed, json_out)
+        return
     run_sweep(plans, str(spec), db, backend=backend, workers=workers, address=address,
               cpus_per_run=cpus_per_run, gpus_per_run=gpus_per_run, device=device,
               runs_dir=runs_dir, stale_after=stale_after, retry_failed=retry_failed,
               json_out=json_out, tensorboard=tensorboard, settings=settings_of(ctx))
+
+
+def preview(plans, source: str, db: str, stale_after: float, retry_failed: bool,
+            json_out: bool) -> None:
+    """What `run_sweep` would do with ``plans`` on ``db``, read only: each planned run's id in
+    the database (none: it would be created) and status, and whether a worker would start it."""
+    from salctl.db import ResultsDB
+    from salctl.status import RunStatus
+
+    rows = []
+    exists = "://" in db or Path(db).expanduser().exists()
+    with (ResultsDB(db, read_only=True) if exists else _Nothing()) as store:
+        found = [(p, next(iter(store.find_runs_by_hash(p.config.config_hash())), None)
+                  if store is not None else None) for p in plans]
+        ids = [r["run_id"] for _, r in found if r]
+        todo = set(store.claimable_runs(ids, stale_after_s=stale_after, retry_failed=retry_failed)
+                   ) if store is not None and ids else set()
+    for p, r in found:
+        state = ("new" if r is None else "to run" if r["run_id"] in todo
+                 else RunStatus.COMPLETED if r["status"] == RunStatus.COMPLETED
+                 else f"{r['status']} (not started: a live worker holds it, or --retry-failed)")
+        rows.append({"run_id": r["run_id"] if r else None, "seed": p.config.seed,
+                     "tasks": list(p.task_keys), "config_hash": p.config.config_hash(),
+                     "would": state})
+    if json_out:
+        print_json(rows)
+        return
+    count = {k: sum(r["would"] == k for r in rows) for k in ("new", "to run", RunStatus.COMPLETED)}
+    other = len(rows) - sum(count.values())
+    console(stderr=True).print(
+        f"sweep {source} (dry run): {len(rows)} run(s): {count['new']} to create, "
+        f"{count['to run']} to start or resume, {count[RunStatus.COMPLETED]} complete"
+        + (f", {other} held by a live worker or failed" if other else "")
+        + f"; nothing was created or started in {db}", soft_wrap=True, highlight=False)
+
+
+class _Nothing:
+    """A database that does not exist yet, for `preview`: every run would be new."""
+
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
 
 
 def run_sweep(
