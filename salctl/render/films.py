@@ -103,7 +103,7 @@ def render_scripted(
     from salctl.envs.scripted import run_episode
 
     tracks = []
-    for key in ordered:
+    for i, key in enumerate(ordered, 1):
         domain, task = key.split("/", 1)
         length = steps or get_domain(domain).max_episode_steps
         policy = scripted_policy(domain, task)
@@ -117,7 +117,7 @@ def render_scripted(
         try:
             for e in range(episodes):
                 if notice:
-                    notice(f"{key}: scripted episode {e + 1}/{episodes}")
+                    notice(f"[{i}/{len(ordered)}] {key}: scripted episode {e + 1}/{episodes}")
                 with warnings.catch_warnings():
                     # Meta-World's own policies warn that their gains exceed the action range.
                     warnings.filterwarnings("ignore", "Constant\\(s\\) may be too high")
@@ -153,7 +153,7 @@ def film_actor(
     units = {specs[u.domain_index].task_keys[u.task_index]: u
              for u in task_units(specs, episodes)}
     tracks = []
-    for key in keys:
+    for i, key in enumerate(keys, 1):
         unit = units[key]
         env = open_envs(specs, [unit], cfg.seed)[(unit.domain_index, unit.task_index)]
         length = min(steps or longest, specs[unit.domain_index].max_episode_steps)
@@ -165,7 +165,7 @@ def film_actor(
             raise
         try:
             if notice:
-                notice(f"{key}: epoch {epoch}, {episodes} episode(s) of {length} steps")
+                notice(f"[{i}/{len(keys)}] {key}: epoch {epoch}, {episodes} episode(s) of {length} steps")
             evaluate_units(actor, specs, [unit],
                            {(unit.domain_index, unit.task_index): rec}, sched)
         finally:
