@@ -68,12 +68,15 @@ def preview(plans, source: str, db: str, stale_after: float, retry_failed: bool,
             json_out: bool) -> None:
     """What `run_sweep` would do with ``plans`` on ``db``, read only: each planned run's id in
     the database (none: it would be created) and status, and whether a worker would start it."""
+    import contextlib
+
     from salctl.db import ResultsDB
     from salctl.status import RunStatus
 
     rows = []
     exists = "://" in db or Path(db).expanduser().exists()
-    with (ResultsDB(db, read_only=True) if exists else _Nothing()) as store:
+    # No database yet: every run would be created.
+    with ResultsDB(db, read_only=True) if exists else contextlib.nullcontext() as store:
         found = [(p, next(iter(store.find_runs_by_hash(p.config.config_hash())), None)
                   if store is not None else None) for p in plans]
         ids = [r["run_id"] for _, r in found if r]
@@ -96,16 +99,6 @@ def preview(plans, source: str, db: str, stale_after: float, retry_failed: bool,
         f"{count['to run']} to start or resume, {count[RunStatus.COMPLETED]} complete"
         + (f", {other} held by a live worker or failed" if other else "")
         + f"; nothing was created or started in {db}", soft_wrap=True, highlight=False)
-
-
-class _Nothing:
-    """A database that does not exist yet, for `preview`: every run would be new."""
-
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def run_sweep(
