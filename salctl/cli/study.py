@@ -250,13 +250,14 @@ def run(
 def _open_study(name: str, scale: str | None, db: str):
     """The study, its scale (asked for when the database holds it at several) and its runs."""
     from salctl.db import ResultsDB
+    from salctl.db.paths import database_exists
     from salctl.errors import SalctlError
     from salctl.studies import get_scale, get_study, runs_by_scale
 
     study = get_study(name)
     if scale is not None:
         get_scale(scale)
-    if "://" not in db and not Path(db).expanduser().exists():
+    if not database_exists(db):
         raise SalctlError(f"no database {db}; run the study with salctl study run {name}")
     aside: dict[str, list[dict]] = {}
     with ResultsDB(db, read_only=True) as store:
@@ -280,9 +281,10 @@ def _open_study(name: str, scale: str | None, db: str):
 def _note_older(study, scale: str, db: str) -> None:
     """Before a study runs: say that its older runs in ``db`` (`_aside_note`) are not resumed."""
     from salctl.db import ResultsDB
+    from salctl.db.paths import database_exists
     from salctl.studies import runs_by_scale
 
-    if "://" not in db and not Path(db).expanduser().exists():
+    if not database_exists(db):
         return
     aside: dict[str, list[dict]] = {}
     with ResultsDB(db, read_only=True) as store:

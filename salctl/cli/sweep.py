@@ -74,7 +74,9 @@ def preview(plans, source: str, db: str, stale_after: float, retry_failed: bool,
     from salctl.status import RunStatus
 
     rows = []
-    exists = "://" in db or Path(db).expanduser().exists()
+    from salctl.db.paths import database_exists
+
+    exists = database_exists(db)
     # No database yet: every run would be created.
     with ResultsDB(db, read_only=True) if exists else contextlib.nullcontext() as store:
         found = [(p, next(iter(store.find_runs_by_hash(p.config.config_hash())), None)

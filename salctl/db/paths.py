@@ -79,3 +79,10 @@ def resolve_path(
             return moved
     named = home / p.name
     return named if named.exists() else p
+
+
+def database_exists(db: str) -> bool:
+    """Whether ``db`` names a database there is: a URL (a server's, which the connection
+    checks) or a SQLite file on disk. Read-only commands refuse a missing file rather than
+    create an empty one."""
+    return "://" in db or Path(db).expanduser().exists()

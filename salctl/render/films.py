@@ -261,8 +261,9 @@ def _policy(run_id: str, run_dir: Path, epoch: str | int, status: str | None, pl
 
 def _open_db(db_url: str):
     from salctl.db import ResultsDB
+    from salctl.db.paths import database_exists
 
-    if "://" not in db_url and not Path(db_url).expanduser().exists():
+    if not database_exists(db_url):
         raise SalctlError(f"no results database {db_url}; pass --db with the run's database")
     return ResultsDB(db_url, read_only=True)
 
