@@ -18,9 +18,9 @@ themselves:
   side (n^n of them, equally likely: no multiset weights), read as the inverted CDF; the exact
   permutation p over every split of the pooled seeds.
 
-And for every cell of `REPORT_DIR/tables.json` (a table row's procedure, by its label), the mean
-over the seeds that reached the threshold of the samples and env steps at the first
-evaluation there, and how many seeds trained and reached it; and for every row, the procedures
+And for every cell of `REPORT_DIR/tables.json` (a table row's procedure, by its label), each
+seed's samples and env steps at its first evaluation at the threshold, their means over the
+seeds that reached it, and how many seeds trained and reached it; and for every row, the procedures
 tied for first by each measure and in the paper, and whether ours is the paper's.
 
 And for every row of `REPORT_DIR/compare.json` (each procedure against the single-domain
@@ -151,12 +151,15 @@ domain's single-domain learner."""
 def recheck_cell(cell: dict, runs: dict, rows: dict) -> dict:
     task = cell["task"]
     key = LABELS.get(cell["procedure"], f"single-{task.split('/', 1)[0]}")
-    mine = [r for r, (p, _, _) in runs.items() if p == key and (r, task) in rows]
-    samples = [v for r in mine if (v := _score(rows[r, task], "samples", 10**9)) is not None]
-    steps = [v for r in mine if (v := _score(rows[r, task], "env steps", 10**9)) is not None]
+    mine = sorted((r for r, (p, _, _) in runs.items() if p == key and (r, task) in rows),
+                  key=lambda r: runs[r][1])
+    per_seed = [{"seed": runs[r][1], "value": _score(rows[r, task], "samples", 10**9),
+                 "env_steps_k": _score(rows[r, task], "env steps", 10**9)} for r in mine]
+    samples = [s["value"] for s in per_seed if s["value"] is not None]
+    steps = [s["env_steps_k"] for s in per_seed if s["env_steps_k"] is not None]
     return {"seeds": len(mine), "seeds_reached": len(samples),
             "value": (float(np.mean(samples)) if samples else 0.0) if mine else None,
-            "env_steps_k": float(np.mean(steps)) if steps else None}
+            "env_steps_k": float(np.mean(steps)) if steps else None, "per_seed": per_seed}
 
 
 def recheck_comparison(row: dict, runs: dict, rows: dict) -> dict:
@@ -193,13 +196,24 @@ def recheck_ranks(cells: list[dict]) -> dict:
     return out
 
 
+def _same(value, other) -> bool:
+    """Equal, floats within TOL, lists and objects element by element."""
+    if isinstance(value, float):
+        return isinstance(other, (int, float)) and abs(value - other) <= TOL * max(1.0, abs(value))
+    if isinstance(value, list):
+        return (isinstance(other, list) and len(value) == len(other)
+                and all(_same(a, b) for a, b in zip(value, other, strict=True)))
+    if isinstance(value, dict):
+        return (isinstance(other, dict) and value.keys() == other.keys()
+                and all(_same(value[k], other[k]) for k in value))
+    return value == other
+
+
 def _differs(what: str, ours: dict, theirs: dict) -> int:
     bad = 0
     for key, value in ours.items():
         other = theirs.get(key)
-        same = (value == other if not isinstance(value, float)
-                else other is not None and abs(value - other) <= TOL * max(1.0, abs(value)))
-        if not same:
+        if not _same(value, other):
             bad += 1
             print(f"differs: {what} | {key}: recomputed {value}, report {other}")
     return bad
@@ -227,8 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     cells = json.loads((args.report / "tables.json").read_text())
     for cell in cells:
         ours = recheck_cell(cell, runs, rows)
-        if "env_steps_k" not in cell:  # a report written before tables.json gave env steps
-            ours.pop("env_steps_k")
+        for key in ("env_steps_k", "per_seed"):  # a report written before tables.json gave them
+            if key not in cell:
+                ours.pop(key)
         checked += len(ours)
         bad += _differs(f"{cell['table']} | {cell['task']} | {cell['procedure']}", ours, cell)
     ranks = recheck_ranks(cells) if all(isinstance(c.get("first_ours"), list) for c in cells) else {}

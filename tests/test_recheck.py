@@ -36,3 +36,25 @@ def test_the_ranks_recomputed_from_the_cells_name_ties_and_catch_a_broken_one(ca
     cells[0]["paper_value"] = 1.0
     (ranks,) = recheck.recheck_ranks(cells).values()
     assert ranks["first_paper"] == ["Single domain"] and ranks["as_paper"] == "tied"
+
+
+def test_a_cell_is_recomputed_seed_by_seed_and_a_changed_seed_is_named(capsys):
+    recheck = _recheck()
+    # (epoch, success, return, env steps, samples consumed), as bench/recheck.py loads them.
+    runs = {"b": ("single-mw", 1, True), "a": ("single-mw", 0, True), "c": ("50-50", 0, True)}
+    rows = {("a", "mw/a"): [(1, 0.5, 1.0, 10_000, 1_280_000), (2, 0.9, 2.0, 20_000, 2_560_000)],
+            ("b", "mw/a"): [(1, 0.1, 1.0, 10_000, 1_280_000), (2, 0.4, 2.0, 20_000, 2_560_000)],
+            ("c", "mw/a"): [(1, 1.0, 3.0, 10_000, 640_000)]}
+    ours = recheck.recheck_cell({"task": "mw/a", "procedure": "Single domain"}, runs, rows)
+    assert ours["per_seed"] == [{"seed": 0, "value": 2.56, "env_steps_k": 20.0},
+                                {"seed": 1, "value": None, "env_steps_k": None}]
+    assert (ours["seeds"], ours["seeds_reached"], ours["value"], ours["env_steps_k"]) == (2, 1, 2.56, 20.0)
+    report = {**ours, "per_seed": [{"seed": 0, "value": 2.56, "env_steps_k": 20.0},
+                                   {"seed": 1, "value": None, "env_steps_k": 10.0}]}
+    assert recheck._differs("table4 | mw/a | Single domain", ours, report) == 1
+    assert "per_seed: recomputed" in capsys.readouterr().out
+    # Floats within the tolerance are the same; a seed missing from the report is not.
+    close = {**ours, "per_seed": [{"seed": 0, "value": 2.56 + 1e-12, "env_steps_k": 20.0},
+                                  {"seed": 1, "value": None, "env_steps_k": None}]}
+    assert recheck._differs("x", ours, close) == 0
+    assert recheck._differs("x", ours, {**ours, "per_seed": ours["per_seed"][:1]}) == 1

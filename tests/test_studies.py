@@ -322,6 +322,18 @@ def test_the_reachable_threshold_is_the_weakest_cells_best_seed():
         "`mw/b` under H never succeeded on any seed, so no threshold above 0 is reached by every cell.")
 
 
+def test_each_cells_seeds_are_listed_with_their_env_steps_or_never():
+    from salctl.reports.study import render_per_seed
+
+    t = StudyTable("t", "", [("Door Open", "mw/a"), ("Reach", "mw/b")], ["S", "H"], ["single", "high-fk"],
+                   threshold=0.8)
+    t.per_seed = {("mw/a", "S"): [(0, 2.4, 20.0), (2, None, None)], ("mw/a", "H"): [(1, 0.5, 1050.0)]}
+    md = render_per_seed(t)
+    assert "first evaluation at 80%, per seed (t;" in md
+    assert "| `mw/a` | 0: 20k, 2: never | 1: 1,050k |" in md
+    assert "| `mw/b` | - | - |" in md  # no run of the task
+
+
 @pytest.mark.slow
 def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path):
     db = str(tmp_path / "r.db")
@@ -359,6 +371,10 @@ def test_mini_table1_study_runs_once_and_reports_beside_the_paper(cli, tmp_path)
         assert (r["env_steps_k"] is None) == (r["seeds_reached"] == 0)
         assert set(r["first_ours_env_steps"]) <= set(columns) and r["as_paper"] in ("yes", "tied", "no")
         assert len(r["peak_success"]) == 1 and 0.0 <= r["peak_success"][0] <= 1.0
+        # The cell's mean is over the seeds it lists that reached the threshold.
+        (seed,) = r["per_seed"]
+        assert seed["seed"] == 0 and (seed["env_steps_k"] is None) == (r["seeds_reached"] == 0)
+        assert seed["env_steps_k"] == r["env_steps_k"] and (seed["value"] or 0.0) == r["value"]
     assert {r["paper_task"] for r in rows if r["table"] == "table5"} == {"Slide Cabinet"}
     md = (tmp_path / "rep" / "table4.md").read_text()
     assert re.search(r"\| Drawer Close \| `mw/drawer-close-v3` \| (-|[\d.]+ / [\d.]+k) \(\d/1\) \| 6\.4 \|", md)

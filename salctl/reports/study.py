@@ -24,7 +24,7 @@ from typing import Any
 from salctl.errors import SalctlError
 from salctl.studies import Study
 
-__all__ = ["PaperTable", "StudyTable", "paper_tables", "study_tables", "render_md", "long_form"]
+__all__ = ["PaperTable", "StudyTable", "paper_tables", "study_tables", "render_md", "render_per_seed", "long_form"]
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,12 @@ class StudyTable:
     steps: dict[tuple[str, str], float | None] = field(default_factory=dict)
     """(task, header) -> thousands of env steps of the task to the threshold, mean over the
     seeds that reached it (None: none did)."""
+    per_seed: dict[tuple[str, str], list[tuple[int, float | None, float | None]]] = field(
+        default_factory=dict)
+    """(task, header) -> (seed, millions of samples, thousands of env steps) at each seed's
+    first evaluation at the threshold (None: the seed never reached it), in seed order: the
+    values the means above are taken over."""
+    threshold: float = 0.9
 
     def reachable(self) -> tuple[float, tuple[str, str] | None]:
         """The highest threshold every trained cell reaches on at least one seed, and the cell
@@ -166,7 +172,7 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
     pct = f"{threshold * 100:g}%"
 
     def fill(name: str, title: str, rows: list[tuple[str, str]]) -> StudyTable:
-        t = StudyTable(name, title, rows, headers, paper_cols)
+        t = StudyTable(name, title, rows, headers, paper_cols, threshold=threshold)
         values = {row.task: row.values for pt in paper.values() for row in pt.rows}
         for _, task in rows:
             for h, pc in zip(headers, paper_cols, strict=True):
@@ -176,8 +182,11 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
                 t.ours[task, h] = (value, len(runs), len(got))
                 steps = [took[r.run_id, task] for r in runs if (r.run_id, task) in took]
                 t.steps[task, h] = sum(steps) / len(steps) if steps else None
-                t.peaks[task, h] = [float(peak[r.run_id, task]) for r in sorted(runs, key=lambda r: r.seed)
+                ordered = sorted(runs, key=lambda r: r.seed)
+                t.peaks[task, h] = [float(peak[r.run_id, task]) for r in ordered
                                     if (r.run_id, task) in peak]
+                t.per_seed[task, h] = [(r.seed, reach.get((r.run_id, task)), took.get((r.run_id, task)))
+                                       for r in ordered if (r.run_id, task) in peak]
                 if pc is not None and task in values:
                     t.paper[task, h] = values[task][pc]
         return t
@@ -273,7 +282,7 @@ def render_md(tables: list[StudyTable]) -> str:
                 if pc:
                     mean_row.append(_m(sum(t.paper.get((task, h), 0.0) for task in common) / len(common)))
             lines.append("| " + " | ".join(mean_row + ["", "", "", ""]) + " |")
-        parts.append("\n".join(lines) + "\n\n" + render_peaks(t))
+        parts.append("\n".join(lines) + "\n\n" + render_peaks(t) + "\n" + render_per_seed(t))
     return "\n".join(parts)
 
 
@@ -302,6 +311,20 @@ def render_peaks(t: StudyTable) -> str:
     return "\n".join(lines) + "\n"
 
 
+def render_per_seed(t: StudyTable) -> str:
+    """Each seed's thousands of env steps to its first evaluation at the threshold, ``never``
+    where it did not reach it: the values behind each cell's mean and n/N."""
+    pct = f"{t.threshold * 100:g}%"
+    lines = [f"Env steps of the task to its first evaluation at {pct}, per seed ({t.name}; "
+             f"seed: steps, never where the seed did not reach it):", "",
+             "| task | " + " | ".join(t.headers) + " |", "|---|" + "---|" * len(t.headers)]
+    for _, task in t.rows:
+        cells = [", ".join(f"{seed}: {'never' if k is None else _k(k)}"
+                           for seed, _, k in t.per_seed.get((task, h), [])) or "-" for h in t.headers]
+        lines.append(f"| `{task}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
     """One object per (table, task, procedure): ours in both measures (``value``: millions of
     samples; ``env_steps_k``: thousands of env steps), the paper's value and the rank check
@@ -319,6 +342,8 @@ def long_form(tables: list[StudyTable]) -> list[dict[str, Any]]:
                     "value": value, "env_steps_k": t.steps.get((task, h)), "seeds": seeds,
                     "seeds_reached": reached,
                     "peak_success": t.peaks.get((task, h), []),
+                    "per_seed": [{"seed": seed, "value": m, "env_steps_k": k}
+                                 for seed, m, k in t.per_seed.get((task, h), [])],
                     "paper_value": t.paper.get((task, h)),
                     "first_ours": first_ours, "first_ours_env_steps": by_steps,
                     "first_paper": first_paper, "as_paper": t.agreement(task),
