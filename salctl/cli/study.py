@@ -423,7 +423,8 @@ def report(
 ) -> None:
     """The study's table or figure from the database: for table1, Tables 1, 4 and 5 with the
     paper's value beside ours in every cell and whether each task's procedures rank as in the
-    paper, then each seed's best success and env steps to the threshold; for figures, success curves and the final-success table; for fig7, the t-SNE."""
+    paper, then each seed's best success and env steps to the threshold; for figures, success
+    curves and the final-success table; for fig7, the t-SNE."""
     from salctl.errors import SalctlError
     from salctl.reports import study as rs
     from salctl.reports.tables import build_tables, render, select

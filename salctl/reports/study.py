@@ -24,7 +24,8 @@ from typing import Any
 from salctl.errors import SalctlError
 from salctl.studies import Study
 
-__all__ = ["PaperTable", "StudyTable", "paper_tables", "study_tables", "render_md", "render_per_seed", "long_form"]
+__all__ = ["PaperTable", "StudyTable", "long_form", "paper_tables", "render_md", "render_per_seed",
+           "study_tables"]
 
 
 @dataclass(frozen=True)
@@ -176,17 +177,17 @@ def study_tables(study: Study, sel, labels: dict[str, str], threshold: float) ->
         values = {row.task: row.values for pt in paper.values() for row in pt.rows}
         for _, task in rows:
             for h, pc in zip(headers, paper_cols, strict=True):
-                runs = [r for r in runs_of[h] if task in r.tasks]
-                got = [reach[r.run_id, task] for r in runs if (r.run_id, task) in reach]
+                runs = sorted((r for r in runs_of[h] if task in r.tasks), key=lambda r: r.seed)
+                evaluated = [r for r in runs if (r.run_id, task) in peak]
+                t.peaks[task, h] = [float(peak[r.run_id, task]) for r in evaluated]
+                t.per_seed[task, h] = [(r.seed, reach.get((r.run_id, task)), took.get((r.run_id, task)))
+                                       for r in evaluated]
+                # The cell's means are over the seeds it lists that reached the threshold.
+                got = [m for _, m, _ in t.per_seed[task, h] if m is not None]
+                steps = [k for _, _, k in t.per_seed[task, h] if k is not None]
                 value = (sum(got) / len(got) if got else 0.0) if runs else None
                 t.ours[task, h] = (value, len(runs), len(got))
-                steps = [took[r.run_id, task] for r in runs if (r.run_id, task) in took]
                 t.steps[task, h] = sum(steps) / len(steps) if steps else None
-                ordered = sorted(runs, key=lambda r: r.seed)
-                t.peaks[task, h] = [float(peak[r.run_id, task]) for r in ordered
-                                    if (r.run_id, task) in peak]
-                t.per_seed[task, h] = [(r.seed, reach.get((r.run_id, task)), took.get((r.run_id, task)))
-                                       for r in ordered if (r.run_id, task) in peak]
                 if pc is not None and task in values:
                     t.paper[task, h] = values[task][pc]
         return t
